@@ -1,0 +1,89 @@
+"""The ``marl-highway`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+
+import marl_highway
+from policies import CooperativeIDMPolicy, keep_lane_truck_policy
+
+CONTROLLERS = ("keep-lane",)
+
+
+def traffic_policies(env: marl_highway.HighwayEnv, truck_policy) -> dict:
+    """Every car on one shared cooperative IDM policy, the truck on ``truck_policy``."""
+    cars = CooperativeIDMPolicy(road=env.config.road)
+    policies = dict.fromkeys(env.possible_agents, cars)
+    policies[marl_highway.TRUCK_AGENT] = truck_policy
+    return policies
+
+
+def make_truck_policy(name: str, env: marl_highway.HighwayEnv):
+    """The truck's policy called ``name`` (one of ``CONTROLLERS``)."""
+    if name == "keep-lane":
+        return keep_lane_truck_policy(env.config.road, env.config.truck.reference_speed)
+    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    env = marl_highway.parallel_env(
+        num_cars=args.cars,
+        num_lanes=args.lanes,
+        max_time=args.max_time,
+        render_mode="rgb_array" if args.gif else None,
+    )
+    policies = traffic_policies(env, make_truck_policy(args.controller, env))
+    result = marl_highway.run_episode(env, policies, seed=args.seed, record_frames=bool(args.gif))
+    summary = result.summary()
+    summary["controller"] = args.controller
+    if args.gif:
+        marl_highway.save_gif(result.frames, args.gif, fps=env.metadata["render_fps"])
+        summary["gif"] = args.gif
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"seed {result.seed}: {result.outcome} after {result.time_s:.1f} s "
+            f"({result.steps} steps), truck total cost {result.total_cost:.1f}"
+            + (f", GIF written to {args.gif}" if args.gif else "")
+        )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="marl-highway",
+        description="Multi-agent highway: a truck-trailer among cooperative IDM cars.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="run one episode and print a summary")
+    run.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    run.add_argument("--cars", type=int, default=10, help="number of cars (default 10)")
+    run.add_argument("--lanes", type=int, default=3, help="number of lanes (default 3)")
+    run.add_argument("--max-time", type=float, default=30.0, help="episode length in s")
+    run.add_argument(
+        "--controller", default="keep-lane", choices=CONTROLLERS, help="the truck's policy"
+    )
+    run.add_argument("--gif", default=None, help="write the episode to this GIF file")
+    run.add_argument("--json", action="store_true", help="print one JSON object instead")
+    run.set_defaults(handler=_run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except ValueError as error:
+        print(f"marl-highway: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,426 @@
+"""Frozen, validated configuration of the world.
+
+Every quantity is in SI units (metres, seconds, radians, metres per second and metres per
+second squared) unless its docstring says otherwise. Each dataclass validates itself in
+``__post_init__`` and raises ``ValueError`` naming the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+KMH = 1.0 / 3.6
+"""One kilometre per hour in metres per second."""
+
+
+def _require(condition: bool, owner: str, name: str, value: object, allowed: str) -> None:
+    if not condition:
+        raise ValueError(f"{owner}.{name} = {value!r} is not allowed; {allowed}")
+
+
+def _finite_positive(owner: str, name: str, value: float) -> None:
+    _require(
+        isinstance(value, (int, float)) and math.isfinite(value) and value > 0,
+        owner,
+        name,
+        value,
+        "expected a finite number > 0",
+    )
+
+
+def _interval(owner: str, name: str, value: tuple[float, float], lo: float, hi: float) -> None:
+    ok = (
+        isinstance(value, tuple)
+        and len(value) == 2
+        and all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)
+        and lo <= value[0] <= value[1] <= hi
+    )
+    _require(ok, owner, name, value, f"expected a pair (low, high) with {lo} <= low <= high <= {hi}")
+
+
+@dataclass(frozen=True)
+class RoadConfig:
+    """A straight highway.
+
+    Lanes are numbered from the right: lane 0 is the rightmost, ``y`` grows to the left and
+    lane ``k`` spans ``[k * lane_width, (k + 1) * lane_width]`` with its centre at
+    ``(k + 0.5) * lane_width``. The exit leaves the road from lane 0 at ``x = exit_position``.
+    """
+
+    num_lanes: int = 3
+    """Number of lanes, 2 to 6."""
+    lane_width: float = 3.75
+    """Lane width in m."""
+    exit_position: float = 250.0
+    """Longitudinal position of the exit in m (the truck starts at x = 0)."""
+
+    def __post_init__(self) -> None:
+        _require(
+            isinstance(self.num_lanes, int) and 2 <= self.num_lanes <= 6,
+            "RoadConfig",
+            "num_lanes",
+            self.num_lanes,
+            "expected an integer from 2 to 6",
+        )
+        _finite_positive("RoadConfig", "lane_width", self.lane_width)
+        _finite_positive("RoadConfig", "exit_position", self.exit_position)
+
+    @property
+    def width(self) -> float:
+        """Total width of the carriageway in m."""
+        return self.num_lanes * self.lane_width
+
+    def lane_centre(self, lane: int) -> float:
+        """Lateral position in m of the centre of ``lane``."""
+        return (lane + 0.5) * self.lane_width
+
+
+@dataclass(frozen=True)
+class TruckConfig:
+    """Geometry and limits of the tractor-trailer (paper eq. 3).
+
+    The state is taken at the tractor-trailer joint. The tractor occupies ``tractor_length``
+    ahead of the joint along ``theta_1`` and the trailer ``length - tractor_length`` behind it
+    along ``theta_2``; these are also the wheelbases ``l_1`` and ``l_2`` of the kinematic model.
+    """
+
+    length: float = 16.15
+    """Overall length in m."""
+    width: float = 2.54
+    """Width in m."""
+    tractor_length: float | None = None
+    """``l_1`` in m; ``None`` means ``length / 3``."""
+    max_steer: float = 0.5
+    """Steering limit in rad (symmetric)."""
+    max_accel: float = 4.0
+    """Acceleration limit in m/s^2 (symmetric, paper Sec. VI-B)."""
+    reference_speed: float = 30.0 * KMH
+    """``v_ref`` in m/s: the initial and the desired speed of the truck."""
+
+    def __post_init__(self) -> None:
+        for name in ("length", "width", "max_steer", "max_accel", "reference_speed"):
+            _finite_positive("TruckConfig", name, getattr(self, name))
+        if self.tractor_length is not None:
+            _finite_positive("TruckConfig", "tractor_length", self.tractor_length)
+            _require(
+                self.tractor_length < self.length,
+                "TruckConfig",
+                "tractor_length",
+                self.tractor_length,
+                f"expected less than length = {self.length}",
+            )
+        _require(
+            self.max_steer < math.pi / 2,
+            "TruckConfig",
+            "max_steer",
+            self.max_steer,
+            "expected less than pi/2 rad",
+        )
+
+    @property
+    def l1(self) -> float:
+        """Tractor length and wheelbase ``l_1`` in m."""
+        return self.length / 3.0 if self.tractor_length is None else self.tractor_length
+
+    @property
+    def l2(self) -> float:
+        """Trailer length and wheelbase ``l_2`` in m."""
+        return self.length - self.l1
+
+
+@dataclass(frozen=True)
+class CarConfig:
+    """Geometry and limits of the cars (kinematic bicycle, state at the car's centre)."""
+
+    length: float = 4.8
+    """Length in m."""
+    width: float = 1.9
+    """Width in m."""
+    wheelbase: float = 2.9
+    """Wheelbase in m."""
+    max_steer: float = 0.5
+    """Steering limit in rad (symmetric)."""
+    max_accel: float = 4.0
+    """Acceleration limit in m/s^2 (symmetric, paper Sec. VI-B)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _finite_positive("CarConfig", f.name, getattr(self, f.name))
+        _require(
+            self.max_steer < math.pi / 2,
+            "CarConfig",
+            "max_steer",
+            self.max_steer,
+            "expected less than pi/2 rad",
+        )
+
+
+@dataclass(frozen=True)
+class DriverDistribution:
+    """Uniform ranges from which each car's driver parameters are drawn at reset.
+
+    The paper writes ``phi = phi_mean + U(phi_min, phi_max)``; that is the uniform law on
+    ``[phi_mean + phi_min, phi_mean + phi_max]``, which is what each pair here gives directly.
+    """
+
+    desired_speed_factor: tuple[float, float] = (0.9, 1.2)
+    """IDM desired speed ``v0`` as a multiple of the truck's reference speed."""
+    time_headway: tuple[float, float] = (0.8, 2.0)
+    """IDM time headway ``T`` in s."""
+    jam_distance: tuple[float, float] = (1.5, 4.0)
+    """IDM jam distance ``s0`` in m."""
+    max_accel: tuple[float, float] = (0.7, 2.0)
+    """IDM maximum acceleration ``a`` in m/s^2."""
+    comfort_decel: tuple[float, float] = (1.5, 3.0)
+    """IDM comfortable deceleration ``b`` in m/s^2."""
+    cooperativeness: tuple[float, float] = (0.0, 1.0)
+    """Cooperativeness ``c`` in [0, 1]: how early a car yields to the truck."""
+
+    def __post_init__(self) -> None:
+        _interval("DriverDistribution", "desired_speed_factor", self.desired_speed_factor, 0.1, 5)
+        _interval("DriverDistribution", "time_headway", self.time_headway, 0.1, 10)
+        _interval("DriverDistribution", "jam_distance", self.jam_distance, 0.0, 50)
+        _interval("DriverDistribution", "max_accel", self.max_accel, 0.05, 10)
+        _interval("DriverDistribution", "comfort_decel", self.comfort_decel, 0.05, 10)
+        _interval("DriverDistribution", "cooperativeness", self.cooperativeness, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """The forced-lane-change scenario of the paper (Sec. VI-B).
+
+    The truck starts in ``truck_lane`` at ``x = 0`` at its reference speed. The cars are
+    spread over the lanes around it; in lanes other than the truck's, consecutive cars are
+    ``platoon_gap`` apart bumper to bumper (less than the truck's length, so the truck has to
+    make a car yield). In the truck's own lane cars keep ``own_lane_gap`` to the truck and to
+    each other. The car in the right-hand target lane closest behind the truck's front gets a
+    cooperativeness of at least ``min_yielder_cooperativeness``, so that a lane change is
+    feasible when the truck handles it well.
+    """
+
+    num_cars: int = 10
+    """Number of cars, 0 to 400."""
+    truck_lane: int | None = None
+    """Initial lane of the truck; ``None`` means the middle lane ``num_lanes // 2``."""
+    platoon_gap: tuple[float, float] = (7.0, 14.0)
+    """Bumper-to-bumper gap in m between cars in lanes other than the truck's."""
+    own_lane_gap: tuple[float, float] = (15.0, 30.0)
+    """Bumper-to-bumper gap in m between vehicles in the truck's lane."""
+    platoon_offset: tuple[float, float] = (-12.0, 12.0)
+    """Offset in m of each platoon's middle car from the truck's middle."""
+    initial_speed_factor: tuple[float, float] = (0.95, 1.05)
+    """Initial car speed as a multiple of the truck's reference speed."""
+    own_lane_share: float = 0.15
+    """Expected share of the cars placed in the truck's own lane."""
+    min_yielder_cooperativeness: float = 0.5
+    """Lower bound of the cooperativeness of the car the truck can merge in front of."""
+
+    def __post_init__(self) -> None:
+        _require(
+            isinstance(self.num_cars, int) and 0 <= self.num_cars <= 400,
+            "ScenarioConfig",
+            "num_cars",
+            self.num_cars,
+            "expected an integer from 0 to 400",
+        )
+        _require(
+            self.truck_lane is None or (isinstance(self.truck_lane, int) and self.truck_lane >= 0),
+            "ScenarioConfig",
+            "truck_lane",
+            self.truck_lane,
+            "expected None or a lane index >= 0",
+        )
+        _interval("ScenarioConfig", "platoon_gap", self.platoon_gap, 0.5, 1000)
+        _interval("ScenarioConfig", "own_lane_gap", self.own_lane_gap, 0.5, 1000)
+        _interval("ScenarioConfig", "platoon_offset", self.platoon_offset, -1000, 1000)
+        _interval("ScenarioConfig", "initial_speed_factor", self.initial_speed_factor, 0.0, 5)
+        _require(
+            0.0 <= self.own_lane_share <= 1.0,
+            "ScenarioConfig",
+            "own_lane_share",
+            self.own_lane_share,
+            "expected a number in [0, 1]",
+        )
+        _require(
+            0.0 <= self.min_yielder_cooperativeness <= 1.0,
+            "ScenarioConfig",
+            "min_yielder_cooperativeness",
+            self.min_yielder_cooperativeness,
+            "expected a number in [0, 1]",
+        )
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the paper's stage cost (eq. 13) for the truck.
+
+    ``Q = diag(0, lateral, speed, 0, 0)``, ``R = diag(accel, steer)`` and
+    ``R_d = diag(accel_rate, steer_rate)`` (in the paper's notation ``q_y, q_v, q_a,
+    q_delta, q_da, q_ddelta``). The same weights serve the env's reward, the closed-loop total
+    cost of the evaluation and the MPC objective.
+    """
+
+    lateral: float = 0.3
+    """``q_y`` in 1/m^2."""
+    speed: float = 1.0
+    """``q_v`` in s^2/m^2."""
+    accel: float = 1.0
+    """``q_a`` in s^4/m^2."""
+    steer: float = 20.0
+    """``q_delta`` in 1/rad^2."""
+    accel_rate: float = 2.0
+    """``q_da`` on the change of acceleration between steps, in s^4/m^2."""
+    steer_rate: float = 200.0
+    """``q_ddelta`` on the change of steering between steps, in 1/rad^2."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            _require(
+                isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
+                "CostWeights",
+                f.name,
+                value,
+                "expected a finite number >= 0",
+            )
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward shaping terms added to the negative stage cost."""
+
+    collision_penalty: float = 100.0
+    """Subtracted from a vehicle's reward on the step it collides or leaves the road."""
+    success_bonus: float = 100.0
+    """Added to the truck's reward on the step it completes the lane change."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            _require(
+                isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
+                "RewardConfig",
+                f.name,
+                value,
+                "expected a finite number >= 0",
+            )
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines an episode of the highway env. See ``HighwayEnv``."""
+
+    road: RoadConfig = field(default_factory=RoadConfig)
+    truck: TruckConfig = field(default_factory=TruckConfig)
+    car: CarConfig = field(default_factory=CarConfig)
+    drivers: DriverDistribution = field(default_factory=DriverDistribution)
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    cost: CostWeights = field(default_factory=CostWeights)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    dt: float = 0.2
+    """Simulation and control step in s."""
+    max_time: float = 30.0
+    """Episode length in s before truncation."""
+    success_tolerance: float = 0.3
+    """How close in m the truck's joint must come to the right lane's centre for success."""
+    observation_neighbours: int | None = None
+    """Rows of other vehicles in each observation; ``None`` is the whole roster, an integer K
+    keeps the K nearest vehicles (by distance between reference points)."""
+    truck_observes_drivers: bool = True
+    """Whether the truck's observation carries the other cars' driver parameters, as the
+    paper's model-based predictor (which uses the ground-truth traffic model) needs."""
+    render_mode: str | None = None
+    """``None``, ``"rgb_array"`` or ``"human"``."""
+
+    def __post_init__(self) -> None:
+        _finite_positive("EnvConfig", "dt", self.dt)
+        _require(self.dt <= 1.0, "EnvConfig", "dt", self.dt, "expected at most 1.0 s")
+        _finite_positive("EnvConfig", "max_time", self.max_time)
+        _require(
+            self.max_time >= self.dt,
+            "EnvConfig",
+            "max_time",
+            self.max_time,
+            f"expected at least dt = {self.dt}",
+        )
+        _finite_positive("EnvConfig", "success_tolerance", self.success_tolerance)
+        _require(
+            self.observation_neighbours is None
+            or (isinstance(self.observation_neighbours, int) and self.observation_neighbours >= 1),
+            "EnvConfig",
+            "observation_neighbours",
+            self.observation_neighbours,
+            "expected None (the whole roster) or an integer >= 1",
+        )
+        _require(
+            self.render_mode in (None, "rgb_array", "human"),
+            "EnvConfig",
+            "render_mode",
+            self.render_mode,
+            "expected None, 'rgb_array' or 'human'",
+        )
+        lane = self.truck_lane
+        _require(
+            lane < self.road.num_lanes,
+            "ScenarioConfig",
+            "truck_lane",
+            self.scenario.truck_lane,
+            f"expected a lane index below num_lanes = {self.road.num_lanes}",
+        )
+
+    @property
+    def truck_lane(self) -> int:
+        """The truck's initial lane."""
+        if self.scenario.truck_lane is None:
+            return self.road.num_lanes // 2
+        return self.scenario.truck_lane
+
+    @property
+    def num_vehicles(self) -> int:
+        """Size of the roster: the truck and the cars."""
+        return 1 + self.scenario.num_cars
+
+    @property
+    def max_steps(self) -> int:
+        """Steps before truncation."""
+        return int(math.ceil(self.max_time / self.dt - 1e-9))
+
+
+# Flat keywords of ``parallel_env(**config)`` and where they live in ``EnvConfig``.
+FLAT_KEYWORDS: dict[str, tuple[str, str]] = {
+    "num_cars": ("scenario", "num_cars"),
+    "truck_lane": ("scenario", "truck_lane"),
+    "num_lanes": ("road", "num_lanes"),
+    "lane_width": ("road", "lane_width"),
+    "exit_position": ("road", "exit_position"),
+    "reference_speed": ("truck", "reference_speed"),
+}
+
+
+def make_config(**keywords: object) -> EnvConfig:
+    """Build an ``EnvConfig`` from flat keywords.
+
+    Accepts the fields of ``EnvConfig`` (``dt``, ``max_time``, ``render_mode``, ``road``, ...)
+    and the shortcuts ``num_cars``, ``truck_lane``, ``num_lanes``, ``lane_width``,
+    ``exit_position`` and ``reference_speed``, which set the nested field of the same name.
+    Unknown keywords raise ``ValueError`` listing what is allowed.
+    """
+    top_level = {f.name for f in fields(EnvConfig)}
+    unknown = sorted(set(keywords) - top_level - set(FLAT_KEYWORDS))
+    if unknown:
+        allowed = ", ".join(sorted(top_level | set(FLAT_KEYWORDS)))
+        raise ValueError(f"unknown config keyword(s) {unknown}; allowed: {allowed}")
+    direct = {k: v for k, v in keywords.items() if k in top_level}
+    nested: dict[str, dict[str, object]] = {}
+    for key, value in keywords.items():
+        if key in FLAT_KEYWORDS:
+            section, name = FLAT_KEYWORDS[key]
+            nested.setdefault(section, {})[name] = value
+    defaults = EnvConfig.__dataclass_fields__
+    for section, values in nested.items():
+        base = direct.get(section)
+        if base is None:
+            base = defaults[section].default_factory()  # type: ignore[misc]
+        direct[section] = replace(base, **values)
+    return EnvConfig(**direct)

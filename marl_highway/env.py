@@ -1,0 +1,394 @@
+"""The PettingZoo face of the world: a thin ``ParallelEnv`` over ``World`` and ``step_world``."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from marl_highway.config import EnvConfig, make_config
+from marl_highway.costs import stage_cost
+from marl_highway.scenario import sample_scenario
+from marl_highway.world import (
+    OBSERVATION_FIELDS,
+    TRUCK,
+    World,
+    clip_actions,
+    observation_table,
+    observe_all,
+    step_world,
+)
+
+logger = logging.getLogger(__name__)
+
+TRUCK_AGENT = "truck"
+
+
+def car_agent(index: int) -> str:
+    """Agent id of car ``index`` (roster slot ``index + 1``)."""
+    return f"car_{index}"
+
+
+class HighwayEnv(ParallelEnv):
+    """Multi-lane highway where a tractor-trailer must reach the exit lane through dense cars.
+
+    Every vehicle is an agent: ``"truck"`` (roster slot 0) and ``"car_0"`` ... ``"car_{M-1}"``
+    (slots 1 .. M). The truck starts in the middle lane at x = 0 m and 30 km/h and must reach
+    the centre of the rightmost lane (lane 0) before the exit at ``exit_position``; the cars
+    are packed around it with gaps shorter than the truck (paper Sec. VI-B, "forced lane
+    change"). Lanes are numbered from the right, ``y`` grows to the left, lane ``k``'s centre is
+    at ``(k + 0.5) * lane_width``.
+
+    Arguments (keywords of ``parallel_env``/``env``, or one ``EnvConfig``):
+        num_cars (int, 10): cars around the truck, 0 to 400.
+        num_lanes (int, 3): lanes, 2 to 6.
+        lane_width (float, 3.75): m.
+        exit_position (float, 250.0): m, where the exit leaves lane 0.
+        max_time (float, 30.0): s of simulated time before truncation.
+        dt (float, 0.2): s per step (RK4 integration, actions held over the step).
+        truck_lane (int or None): the truck's initial lane; None is ``num_lanes // 2``.
+        reference_speed (float, 8.33): the truck's initial and desired speed, m/s.
+        observation_neighbours (int or None): None observes the whole roster; K observes the
+            K nearest vehicles.
+        truck_observes_drivers (bool, True): the truck also sees the cars' driver parameters
+            (the paper's model-based predictor uses the true traffic model).
+        render_mode (None, "rgb_array" or "human").
+        road, truck, car, drivers, scenario, cost, reward: the nested config dataclasses
+            (``marl_highway.config``) for everything else.
+    Invalid values raise ``ValueError`` naming the argument, the value and what is allowed.
+
+    Action space (every agent): ``Box(2,)`` float32 ``[delta, a]``: steering angle in rad and
+    longitudinal acceleration in m/s^2 (the truck's at the joint). The bounds are the largest
+    limits of any vehicle type; finite values beyond a vehicle's own limits are clipped to
+    them (default: |delta| <= 0.5 rad, |a| <= 4 m/s^2). NaN or infinite values, a wrong
+    shape or an unknown or finished agent raise ``ValueError`` naming the agent and the
+    value, and leave the env unchanged.
+
+    Observation space (every agent): ``Box((R, F))`` float32 with ``F = 18`` columns
+    ``OBSERVATION_FIELDS``: ``present, slot, is_truck, p_x, p_y, v_x, theta_1, theta_2,
+    front_length, rear_length, width, wheelbase, desired_speed, time_headway, jam_distance,
+    max_accel, comfort_decel, cooperativeness`` (m, m/s, rad, s, m/s^2; world frame; for a
+    car ``theta_2 == theta_1``). Row 0 is the agent itself; rows 1 .. R-1 are the other
+    vehicles, in roster order (``R = M + 1``) or the K nearest (``R = K + 1``). Absent
+    vehicles (left the road, padding) are all-zero rows. Each agent sees its own driver
+    parameters (the truck's row holds ``desired_speed = v_ref``); the truck sees the cars'
+    too when ``truck_observes_drivers``, else those columns are zero. A truck row has
+    ``front_length = l_1`` (tractor) and ``rear_length = l_2`` (trailer), the reference point
+    being the joint. ``world_from_observation`` rebuilds a world from the truck's view.
+
+    Rewards per step:
+        truck: ``-stage_cost`` (paper eq. 13 with ``cost`` weights) towards the right lane's
+            centre and ``v_ref``, with the clipped action and the previous one for the
+            comfort terms; ``- collision_penalty`` on a collision or leaving the road;
+            ``+ success_bonus`` on success.
+        car: ``-((v - v0) / v0)^2`` (speed tracking), ``- collision_penalty`` on a collision
+            or leaving the road.
+
+    Terminations: success (the truck's joint within ``success_tolerance`` m of lane 0's
+    centre before the truck's front passes the exit), a collision involving the truck, the
+    truck leaving the road, or the truck's front passing the exit without success (missed
+    exit) end the episode for every agent. A car that collides with another car or leaves
+    the road is terminated alone and leaves the road. Truncation: every agent at
+    ``max_time``.
+
+    Infos per agent, every step: ``lane`` (int), ``collision`` (bool, this step),
+    ``off_road`` (bool), ``time_s`` (float); the truck's also ``success`` (bool),
+    ``distance_to_exit`` (m) and ``stage_cost``. When the episode ends, every agent's info
+    also has ``episode``: ``success``, ``collision``, ``off_road``, ``missed_exit``,
+    ``time_s``, ``steps``, ``total_cost`` (sum of the truck's stage costs) and
+    ``outcome`` (``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"`` or
+    ``"timeout"``).
+
+    ``state()`` is the full-roster observation table ``(M + 1, F)`` float32 with all driver
+    parameters, for centralised critics. ``world`` is the current ``World`` (read it, do not
+    change it). Rendering: ``"rgb_array"`` returns uint8 ``(H, W, 3)``, ``"human"`` shows
+    the frame with matplotlib when it is installed; ``marl_highway.save_gif`` writes frames.
+    Seeding: ``reset(seed)`` makes the one ``numpy.random.Generator`` behind everything
+    random in the episode; ``reset()`` without a seed continues it.
+    """
+
+    def __init__(self, config: EnvConfig | None = None, **keywords: Any) -> None:
+        if config is not None and keywords:
+            raise ValueError("pass either an EnvConfig or keywords, not both")
+        self.config = config if config is not None else make_config(**keywords)
+        self.metadata = {
+            "name": "marl_highway_v0",
+            "render_modes": ["rgb_array", "human"],
+            "render_fps": round(1.0 / self.config.dt),
+            "is_parallelizable": True,
+        }
+        self.render_mode = self.config.render_mode
+        num_cars = self.config.scenario.num_cars
+        self.possible_agents = [TRUCK_AGENT] + [car_agent(i) for i in range(num_cars)]
+        self.agent_slot = {agent: slot for slot, agent in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        rows = 1 + (
+            num_cars
+            if self.config.observation_neighbours is None
+            else self.config.observation_neighbours
+        )
+        self._observation_space = gymnasium.spaces.Box(
+            low=-np.inf, high=np.inf, shape=(rows, len(OBSERVATION_FIELDS)), dtype=np.float32
+        )
+        steer = max(self.config.truck.max_steer, self.config.car.max_steer)
+        accel = max(self.config.truck.max_accel, self.config.car.max_accel)
+        self._action_space = gymnasium.spaces.Box(
+            low=np.array([-steer, -accel], dtype=np.float32),
+            high=np.array([steer, accel], dtype=np.float32),
+            dtype=np.float32,
+        )
+        self._rng: np.random.Generator | None = None
+        self._world: World | None = None
+        self._previous_actions = np.zeros((self.config.num_vehicles, 2))
+        self._steps = 0
+        self._total_cost = 0.0
+        self._figure: Any = None
+
+    # -- spaces -------------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        self._check_agent_name(agent)
+        return self._observation_space
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        self._check_agent_name(agent)
+        return self._action_space
+
+    @property
+    def world(self) -> World:
+        """The current world. Raises ``RuntimeError`` before the first ``reset``."""
+        if self._world is None:
+            raise RuntimeError("call reset() before reading the world")
+        return self._world
+
+    # -- episode ------------------------------------------------------------------------------
+    def reset(
+        self, seed: int | None = None, options: dict | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        self._world = sample_scenario(self.config, self._rng)
+        self._previous_actions = np.zeros((self.config.num_vehicles, 2))
+        self._steps = 0
+        self._total_cost = 0.0
+        self.agents = list(self.possible_agents)
+        observations = self._observations()
+        infos = self._infos(None, None)
+        return observations, infos
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict],
+    ]:
+        world = self.world
+        action_array = self._action_array(actions)  # validates before anything changes
+        controls = clip_actions(world, action_array)
+        world = step_world(world, controls, self.config.dt)
+        self._world = world
+        self._steps += 1
+
+        truck_state = world.state[TRUCK]
+        config = self.config
+        road = config.road
+        truck_control, truck_previous = controls[TRUCK], self._previous_actions[TRUCK]
+        cost = float(
+            stage_cost(
+                truck_state[1],
+                truck_state[2],
+                truck_control[0],
+                truck_control[1],
+                truck_previous[0],
+                truck_previous[1],
+                road.lane_centre(0),
+                config.truck.reference_speed,
+                config.cost,
+            )
+        )
+        self._total_cost += cost
+        self._previous_actions = controls
+
+        crashed = world.collided | world.off_road
+        truck_front = truck_state[0] + world.front_length[TRUCK] * np.cos(truck_state[3])
+        success = bool(
+            not crashed[TRUCK]
+            and abs(truck_state[1] - road.lane_centre(0)) <= config.success_tolerance
+            and truck_front <= road.exit_position
+        )
+        missed_exit = bool(not success and not crashed[TRUCK] and truck_front > road.exit_position)
+        episode_over = success or missed_exit or bool(crashed[TRUCK])
+        timeout = self._steps >= config.max_steps and not episode_over
+
+        speed = world.state[:, 2]
+        v0 = np.maximum(world.driver[:, 0], 1e-3)
+        car_rewards = -(((speed - v0) / v0) ** 2) - config.reward.collision_penalty * crashed
+        truck_reward = (
+            -cost
+            - config.reward.collision_penalty * float(crashed[TRUCK])
+            + config.reward.success_bonus * float(success)
+        )
+        rewards = {
+            agent: float(truck_reward if agent == TRUCK_AGENT else car_rewards[self.agent_slot[agent]])
+            for agent in self.agents
+        }
+        terminations = {
+            agent: bool(episode_over or crashed[self.agent_slot[agent]]) for agent in self.agents
+        }
+        truncations = {agent: bool(timeout) for agent in self.agents}
+        outcome = None
+        if episode_over or timeout:
+            if success:
+                outcome = "success"
+            elif world.collided[TRUCK]:
+                outcome = "collision"
+            elif world.off_road[TRUCK]:
+                outcome = "off_road"
+            elif missed_exit:
+                outcome = "missed_exit"
+            else:
+                outcome = "timeout"
+        observations = self._observations()
+        infos = self._infos(outcome, cost, success)
+        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _check_agent_name(self, agent: str) -> None:
+        if agent not in self.agent_slot:
+            raise ValueError(
+                f"unknown agent {agent!r}; agents are 'truck' and 'car_0' .. "
+                f"'car_{len(self.possible_agents) - 2}'"
+            )
+
+    def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict from agent id to action, got {actions!r}")
+        array = np.zeros((self.config.num_vehicles, 2))
+        for agent, action in actions.items():
+            self._check_agent_name(agent)
+            if agent not in self.agents:
+                raise ValueError(f"agent {agent!r} is done and cannot act (action {action!r})")
+            value = np.asarray(action, dtype=np.float64)
+            if value.shape != (2,):
+                raise ValueError(
+                    f"action of agent {agent!r} must have shape (2,) [delta, a], got shape "
+                    f"{value.shape}: {action!r}"
+                )
+            if not np.all(np.isfinite(value)):
+                raise ValueError(
+                    f"action of agent {agent!r} must be finite [delta (rad), a (m/s^2)], "
+                    f"got {action!r}"
+                )
+            array[self.agent_slot[agent]] = value
+        return array
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        all_observations = observe_all(
+            self.world, self.config.observation_neighbours, self.config.truck_observes_drivers
+        )
+        return {agent: all_observations[self.agent_slot[agent]] for agent in self.agents}
+
+    def _infos(
+        self,
+        outcome: str | None,
+        cost: float | None,
+        success: bool = False,
+    ) -> dict[str, dict]:
+        world = self.world
+        lanes = world.lanes()
+        infos: dict[str, dict] = {}
+        for agent in self.agents:
+            slot = self.agent_slot[agent]
+            infos[agent] = {
+                "lane": int(lanes[slot]),
+                "collision": bool(world.collided[slot]),
+                "off_road": bool(world.off_road[slot]),
+                "time_s": float(world.time),
+            }
+        if TRUCK_AGENT in infos:
+            truck_info = infos[TRUCK_AGENT]
+            truck_info["success"] = success
+            truck_info["distance_to_exit"] = float(
+                self.config.road.exit_position - world.state[TRUCK, 0]
+            )
+            truck_info["stage_cost"] = 0.0 if cost is None else cost
+        if outcome is not None:
+            summary = {
+                "outcome": outcome,
+                "success": outcome == "success",
+                "collision": outcome == "collision",
+                "off_road": outcome == "off_road",
+                "missed_exit": outcome == "missed_exit",
+                "time_s": float(world.time),
+                "steps": self._steps,
+                "total_cost": self._total_cost,
+            }
+            for info in infos.values():
+                info["episode"] = dict(summary)
+        return infos
+
+    # -- centralised state and rendering ------------------------------------------------------
+    def state(self) -> np.ndarray:
+        return observation_table(self.world).astype(np.float32)
+
+    def render(self) -> np.ndarray | None:
+        from marl_highway.render import render_frame
+
+        if self.render_mode is None:
+            logger.warning("render() called with render_mode=None; nothing to render")
+            return None
+        frame = render_frame(self.world)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._figure = _show(frame, self._figure)
+        return None
+
+    def close(self) -> None:
+        if self._figure:
+            try:
+                import matplotlib.pyplot as plt
+
+                plt.close(self._figure)
+            except ImportError:  # pragma: no cover - the figure came from matplotlib
+                pass
+            self._figure = None
+
+
+def _show(frame: np.ndarray, figure: Any) -> Any:
+    """Show ``frame`` in a matplotlib window; a no-op (logged once) without matplotlib."""
+    try:
+        import matplotlib.pyplot as plt
+    except ImportError:
+        if figure is None:
+            logger.warning("render_mode='human' needs matplotlib: pip install 'marl-highway[viz]'")
+        return False
+    if not figure:
+        figure = plt.figure("marl-highway")
+        figure.add_subplot(1, 1, 1).axis("off")
+    axes = figure.axes[0]
+    if axes.images:
+        axes.images[0].set_data(frame)
+    else:
+        axes.imshow(frame)
+    plt.pause(0.001)
+    return figure
+
+
+def parallel_env(**config: Any) -> HighwayEnv:
+    """The highway as a PettingZoo ``ParallelEnv``; keywords as in ``HighwayEnv``."""
+    return HighwayEnv(**config)
+
+
+def env(**config: Any):
+    """The highway as a PettingZoo AEC env (``parallel_to_aec`` of ``parallel_env``)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(**config))

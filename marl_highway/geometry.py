@@ -1,0 +1,161 @@
+"""Vehicle footprints, exact collision tests and off-road tests, vectorised over vehicles.
+
+Every vehicle is two oriented rectangles sharing its reference point: a front part of length
+``front_length`` ahead of the reference point along ``theta_1`` and a rear part of length
+``rear_length`` behind it along ``theta_2``. For the truck these are the tractor and the
+trailer, hinged at the joint; for a car ``theta_2 == theta_1`` and both halves make up one
+rectangle centred on the car's reference point. Rectangles are closed sets: touching counts
+as a collision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def part_rectangles(
+    p_x: np.ndarray,
+    p_y: np.ndarray,
+    theta_1: np.ndarray,
+    theta_2: np.ndarray,
+    front_length: np.ndarray,
+    rear_length: np.ndarray,
+    width: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres, unit axes and half sizes of the front and rear rectangles.
+
+    All inputs have shape ``(V,)`` (m, rad). Returns, for the ``2V`` rectangles ordered
+    ``[front_0, rear_0, front_1, rear_1, ...]``: ``centres (2V, 2)`` in m, ``axes (2V, 2, 2)``
+    (row 0 the unit heading, row 1 the unit left normal) and ``half_sizes (2V, 2)`` in m.
+    """
+    heading = np.stack([theta_1, theta_2], axis=1).reshape(-1)
+    along = np.stack([0.5 * front_length, -0.5 * rear_length], axis=1).reshape(-1)
+    half_length = np.stack([0.5 * front_length, 0.5 * rear_length], axis=1).reshape(-1)
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    ref_x = np.repeat(p_x, 2)
+    ref_y = np.repeat(p_y, 2)
+    centres = np.stack([ref_x + along * cos_h, ref_y + along * sin_h], axis=1)
+    axes = np.stack([np.stack([cos_h, sin_h], axis=1), np.stack([-sin_h, cos_h], axis=1)], axis=1)
+    half_sizes = np.stack([half_length, np.repeat(0.5 * width, 2)], axis=1)
+    return centres, axes, half_sizes
+
+
+def rectangle_corners(
+    centres: np.ndarray, axes: np.ndarray, half_sizes: np.ndarray
+) -> np.ndarray:
+    """Corners ``(R, 4, 2)`` in m of rectangles given as by ``part_rectangles``."""
+    signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+    offsets = (signs[None, :, :] * half_sizes[:, None, :]) @ axes  # (R, 4, 2)
+    return centres[:, None, :] + offsets
+
+
+def vehicle_extents(
+    p_x: np.ndarray,
+    p_y: np.ndarray,
+    theta_1: np.ndarray,
+    theta_2: np.ndarray,
+    front_length: np.ndarray,
+    rear_length: np.ndarray,
+    width: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Axis-aligned bounds ``x_min, x_max, y_min, y_max`` in m of each vehicle's footprint.
+
+    Inputs of any common shape ``S`` (m, rad); outputs of shape ``S``. Computed in closed form
+    from the two rectangles, so it is cheap enough for policies to call every step.
+    """
+    half_w = 0.5 * width
+    cos_1, sin_1 = np.cos(theta_1), np.sin(theta_1)
+    cos_2, sin_2 = np.cos(theta_2), np.sin(theta_2)
+    # Extreme points of each part along x and y: the far end's centre plus the half width
+    # projected on the axis (|sin| or |cos| of the heading), and likewise at the hinge.
+    front_x = p_x + front_length * cos_1
+    front_y = p_y + front_length * sin_1
+    rear_x = p_x - rear_length * cos_2
+    rear_y = p_y - rear_length * sin_2
+    wx1, wy1 = half_w * np.abs(sin_1), half_w * np.abs(cos_1)
+    wx2, wy2 = half_w * np.abs(sin_2), half_w * np.abs(cos_2)
+    x_min = np.minimum(np.minimum(front_x, p_x) - wx1, np.minimum(rear_x, p_x) - wx2)
+    x_max = np.maximum(np.maximum(front_x, p_x) + wx1, np.maximum(rear_x, p_x) + wx2)
+    y_min = np.minimum(np.minimum(front_y, p_y) - wy1, np.minimum(rear_y, p_y) - wy2)
+    y_max = np.maximum(np.maximum(front_y, p_y) + wy1, np.maximum(rear_y, p_y) + wy2)
+    return x_min, x_max, y_min, y_max
+
+
+def rectangles_overlap(
+    centres_a: np.ndarray,
+    axes_a: np.ndarray,
+    half_a: np.ndarray,
+    centres_b: np.ndarray,
+    axes_b: np.ndarray,
+    half_b: np.ndarray,
+    tolerance: float = 1e-9,
+) -> np.ndarray:
+    """Separating-axis test for ``P`` pairs of oriented rectangles.
+
+    Inputs are stacked per pair: ``centres (P, 2)``, ``axes (P, 2, 2)``, ``half (P, 2)``.
+    Returns ``(P,)`` bool, True where the closed rectangles intersect (touching included, up
+    to ``tolerance`` m of rounding).
+    """
+    delta = centres_b - centres_a  # (P, 2)
+    candidate_axes = np.concatenate([axes_a, axes_b], axis=1)  # (P, 4, 2)
+    # Projection radius of each rectangle on each axis: sum of |half_k * (e_k . n)|.
+    radius_a = np.abs(candidate_axes @ axes_a.transpose(0, 2, 1)) @ half_a[:, :, None]
+    radius_b = np.abs(candidate_axes @ axes_b.transpose(0, 2, 1)) @ half_b[:, :, None]
+    distance = np.abs(candidate_axes @ delta[:, :, None])
+    separated = distance[..., 0] > radius_a[..., 0] + radius_b[..., 0] + tolerance
+    return ~separated.any(axis=1)
+
+
+def colliding_vehicles(
+    p_x: np.ndarray,
+    p_y: np.ndarray,
+    theta_1: np.ndarray,
+    theta_2: np.ndarray,
+    front_length: np.ndarray,
+    rear_length: np.ndarray,
+    width: np.ndarray,
+    active: np.ndarray,
+) -> np.ndarray:
+    """Which of the ``V`` vehicles touch another active vehicle. Inputs ``(V,)``; ``(V,)`` bool.
+
+    A cheap bounding-circle test picks the candidate pairs of rectangles (of different
+    vehicles, both active); the separating-axis test decides them exactly.
+    """
+    num = p_x.shape[0]
+    hit = np.zeros(num, dtype=bool)
+    if num < 2:
+        return hit
+    centres, axes, half = part_rectangles(
+        p_x, p_y, theta_1, theta_2, front_length, rear_length, width
+    )
+    owner = np.repeat(np.arange(num), 2)
+    live = np.repeat(active, 2)
+    bound = np.hypot(half[:, 0], half[:, 1])
+    # Sort by x so that the candidate search is a sweep over a window, not all pairs.
+    order = np.argsort(centres[:, 0], kind="stable")
+    x_sorted = centres[order, 0]
+    reach = 2.0 * bound.max()
+    upper = np.searchsorted(x_sorted, x_sorted + reach, side="right")
+    counts = upper - np.arange(order.size) - 1
+    if counts.sum() == 0:
+        return hit
+    first = np.repeat(np.arange(order.size), counts)
+    offsets = np.arange(first.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    second = first + 1 + offsets
+    a, b = order[first], order[second]
+    gap = np.hypot(*(centres[a] - centres[b]).T)
+    keep = (owner[a] != owner[b]) & live[a] & live[b] & (gap <= bound[a] + bound[b] + 1e-9)
+    a, b = a[keep], b[keep]
+    if a.size == 0:
+        return hit
+    overlap = rectangles_overlap(centres[a], axes[a], half[a], centres[b], axes[b], half[b])
+    hit[owner[a[overlap]]] = True
+    hit[owner[b[overlap]]] = True
+    return hit
+
+
+def off_road_vehicles(
+    y_min: np.ndarray, y_max: np.ndarray, road_width: float, tolerance: float = 1e-9
+) -> np.ndarray:
+    """True where any corner lies beyond the outer lane edges ``y = 0`` or ``y = road_width``."""
+    return (y_min < -tolerance) | (y_max > road_width + tolerance)

@@ -1,0 +1,158 @@
+"""A generic episode runner over the PettingZoo parallel API."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from marl_highway.env import HighwayEnv
+from marl_highway.world import clip_actions
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeResult:
+    """What one episode did.
+
+    Attributes:
+        seed: the scenario seed.
+        outcome: ``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"`` or
+            ``"timeout"`` (see ``HighwayEnv``).
+        time_s: simulated time at the end, s.
+        steps: env steps taken.
+        total_cost: sum of the truck's stage costs (paper eq. 13) over the episode.
+        returns: sum of rewards per agent.
+        states: ``(T + 1, V, 5)`` float64 world states, the initial one first.
+        actions: ``(T, V, 2)`` float64 applied (clipped) actions ``[delta, a]``.
+        alive: ``(T + 1, V)`` bool.
+        cooperativeness: ``(V,)`` each car's cooperativeness (0 for the truck).
+        diagnostics: per step, whatever the truck's policy reported (its ``diagnostics``
+            attribute after acting), when it has one.
+        frames: rendered ``(H, W, 3)`` uint8 frames when recorded.
+    """
+
+    seed: int | None
+    outcome: str
+    time_s: float
+    steps: int
+    total_cost: float
+    returns: dict[str, float]
+    states: np.ndarray
+    actions: np.ndarray
+    alive: np.ndarray
+    cooperativeness: np.ndarray
+    diagnostics: list[Any] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+    @property
+    def collision(self) -> bool:
+        return self.outcome == "collision"
+
+    def summary(self) -> dict[str, Any]:
+        """The headline numbers as a JSON-ready dict."""
+        return {
+            "seed": self.seed,
+            "outcome": self.outcome,
+            "success": self.success,
+            "collision": self.collision,
+            "time_s": round(self.time_s, 6),
+            "steps": self.steps,
+            "total_cost": self.total_cost,
+        }
+
+
+def policy_seed(seed: int | None, index: int) -> int | None:
+    """Seed of the ``index``-th distinct policy of an episode seeded with ``seed``."""
+    if seed is None:
+        return None
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def act_all(policies: Mapping[str, Any], observations: Mapping[str, np.ndarray]) -> dict:
+    """Actions of every agent in ``observations``; a policy that serves several agents and
+    has ``act_batch`` is called once for all of them."""
+    groups: dict[int, list[str]] = {}
+    for agent in observations:
+        groups.setdefault(id(policies[agent]), []).append(agent)
+    actions: dict[str, np.ndarray] = {}
+    for agents in groups.values():
+        policy = policies[agents[0]]
+        if len(agents) > 1 and hasattr(policy, "act_batch"):
+            batch = policy.act_batch(np.stack([observations[a] for a in agents]))
+            actions.update(zip(agents, np.asarray(batch), strict=True))
+        else:
+            for agent in agents:
+                actions[agent] = np.asarray(policy.act(observations[agent]))
+    return actions
+
+
+def run_episode(
+    env: HighwayEnv,
+    policies: Mapping[str, Any],
+    seed: int | None = None,
+    *,
+    record_frames: bool = False,
+) -> EpisodeResult:
+    """Run one episode of ``env`` with ``policies`` (agent id -> ``Policy``) from ``seed``.
+
+    Every distinct policy object is reset once with a seed derived from ``seed``. Frames are
+    recorded when ``record_frames`` and the env renders ``"rgb_array"``.
+    """
+    missing = sorted(set(env.possible_agents) - set(policies))
+    if missing:
+        raise ValueError(f"policies is missing agents {missing}; it needs every possible agent")
+    distinct: dict[int, Any] = {}
+    for agent in env.possible_agents:
+        distinct.setdefault(id(policies[agent]), policies[agent])
+    for index, policy in enumerate(distinct.values()):
+        policy.reset(seed=policy_seed(seed, index))
+
+    observations, infos = env.reset(seed=seed)
+    world = env.world
+    states, alive, actions_taken, diagnostics, frames = [world.state], [world.alive], [], [], []
+    returns = dict.fromkeys(env.possible_agents, 0.0)
+    truck_policy = policies["truck"]
+    record = record_frames and env.render_mode == "rgb_array"
+    if record:
+        frames.append(env.render())
+    summary: dict[str, Any] = {}
+    while env.agents:
+        actions = act_all(policies, observations)
+        applied = np.zeros((world.num_vehicles, 2))
+        for agent, action in actions.items():
+            applied[env.agent_slot[agent]] = action
+        if hasattr(truck_policy, "diagnostics"):
+            diagnostics.append(truck_policy.diagnostics)
+        observations, rewards, _, _, infos = env.step(actions)
+        actions_taken.append(clip_actions(world, applied))
+        world = env.world
+        states.append(world.state)
+        alive.append(world.alive)
+        for agent, reward in rewards.items():
+            returns[agent] += reward
+        for info in infos.values():
+            if "episode" in info:
+                summary = info["episode"]
+                break
+        if record:
+            frames.append(env.render())
+    return EpisodeResult(
+        seed=seed,
+        outcome=summary.get("outcome", "timeout"),
+        time_s=float(world.time),
+        steps=len(actions_taken),
+        total_cost=float(summary.get("total_cost", 0.0)),
+        returns=returns,
+        states=np.stack(states),
+        actions=np.stack(actions_taken) if actions_taken else np.zeros((0, world.num_vehicles, 2)),
+        alive=np.stack(alive),
+        cooperativeness=world.driver[:, 5].copy(),
+        diagnostics=diagnostics,
+        frames=frames,
+    )

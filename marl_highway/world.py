@@ -1,0 +1,306 @@
+"""The world as plain data, its transition and what each vehicle observes.
+
+A ``World`` holds fixed-roster arrays over all ``V`` vehicles: slot 0 is the truck, slots
+``1 .. V-1`` the cars. Vehicles leave the road (``alive`` becomes False) when they collide
+or drive off the carriageway; their slot stays, frozen. ``step_world`` and ``observe`` are
+pure functions: they never modify their inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from marl_highway.config import RoadConfig
+from marl_highway.dynamics import car_ode, rk4_step, truck_ode
+from marl_highway.geometry import colliding_vehicles, off_road_vehicles, vehicle_extents
+
+TRUCK = 0
+"""Roster slot of the truck."""
+
+DRIVER_FIELDS = (
+    "desired_speed",
+    "time_headway",
+    "jam_distance",
+    "max_accel",
+    "comfort_decel",
+    "cooperativeness",
+)
+"""Columns of ``World.driver``: IDM ``v0`` (m/s), ``T`` (s), ``s0`` (m), ``a`` (m/s^2),
+``b`` (m/s^2) and the cooperativeness ``c`` in [0, 1]."""
+
+OBSERVATION_FIELDS = (
+    "present",
+    "slot",
+    "is_truck",
+    "p_x",
+    "p_y",
+    "v_x",
+    "theta_1",
+    "theta_2",
+    "front_length",
+    "rear_length",
+    "width",
+    "wheelbase",
+    *DRIVER_FIELDS,
+)
+"""Columns of an observation row (see ``observe``)."""
+
+OBS = {name: index for index, name in enumerate(OBSERVATION_FIELDS)}
+"""Column index of each observation field, e.g. ``obs[:, OBS["p_x"]]``."""
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """State of every vehicle on the road. Arrays are float64 unless said otherwise.
+
+    Attributes:
+        road: the road geometry.
+        state: ``(V, 5)`` ``[p_x, p_y, v_x, theta_1, theta_2]`` in m, m, m/s, rad, rad; the
+            truck's reference point is the tractor-trailer joint, a car's its centre, and for
+            cars ``theta_2 == theta_1``.
+        front_length: ``(V,)`` m of footprint ahead of the reference point (tractor ``l_1``).
+        rear_length: ``(V,)`` m of footprint behind it (trailer ``l_2``).
+        width: ``(V,)`` m.
+        wheelbase: ``(V,)`` m (``l_1`` for the truck).
+        max_steer: ``(V,)`` steering limit in rad.
+        max_accel: ``(V,)`` acceleration limit in m/s^2.
+        driver: ``(V, 6)`` driver parameters, columns ``DRIVER_FIELDS`` (the truck's row
+            holds its reference speed and zeros).
+        alive: ``(V,)`` bool, on the road.
+        collided: ``(V,)`` bool, collided on the last step.
+        off_road: ``(V,)`` bool, left the road on the last step.
+        time: simulated time in s.
+    """
+
+    road: RoadConfig
+    state: np.ndarray
+    front_length: np.ndarray
+    rear_length: np.ndarray
+    width: np.ndarray
+    wheelbase: np.ndarray
+    max_steer: np.ndarray
+    max_accel: np.ndarray
+    driver: np.ndarray
+    alive: np.ndarray
+    collided: np.ndarray
+    off_road: np.ndarray
+    time: float = 0.0
+
+    @property
+    def num_vehicles(self) -> int:
+        """Roster size ``V``."""
+        return self.state.shape[0]
+
+    def extents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Axis-aligned footprint bounds ``x_min, x_max, y_min, y_max``, each ``(V,)`` m."""
+        s = self.state
+        return vehicle_extents(
+            s[:, 0], s[:, 1], s[:, 3], s[:, 4], self.front_length, self.rear_length, self.width
+        )
+
+    def lanes(self) -> np.ndarray:
+        """Lane index ``(V,)`` int of each reference point, clipped to the road."""
+        return lane_index(self.state[:, 1], self.road)
+
+    def copy(self) -> World:
+        """A deep copy (the arrays are copied)."""
+        arrays = {
+            f.name: getattr(self, f.name).copy()
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), np.ndarray)
+        }
+        return replace(self, **arrays)
+
+
+def lane_index(p_y: np.ndarray, road: RoadConfig) -> np.ndarray:
+    """Lane (int) containing each lateral position ``p_y`` in m, clipped to ``0 .. L-1``."""
+    return np.clip(np.floor(p_y / road.lane_width), 0, road.num_lanes - 1).astype(np.int64)
+
+
+def clip_actions(world: World, actions: np.ndarray) -> np.ndarray:
+    """Clip ``actions (V, 2)`` ``[delta, a]`` to each vehicle's steering and acceleration limits."""
+    limits = np.stack([world.max_steer, world.max_accel], axis=1)
+    return np.clip(actions, -limits, limits)
+
+
+def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = True) -> World:
+    """Advance the world by ``dt`` s under ``actions (V, 2)`` ``[delta (rad), a (m/s^2)]``.
+
+    Actions are clipped to each vehicle's limits and held over the step (RK4). Speeds stay
+    non-negative. Vehicles that are not alive do not move. With ``detect`` (the default),
+    vehicles that now touch another vehicle or have a corner off the road are flagged in
+    ``collided`` / ``off_road`` and leave the road; predictors rolling the world forward may
+    pass ``detect=False`` to skip that.
+    """
+    controls = clip_actions(world, np.asarray(actions, dtype=np.float64))
+    state = world.state
+    alive = world.alive
+    new_state = state.copy()
+    new_state[0] = rk4_step(
+        lambda x, u: truck_ode(x, u, world.wheelbase[0], world.rear_length[0]),
+        state[0],
+        controls[0],
+        dt,
+    )
+    new_state[1:, :4] = rk4_step(
+        lambda x, u: car_ode(x, u, world.wheelbase[1:]), state[1:, :4], controls[1:], dt
+    )
+    new_state[1:, 4] = new_state[1:, 3]
+    np.maximum(new_state[:, 2], 0.0, out=new_state[:, 2])
+    new_state[~alive] = state[~alive]
+    if detect:
+        collided = alive & colliding_vehicles(
+            new_state[:, 0],
+            new_state[:, 1],
+            new_state[:, 3],
+            new_state[:, 4],
+            world.front_length,
+            world.rear_length,
+            world.width,
+            alive,
+        )
+        _, _, y_min, y_max = vehicle_extents(
+            new_state[:, 0],
+            new_state[:, 1],
+            new_state[:, 3],
+            new_state[:, 4],
+            world.front_length,
+            world.rear_length,
+            world.width,
+        )
+        off_road = alive & off_road_vehicles(y_min, y_max, world.road.width)
+        alive = alive & ~collided & ~off_road
+    else:
+        collided = np.zeros_like(alive)
+        off_road = collided
+    return replace(
+        world,
+        state=new_state,
+        alive=alive,
+        collided=collided,
+        off_road=off_road,
+        time=world.time + dt,
+    )
+
+
+def observation_table(world: World) -> np.ndarray:
+    """Every vehicle's observation row ``(V, F)`` float64 with all driver fields filled in."""
+    table = np.zeros((world.num_vehicles, len(OBSERVATION_FIELDS)))
+    table[:, OBS["present"]] = world.alive
+    table[:, OBS["slot"]] = np.arange(world.num_vehicles)
+    table[TRUCK, OBS["is_truck"]] = 1.0
+    table[:, OBS["p_x"] : OBS["theta_2"] + 1] = world.state
+    table[:, OBS["front_length"]] = world.front_length
+    table[:, OBS["rear_length"]] = world.rear_length
+    table[:, OBS["width"]] = world.width
+    table[:, OBS["wheelbase"]] = world.wheelbase
+    table[:, OBS["desired_speed"] :] = world.driver
+    table[~world.alive] = 0.0
+    return table
+
+
+def observe_all(
+    world: World,
+    neighbours: int | None = None,
+    truck_observes_drivers: bool = True,
+) -> np.ndarray:
+    """Observations of all ``V`` vehicles at once, ``(V, K + 1, F)`` float32.
+
+    Row 0 of vehicle ``i``'s observation is ``i`` itself; rows ``1 ..`` are the other
+    vehicles, in roster order when ``neighbours`` is None (``K = V - 1``) or the
+    ``neighbours`` nearest alive ones by distance between reference points, nearest first.
+    Columns are ``OBSERVATION_FIELDS``: ``present`` (1.0 or 0.0), ``slot`` (roster index),
+    ``is_truck``, the state ``p_x, p_y, v_x, theta_1, theta_2`` (world frame: m, m, m/s, rad,
+    rad), the footprint ``front_length, rear_length, width`` and ``wheelbase`` (m), and the
+    driver parameters ``DRIVER_FIELDS``. A vehicle sees its own driver parameters; the
+    truck also sees the cars' when ``truck_observes_drivers``; otherwise they are zero.
+    Rows of vehicles that are absent (left the road, or padding) are all zero.
+    """
+    table = observation_table(world)
+    num = world.num_vehicles
+    own = np.arange(num)
+    base = np.arange(num - 1)
+    others = base[None, :] + (base[None, :] >= own[:, None])  # (V, V-1), skips self
+    if neighbours is not None:
+        delta = world.state[others, :2] - world.state[own, None, :2]
+        distance = np.hypot(delta[..., 0], delta[..., 1])
+        distance[~world.alive[others]] = np.inf
+        order = np.argsort(distance, axis=1, kind="stable")[:, :neighbours]
+        others = np.take_along_axis(others, order, axis=1)
+    rows = np.concatenate([own[:, None], others], axis=1)
+    observation = table[rows]
+    drivers = slice(OBS["desired_speed"], None)
+    hidden = np.ones(observation.shape[:2], dtype=bool)
+    hidden[:, 0] = False
+    if truck_observes_drivers:
+        hidden[TRUCK] = False
+    observation[..., drivers][hidden] = 0.0
+    if neighbours is not None and neighbours > num - 1:
+        pad = np.zeros((num, neighbours - (num - 1), table.shape[1]))
+        observation = np.concatenate([observation, pad], axis=1)
+    return observation.astype(np.float32)
+
+
+def observe(
+    world: World,
+    index: int,
+    neighbours: int | None = None,
+    truck_observes_drivers: bool = True,
+) -> np.ndarray:
+    """Observation ``(K + 1, F)`` float32 of vehicle ``index``; layout as ``observe_all``."""
+    return observe_all(world, neighbours, truck_observes_drivers)[index]
+
+
+def world_from_observation(
+    observation: np.ndarray, road: RoadConfig, template: World | None = None
+) -> World:
+    """Rebuild a ``World`` from one observation ``(K + 1, F)`` (e.g. the truck's).
+
+    The roster is the observed vehicles placed at their ``slot``; slots nobody observes are
+    absent. Steering and acceleration limits come from ``template`` when given, else the
+    defaults of the truck and car configs. This is what predictors roll forward.
+    """
+    from marl_highway.config import CarConfig, TruckConfig
+
+    obs = np.asarray(observation, dtype=np.float64)
+    rows = obs[obs[:, OBS["present"]] > 0.5]
+    slots = rows[:, OBS["slot"]].astype(np.int64)
+    num = int(slots.max()) + 1 if slots.size else 1
+    if template is not None:
+        num = max(num, template.num_vehicles)
+
+    def column(name: str) -> np.ndarray:
+        values = np.zeros(num)
+        values[slots] = rows[:, OBS[name]]
+        return values
+
+    state = np.stack([column(n) for n in ("p_x", "p_y", "v_x", "theta_1", "theta_2")], axis=1)
+    driver = np.stack([column(n) for n in DRIVER_FIELDS], axis=1)
+    alive = np.zeros(num, dtype=bool)
+    alive[slots] = True
+    if template is not None:
+        max_steer = template.max_steer[:num].copy()
+        max_accel = template.max_accel[:num].copy()
+    else:
+        truck, car = TruckConfig(), CarConfig()
+        max_steer = np.full(num, car.max_steer)
+        max_accel = np.full(num, car.max_accel)
+        max_steer[TRUCK], max_accel[TRUCK] = truck.max_steer, truck.max_accel
+    # Absent slots keep a harmless positive geometry so the models stay finite.
+    lengths = {n: np.where(alive, column(n), 1.0) for n in ("front_length", "rear_length")}
+    return World(
+        road=road,
+        state=state,
+        front_length=lengths["front_length"],
+        rear_length=lengths["rear_length"],
+        width=np.where(alive, column("width"), 1.0),
+        wheelbase=np.where(alive, column("wheelbase"), 1.0),
+        max_steer=max_steer,
+        max_accel=max_accel,
+        driver=driver,
+        alive=alive,
+        collided=np.zeros(num, dtype=bool),
+        off_road=np.zeros(num, dtype=bool),
+    )

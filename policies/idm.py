@@ -1,0 +1,230 @@
+"""Cooperative IDM traffic: longitudinal IDM with yielding to the truck, lane-centre keeping.
+
+Longitudinal (Treiber's IDM, exponent ``delta = 4``)::
+
+    a_idm = a (1 - (v / v0)^delta - (s* / s)^2),   s* = s0 + max(0, v T + v dv / (2 sqrt(a b)))
+
+with ``s`` the bumper-to-bumper gap to the leader and ``dv = v - v_leader``; without a leader
+the interaction term is dropped. The leader is the nearest vehicle ahead (by footprint
+middle) whose lateral extent overlaps this vehicle's lane; the truck counts as soon as any part
+of it overlaps. Gaps use the true footprints, so behind the truck the gap ends at the
+trailer's rear.
+
+Yielding: when the truck is in an adjacent lane with its front ahead of this car's front and
+its near edge within ``reaction_distance`` of the lane boundary, the car's intention is
+``iota = clip(1 - e / reaction_distance, 0, 1)`` with ``e`` the distance from that edge to the
+boundary (``e <= 0`` once the truck crosses). If ``iota > 0`` and ``iota >= 1 - c`` the truck
+also becomes a virtual leader (gap = truck rear minus car front, floored at ``min_gap``) and
+the car takes the smaller of the two IDM accelerations. So ``c = 1`` yields as soon as the
+truck leans in and ``c = 0`` only once it crosses the line.
+
+Lateral: the reference point is steered to its lane centre with a heading set-point
+``theta_ref = -atan(lateral_gain * e_y / max(v, 1))`` and ``delta = heading_gain *
+(theta_ref - theta)``. Cars never change lanes.
+
+Everything is vectorised over the acting vehicles (``act_batch`` and ``world_controls``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from marl_highway.config import RoadConfig
+from marl_highway.geometry import vehicle_extents
+from marl_highway.scenario import DriverParams
+from marl_highway.world import OBS, World, observation_table
+
+
+@dataclass(frozen=True)
+class IDMConfig:
+    """Tuning of the cooperative IDM that is not a per-driver parameter."""
+
+    reaction_distance: float = 1.0
+    """``d_react`` in m: how far from the lane boundary the truck's edge is first noticed."""
+    min_gap: float = 0.1
+    """Floor in m on the gap to a virtual leader that is already alongside."""
+    lateral_gain: float = 0.5
+    """1/s gain from lateral error to heading set-point (times speed)."""
+    heading_gain: float = 1.0
+    """Gain from heading error (rad) to steering angle (rad)."""
+
+    def __post_init__(self) -> None:
+        for name in ("reaction_distance", "min_gap", "lateral_gain", "heading_gain"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(
+                    f"IDMConfig.{name} = {value!r} is not allowed; expected a finite number > 0"
+                )
+
+
+def idm_acceleration(
+    speed: np.ndarray,
+    gap: np.ndarray,
+    leader_speed: np.ndarray,
+    has_leader: np.ndarray,
+    driver: np.ndarray,
+) -> np.ndarray:
+    """IDM acceleration (m/s^2) for ``B`` vehicles; ``driver (B, 6)`` in ``World.driver`` order."""
+    v0, headway, s0, a_max, b = (driver[:, k] for k in range(5))
+    free = 1.0 - (speed / np.maximum(v0, 1e-3)) ** DriverParams.EXPONENT
+    desired_gap = s0 + np.maximum(
+        0.0, speed * headway + speed * (speed - leader_speed) / (2.0 * np.sqrt(a_max * b))
+    )
+    interaction = np.where(has_leader, (desired_gap / np.maximum(gap, 1e-3)) ** 2, 0.0)
+    return a_max * (free - interaction)
+
+
+def cooperative_idm_controls(
+    scene: np.ndarray,
+    self_index: np.ndarray,
+    driver: np.ndarray,
+    road: RoadConfig,
+    config: IDMConfig,
+    cooperative: bool = True,
+) -> np.ndarray:
+    """Controls ``(B, 2)`` ``[delta, a]`` of ``B`` acting vehicles.
+
+    ``scene (S, V, F)`` holds observation rows (``marl_highway.world.OBSERVATION_FIELDS``);
+    ``S`` is 1 when all acting vehicles share one scene (the world's table) or ``B`` (one
+    observation each). ``self_index (B,)`` is each acting vehicle's row in its scene and
+    ``driver (B, 6)`` its driver parameters. With ``cooperative=False`` nobody yields.
+    """
+    batch = self_index.shape[0]
+    scene_row = np.zeros(batch, dtype=np.int64) if scene.shape[0] == 1 else np.arange(batch)
+    present = scene[..., OBS["present"]] > 0.5
+    p_x, p_y = scene[..., OBS["p_x"]], scene[..., OBS["p_y"]]
+    speed_all = scene[..., OBS["v_x"]]
+    theta_1, theta_2 = scene[..., OBS["theta_1"]], scene[..., OBS["theta_2"]]
+    x_min, x_max, y_min, y_max = vehicle_extents(
+        p_x,
+        p_y,
+        theta_1,
+        theta_2,
+        scene[..., OBS["front_length"]],
+        scene[..., OBS["rear_length"]],
+        scene[..., OBS["width"]],
+    )
+
+    def own(values: np.ndarray) -> np.ndarray:
+        return values[scene_row, self_index]
+
+    speed = own(speed_all)
+    own_front = own(x_max)
+    own_middle = 0.5 * (own(x_min) + own_front)
+    lane = np.clip(np.floor(own(p_y) / road.lane_width), 0, road.num_lanes - 1)
+    lane_low = lane * road.lane_width
+    lane_high = lane_low + road.lane_width
+
+    is_self = np.arange(scene.shape[1])[None, :] == self_index[:, None]
+    others = present & ~is_self  # broadcasts to (B, V)
+    in_lane = others & (y_max > lane_low[:, None]) & (y_min < lane_high[:, None])
+    ahead = in_lane & (0.5 * (x_min + x_max) > own_middle[:, None])
+    gaps = np.where(ahead, x_min - own_front[:, None], np.inf)
+    leader = np.argmin(gaps, axis=1)
+    rows = np.arange(batch)
+    gap = gaps[rows, leader]
+    has_leader = np.isfinite(gap)
+    leader_speed = np.broadcast_to(speed_all, gaps.shape)[rows, leader]
+    accel = idm_acceleration(
+        speed, np.maximum(gap, config.min_gap), leader_speed, has_leader, driver
+    )
+
+    if cooperative:
+        is_truck = present & (scene[..., OBS["is_truck"]] > 0.5) & ~is_self
+        truck_row = np.argmax(is_truck, axis=1)
+        has_truck = np.broadcast_to(is_truck, gaps.shape)[rows, truck_row]
+
+        def truck(values: np.ndarray) -> np.ndarray:
+            return np.broadcast_to(values, gaps.shape)[rows, truck_row]
+
+        truck_lane = np.clip(np.floor(truck(p_y) / road.lane_width), 0, road.num_lanes - 1)
+        from_left = truck_lane == lane + 1
+        from_right = truck_lane == lane - 1
+        edge_distance = np.where(
+            from_left, truck(y_min) - lane_high, lane_low - truck(y_max)
+        )  # e of the module docstring; <= 0 once the truck crosses the line
+        intention = np.clip(1.0 - edge_distance / config.reaction_distance, 0.0, 1.0)
+        cooperativeness = driver[:, 5]
+        yields = (
+            has_truck
+            & (from_left | from_right)
+            & (truck(x_max) > own_front)
+            & (intention > 0.0)
+            & (intention >= 1.0 - cooperativeness)
+        )
+        if yields.any():
+            virtual_gap = np.maximum(truck(x_min) - own_front, config.min_gap)
+            accel_virtual = idm_acceleration(
+                speed, virtual_gap, truck(speed_all), yields, driver
+            )
+            accel = np.where(yields, np.minimum(accel, accel_virtual), accel)
+
+    lateral_error = own(p_y) - (lane + 0.5) * road.lane_width
+    heading_ref = -np.arctan(config.lateral_gain * lateral_error / np.maximum(speed, 1.0))
+    steer = config.heading_gain * (heading_ref - own(theta_1))
+    return np.stack([steer, accel], axis=1)
+
+
+@dataclass(frozen=True)
+class CooperativeIDMPolicy:
+    """A car driven by cooperative IDM (see the module docstring).
+
+    Stateless and picklable. The driver parameters are read from the agent's own observation
+    row (the env puts each car's own parameters there) unless ``driver`` fixes them. One
+    instance can drive every car; ``act_batch`` drives many at once.
+    """
+
+    road: RoadConfig = field(default_factory=RoadConfig)
+    config: IDMConfig = field(default_factory=IDMConfig)
+    driver: DriverParams | None = None
+    cooperative: bool = True
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to forget: the policy is a pure function of the observation."""
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        """``[delta (rad), a (m/s^2)]`` for one ``(K + 1, F)`` observation."""
+        return self.act_batch(np.asarray(observation)[None])[0]
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        """``(B, 2)`` controls for ``(B, K + 1, F)`` observations (row 0 is the agent)."""
+        scene = np.asarray(observations, dtype=np.float64)
+        if self.driver is None:
+            driver = scene[:, 0, OBS["desired_speed"] :]
+        else:
+            driver = np.broadcast_to(self.driver.as_array(), (scene.shape[0], 6))
+        self_index = np.zeros(scene.shape[0], dtype=np.int64)
+        return cooperative_idm_controls(
+            scene, self_index, driver, self.road, self.config, self.cooperative
+        )
+
+
+def world_controls(world: World, slots: np.ndarray, config: IDMConfig | None = None) -> np.ndarray:
+    """Cooperative IDM controls ``(len(slots), 2)`` straight from the world's arrays.
+
+    The same law as ``CooperativeIDMPolicy`` on full-roster observations, without building
+    one observation per vehicle: the fast path for simulation and prediction.
+    """
+    config = IDMConfig() if config is None else config
+    slots = np.asarray(slots, dtype=np.int64)
+    table = observation_table(world)[None]
+    return cooperative_idm_controls(table, slots, world.driver[slots], world.road, config)
+
+
+def keep_lane_truck_policy(road: RoadConfig, reference_speed: float) -> CooperativeIDMPolicy:
+    """The baseline truck: IDM behind its leader in its own lane at ``reference_speed`` m/s.
+
+    Enough to run whole episodes before the MPC exists; it never changes lane, so it never
+    succeeds at the forced lane change.
+    """
+    driver = DriverParams(
+        desired_speed=reference_speed,
+        time_headway=1.5,
+        jam_distance=3.0,
+        max_accel=1.0,
+        comfort_decel=2.0,
+        cooperativeness=0.0,
+    )
+    return CooperativeIDMPolicy(road=road, driver=driver, cooperative=False)
