@@ -36,7 +36,9 @@ def _interval(owner: str, name: str, value: tuple[float, float], lo: float, hi: 
         and all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)
         and lo <= value[0] <= value[1] <= hi
     )
-    _require(ok, owner, name, value, f"expected a pair (low, high) with {lo} <= low <= high <= {hi}")
+    _require(
+        ok, owner, name, value, f"expected a pair (low, high) with {lo} <= low <= high <= {hi}"
+    )
 
 
 @dataclass(frozen=True)
@@ -384,7 +386,7 @@ class EnvConfig:
     @property
     def max_steps(self) -> int:
         """Steps before truncation."""
-        return int(math.ceil(self.max_time / self.dt - 1e-9))
+        return math.ceil(self.max_time / self.dt - 1e-9)
 
 
 # Flat keywords of ``parallel_env(**config)`` and where they live in ``EnvConfig``.

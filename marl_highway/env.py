@@ -13,6 +13,7 @@ from marl_highway.config import EnvConfig, make_config
 from marl_highway.costs import stage_cost
 from marl_highway.scenario import sample_scenario
 from marl_highway.world import (
+    OBS,
     OBSERVATION_FIELDS,
     TRUCK,
     World,
@@ -130,8 +131,9 @@ class HighwayEnv(ParallelEnv):
             if self.config.observation_neighbours is None
             else self.config.observation_neighbours
         )
+        low, high = observation_bounds(self.config.num_vehicles)
         self._observation_space = gymnasium.spaces.Box(
-            low=-np.inf, high=np.inf, shape=(rows, len(OBSERVATION_FIELDS)), dtype=np.float32
+            low=np.tile(low, (rows, 1)), high=np.tile(high, (rows, 1)), dtype=np.float32
         )
         steer = max(self.config.truck.max_steer, self.config.car.max_steer)
         accel = max(self.config.truck.max_accel, self.config.car.max_accel)
@@ -234,7 +236,9 @@ class HighwayEnv(ParallelEnv):
             + config.reward.success_bonus * float(success)
         )
         rewards = {
-            agent: float(truck_reward if agent == TRUCK_AGENT else car_rewards[self.agent_slot[agent]])
+            agent: float(
+                truck_reward if agent == TRUCK_AGENT else car_rewards[self.agent_slot[agent]]
+            )
             for agent in self.agents
         }
         terminations = {
@@ -276,7 +280,13 @@ class HighwayEnv(ParallelEnv):
             self._check_agent_name(agent)
             if agent not in self.agents:
                 raise ValueError(f"agent {agent!r} is done and cannot act (action {action!r})")
-            value = np.asarray(action, dtype=np.float64)
+            try:
+                value = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError) as error:
+                raise ValueError(
+                    f"action of agent {agent!r} must be numbers [delta (rad), a (m/s^2)], "
+                    f"got {action!r}"
+                ) from error
             if value.shape != (2,):
                 raise ValueError(
                     f"action of agent {agent!r} must have shape (2,) [delta, a], got shape "
@@ -360,6 +370,23 @@ class HighwayEnv(ParallelEnv):
             except ImportError:  # pragma: no cover - the figure came from matplotlib
                 pass
             self._figure = None
+
+
+def observation_bounds(num_vehicles: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column bounds ``(F,)`` float32 of an observation row.
+
+    Physical limits with room to spare: positions within 100 km, speeds below 100 m/s,
+    angles within +-pi, sizes and driver parameters within [0, 100]. Absent rows are zero.
+    """
+    low = np.zeros(len(OBSERVATION_FIELDS), dtype=np.float32)
+    high = np.full(len(OBSERVATION_FIELDS), 100.0, dtype=np.float32)
+    high[[OBS["present"], OBS["is_truck"]]] = 1.0
+    high[OBS["slot"]] = num_vehicles - 1
+    low[[OBS["p_x"], OBS["p_y"]]] = -1e5
+    high[[OBS["p_x"], OBS["p_y"]]] = 1e5
+    low[[OBS["theta_1"], OBS["theta_2"]]] = -np.pi
+    high[[OBS["theta_1"], OBS["theta_2"]]] = np.pi
+    return low, high
 
 
 def _show(frame: np.ndarray, figure: Any) -> Any:

@@ -40,9 +40,7 @@ def part_rectangles(
     return centres, axes, half_sizes
 
 
-def rectangle_corners(
-    centres: np.ndarray, axes: np.ndarray, half_sizes: np.ndarray
-) -> np.ndarray:
+def rectangle_corners(centres: np.ndarray, axes: np.ndarray, half_sizes: np.ndarray) -> np.ndarray:
     """Corners ``(R, 4, 2)`` in m of rectangles given as by ``part_rectangles``."""
     signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
     offsets = (signs[None, :, :] * half_sizes[:, None, :]) @ axes  # (R, 4, 2)

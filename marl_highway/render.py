@@ -51,8 +51,8 @@ def render_frame(
     road = world.road
     scale = pixels_per_metre
     x_start = world.state[TRUCK, 0] - behind
-    width = int(round((behind + ahead) * scale))
-    height = int(round((road.width + 2 * verge) * scale))
+    width = round((behind + ahead) * scale)
+    height = round((road.width + 2 * verge) * scale)
     image = np.empty((height, width, 3), dtype=np.uint8)
     image[:] = VERGE
     x_pixels = x_start + (np.arange(width) + 0.5) / scale
@@ -66,7 +66,7 @@ def render_frame(
     image[rows_between(0.0, road.width)] = ASPHALT
     past_exit = x_pixels >= road.exit_position
     image[rows_between(-verge, 0.0), past_exit] = EXIT
-    marking = max(1, int(round(0.15 * scale)))
+    marking = max(1, round(0.15 * scale))
     dashes = (np.floor(x_pixels / 3.0) % 4) == 0
     for lane in range(road.num_lanes + 1):
         y = lane * road.lane_width
@@ -75,7 +75,7 @@ def render_frame(
             image[band] = MARKING
         else:
             image[band, dashes] = MARKING
-    exit_column = int(round((road.exit_position - x_start) * scale))
+    exit_column = round((road.exit_position - x_start) * scale)
     if 0 <= exit_column < width:
         image[:, max(exit_column - 1, 0) : exit_column + 1] = EXIT
 
@@ -120,7 +120,7 @@ def save_gif(frames: Iterable[np.ndarray], path: str | Path, fps: float = 5.0) -
         path,
         save_all=True,
         append_images=images[1:],
-        duration=max(int(round(1000.0 / fps)), 20),
+        duration=max(round(1000.0 / fps), 20),
         loop=0,
     )
     return path

@@ -205,8 +205,9 @@ def observe_all(
     world: World,
     neighbours: int | None = None,
     truck_observes_drivers: bool = True,
+    observers: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Observations of all ``V`` vehicles at once, ``(V, K + 1, F)`` float32.
+    """Observations of the vehicles ``observers`` (default: all), ``(O, K + 1, F)`` float32.
 
     Row 0 of vehicle ``i``'s observation is ``i`` itself; rows ``1 ..`` are the other
     vehicles, in roster order when ``neighbours`` is None (``K = V - 1``) or the
@@ -220,9 +221,9 @@ def observe_all(
     """
     table = observation_table(world)
     num = world.num_vehicles
-    own = np.arange(num)
+    own = np.arange(num) if observers is None else np.asarray(observers, dtype=np.int64)
     base = np.arange(num - 1)
-    others = base[None, :] + (base[None, :] >= own[:, None])  # (V, V-1), skips self
+    others = base[None, :] + (base[None, :] >= own[:, None])  # (O, V-1), skips self
     if neighbours is not None:
         delta = world.state[others, :2] - world.state[own, None, :2]
         distance = np.hypot(delta[..., 0], delta[..., 1])
@@ -231,14 +232,14 @@ def observe_all(
         others = np.take_along_axis(others, order, axis=1)
     rows = np.concatenate([own[:, None], others], axis=1)
     observation = table[rows]
-    drivers = slice(OBS["desired_speed"], None)
+    drivers = observation[..., OBS["desired_speed"] :]
     hidden = np.ones(observation.shape[:2], dtype=bool)
     hidden[:, 0] = False
     if truck_observes_drivers:
-        hidden[TRUCK] = False
-    observation[..., drivers][hidden] = 0.0
+        hidden[own == TRUCK] = False
+    drivers[hidden] = 0.0
     if neighbours is not None and neighbours > num - 1:
-        pad = np.zeros((num, neighbours - (num - 1), table.shape[1]))
+        pad = np.zeros((own.size, neighbours - (num - 1), table.shape[1]))
         observation = np.concatenate([observation, pad], axis=1)
     return observation.astype(np.float32)
 
@@ -250,7 +251,7 @@ def observe(
     truck_observes_drivers: bool = True,
 ) -> np.ndarray:
     """Observation ``(K + 1, F)`` float32 of vehicle ``index``; layout as ``observe_all``."""
-    return observe_all(world, neighbours, truck_observes_drivers)[index]
+    return observe_all(world, neighbours, truck_observes_drivers, observers=np.array([index]))[0]
 
 
 def world_from_observation(

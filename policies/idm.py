@@ -10,8 +10,10 @@ middle) whose lateral extent overlaps this vehicle's lane; the truck counts as s
 of it overlaps. Gaps use the true footprints, so behind the truck the gap ends at the
 trailer's rear.
 
-Yielding: when the truck is in an adjacent lane with its front ahead of this car's front and
-its near edge within ``reaction_distance`` of the lane boundary, the car's intention is
+Yielding: when the truck is in an adjacent lane, leans towards this car's lane (its joint is
+more than ``lean_offset`` off its lane centre towards this lane, or its tractor heads towards
+this lane by more than ``lean_heading``), and its front is ahead of this car's front, the
+car's intention is
 ``iota = clip(1 - e / reaction_distance, 0, 1)`` with ``e`` the distance from that edge to the
 boundary (``e <= 0`` once the truck crosses). If ``iota > 0`` and ``iota >= 1 - c`` the truck
 also becomes a virtual leader (gap = truck rear minus car front, floored at ``min_gap``) and
@@ -27,7 +29,7 @@ Everything is vectorised over the acting vehicles (``act_batch`` and ``world_con
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -43,15 +45,22 @@ class IDMConfig:
 
     reaction_distance: float = 1.0
     """``d_react`` in m: how far from the lane boundary the truck's edge is first noticed."""
+    lean_offset: float = 0.1
+    """m off its lane centre towards a car's lane from which the truck counts as leaning in."""
+    lean_heading: float = 0.02
+    """rad of tractor heading towards a car's lane from which the truck counts as leaning in."""
     min_gap: float = 0.1
     """Floor in m on the gap to a virtual leader that is already alongside."""
+    accel_limit: float = 4.0
+    """The commanded acceleration is clipped to +-accel_limit m/s^2 (the physical limit)."""
     lateral_gain: float = 0.5
     """1/s gain from lateral error to heading set-point (times speed)."""
     heading_gain: float = 1.0
     """Gain from heading error (rad) to steering angle (rad)."""
 
     def __post_init__(self) -> None:
-        for name in ("reaction_distance", "min_gap", "lateral_gain", "heading_gain"):
+        for f in fields(self):
+            name = f.name
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ValueError(
@@ -146,24 +155,27 @@ def cooperative_idm_controls(
             from_left, truck(y_min) - lane_high, lane_low - truck(y_max)
         )  # e of the module docstring; <= 0 once the truck crosses the line
         intention = np.clip(1.0 - edge_distance / config.reaction_distance, 0.0, 1.0)
+        towards = np.where(from_left, -1.0, 1.0)  # +y is left: a truck on the left leans to -y
+        offset = towards * (truck(p_y) - (truck_lane + 0.5) * road.lane_width)
+        leans = (offset > config.lean_offset) | (towards * truck(theta_1) > config.lean_heading)
         cooperativeness = driver[:, 5]
         yields = (
             has_truck
             & (from_left | from_right)
+            & leans
             & (truck(x_max) > own_front)
             & (intention > 0.0)
             & (intention >= 1.0 - cooperativeness)
         )
         if yields.any():
             virtual_gap = np.maximum(truck(x_min) - own_front, config.min_gap)
-            accel_virtual = idm_acceleration(
-                speed, virtual_gap, truck(speed_all), yields, driver
-            )
+            accel_virtual = idm_acceleration(speed, virtual_gap, truck(speed_all), yields, driver)
             accel = np.where(yields, np.minimum(accel, accel_virtual), accel)
 
     lateral_error = own(p_y) - (lane + 0.5) * road.lane_width
     heading_ref = -np.arctan(config.lateral_gain * lateral_error / np.maximum(speed, 1.0))
     steer = config.heading_gain * (heading_ref - own(theta_1))
+    accel = np.clip(accel, -config.accel_limit, config.accel_limit)
     return np.stack([steer, accel], axis=1)
 
 

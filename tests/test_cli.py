@@ -1,0 +1,46 @@
+"""The command line, through its entry function and as an installed script."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import pytest
+
+from coupling.cli import main
+
+
+def test_run_json_summary(capsys):
+    assert main(["run", "--seed", "0", "--cars", "4", "--max-time", "2", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert {"success", "collision", "time_s", "steps"} <= summary.keys()
+    assert summary["steps"] == 10 and summary["time_s"] == pytest.approx(2.0)
+    assert summary["success"] is False and summary["collision"] is False
+
+
+def test_run_writes_a_gif(tmp_path, capsys):
+    gif = tmp_path / "episode.gif"
+    assert main(["run", "--cars", "3", "--max-time", "1", "--gif", str(gif)]) == 0
+    assert "GIF written" in capsys.readouterr().out
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.n_frames == 6
+
+
+def test_bad_argument_is_a_clear_error(capsys):
+    assert main(["run", "--lanes", "9", "--max-time", "1"]) == 2
+    error = capsys.readouterr().err
+    assert "num_lanes" in error and "9" in error
+
+
+@pytest.mark.skipif(shutil.which("marl-highway") is None, reason="console script not installed")
+def test_console_script():
+    output = subprocess.run(
+        ["marl-highway", "run", "--cars", "2", "--max-time", "0.4", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert json.loads(output)["steps"] == 2

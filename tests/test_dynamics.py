@@ -1,0 +1,138 @@
+"""The vehicle models: closed-form cases, RK4 accuracy and numpy/CasADi agreement."""
+
+from __future__ import annotations
+
+import casadi
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from marl_highway.config import CarConfig, TruckConfig
+from marl_highway.dynamics import (
+    car_derivatives,
+    car_ode,
+    rk4_step,
+    truck_derivatives,
+    truck_ode,
+)
+
+TRUCK = TruckConfig()
+CAR = CarConfig()
+
+
+def truck_step(state, control, dt):
+    return rk4_step(lambda x, u: truck_ode(x, u, TRUCK.l1, TRUCK.l2), state, control, dt)
+
+
+def test_truck_geometry_defaults_split_the_length():
+    assert TRUCK.l1 == TRUCK.length / 3
+    assert TRUCK.l1 + TRUCK.l2 == TRUCK.length
+
+
+def test_straight_line_motion_at_constant_speed():
+    state = np.array([3.0, 5.625, 8.0, 0.0, 0.0])
+    for _ in range(50):
+        state = truck_step(state, np.zeros(2), 0.2)
+    np.testing.assert_allclose(state, [3.0 + 8.0 * 10.0, 5.625, 8.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_constant_acceleration_straight():
+    state = np.array([0.0, 0.0, 5.0, 0.0])
+    for _ in range(10):
+        state = rk4_step(
+            lambda x, u: car_ode(x, u, CAR.wheelbase), state, np.array([0.0, 2.0]), 0.1
+        )
+    np.testing.assert_allclose(state, [5.0 * 1.0 + 0.5 * 2.0 * 1.0, 0.0, 7.0, 0.0], atol=1e-12)
+
+
+def test_trailer_comes_into_line_after_a_steer():
+    state = np.array([0.0, 0.0, 10.0, 0.0, 0.0])
+    for _ in range(10):  # 2 s of steering left
+        state = truck_step(state, np.array([0.05, 0.0]), 0.2)
+    articulation_after_steer = abs(state[3] - state[4])
+    assert articulation_after_steer > 0.01
+    heading = state[3]
+    for _ in range(200):  # 40 s straight: tractor heading fixed, trailer follows
+        state = truck_step(state, np.array([0.0, 0.0]), 0.2)
+    assert abs(state[3] - heading) < 1e-12
+    assert abs(state[3] - state[4]) < 1e-3 * articulation_after_steer
+
+
+def test_rk4_matches_a_fine_step_reference():
+    state0 = np.array([0.0, 5.0, 9.0, 0.02, -0.01])
+    control = np.array([0.03, -1.0])
+    coarse = truck_step(state0, control, 0.2)
+    fine = state0
+    for _ in range(2000):
+        fine = truck_step(fine, control, 0.2 / 2000)
+    np.testing.assert_allclose(coarse, fine, atol=1e-7)  # local error O(dt^5)
+    # and RK4 is fourth order: halving the step cuts the error by about 16
+    half = truck_step(truck_step(state0, control, 0.1), control, 0.1)
+    error_coarse = np.abs(coarse - fine).max()
+    error_half = np.abs(half - fine).max()
+    assert 10 < error_coarse / error_half < 22
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    state=st.tuples(
+        st.floats(-100, 100),
+        st.floats(0, 15),
+        st.floats(0, 30),
+        st.floats(-0.5, 0.5),
+        st.floats(-0.5, 0.5),
+    ),
+    control=st.tuples(st.floats(-0.5, 0.5), st.floats(-4, 4)),
+)
+def test_numpy_and_casadi_models_agree(state, control):
+    x = casadi.SX.sym("x", 5)
+    u = casadi.SX.sym("u", 2)
+    truck_sym = casadi.vertcat(
+        *truck_derivatives(
+            *casadi.vertsplit(x), *casadi.vertsplit(u), TRUCK.l1, TRUCK.l2, xp=casadi
+        )
+    )
+    truck_fn = casadi.Function("truck", [x, u], [truck_sym])
+    numeric = truck_ode(np.array(state), np.array(control), TRUCK.l1, TRUCK.l2)
+    np.testing.assert_allclose(
+        np.array(truck_fn(state, control)).ravel(), numeric, rtol=0, atol=1e-12
+    )
+
+    xc = casadi.SX.sym("xc", 4)
+    car_sym = casadi.vertcat(
+        *car_derivatives(*casadi.vertsplit(xc), *casadi.vertsplit(u), CAR.wheelbase, xp=casadi)
+    )
+    car_fn = casadi.Function("car", [xc, u], [car_sym])
+    numeric_car = car_ode(np.array(state[:4]), np.array(control), CAR.wheelbase)
+    np.testing.assert_allclose(
+        np.array(car_fn(state[:4], control)).ravel(), numeric_car, atol=1e-12
+    )
+
+    # RK4 over the symbolic model equals RK4 over numpy
+    step_sym = rk4_step(
+        lambda s, c: casadi.vertcat(
+            *truck_derivatives(
+                *casadi.vertsplit(s), *casadi.vertsplit(c), TRUCK.l1, TRUCK.l2, xp=casadi
+            )
+        ),
+        x,
+        u,
+        0.2,
+    )
+    step_fn = casadi.Function("step", [x, u], [step_sym])
+    np.testing.assert_allclose(
+        np.array(step_fn(state, control)).ravel(),
+        truck_step(np.array(state), np.array(control), 0.2),
+        atol=1e-12,
+    )
+
+
+def test_vectorised_models_equal_one_by_one():
+    rng = np.random.default_rng(1)
+    states = rng.uniform([-5, 0, 0, -0.3], [5, 10, 20, 0.3], size=(7, 4))
+    controls = rng.uniform([-0.4, -4], [0.4, 4], size=(7, 2))
+    batch = car_ode(states, controls, CAR.wheelbase)
+    for row in range(7):
+        np.testing.assert_array_equal(
+            batch[row], car_ode(states[row], controls[row], CAR.wheelbase)
+        )

@@ -1,0 +1,78 @@
+"""The official PettingZoo API, AEC and render tests over several configurations."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, render_test
+from pettingzoo.utils.conversions import parallel_to_aec
+
+import marl_highway
+
+CONFIGURATIONS = [
+    {"num_lanes": 2, "num_cars": 1},
+    {"num_lanes": 3, "num_cars": 10},
+    {"num_lanes": 4, "num_cars": 30},
+    {"num_lanes": 3, "num_cars": 10, "observation_neighbours": 4},
+]
+
+
+@pytest.fixture(autouse=True)
+def _quiet_api_warnings():
+    # The API tests warn that 'truck' is not named '<descriptor>_<number>' (the name is
+    # ours on purpose) and that observations with negative numbers look like images.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        yield
+
+
+@pytest.mark.parametrize("config", CONFIGURATIONS, ids=str)
+def test_parallel_api(config):
+    parallel_api_test(marl_highway.parallel_env(**config), num_cycles=200)
+
+
+@pytest.mark.parametrize("config", CONFIGURATIONS, ids=str)
+def test_aec_api_checks_bounds_and_dtypes(config):
+    api_test(parallel_to_aec(marl_highway.parallel_env(**config)), num_cycles=200)
+    api_test(marl_highway.env(**config), num_cycles=50)
+
+
+@pytest.mark.parametrize("config", CONFIGURATIONS[:3], ids=str)
+def test_render(config):
+    def make(render_mode=None):
+        return marl_highway.env(render_mode=render_mode, **config)
+
+    render_test(make)
+
+
+def test_rgb_frame_shows_the_road_and_the_vehicles():
+    env = marl_highway.parallel_env(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    colours = {tuple(c) for c in frame.reshape(-1, 3)}
+    from marl_highway.render import ASPHALT, TRACTOR, TRAILER
+
+    assert {ASPHALT, TRACTOR, TRAILER} <= colours
+
+
+def test_registered_with_pettingzoo():
+    import pettingzoo
+
+    if not hasattr(pettingzoo, "make"):
+        pytest.skip("this pettingzoo has no registry")
+    env = pettingzoo.make("parallel", "marl_highway/Highway-v0", num_cars=3)
+    assert env.possible_agents == ["truck", "car_0", "car_1", "car_2"]
+
+
+def test_spaces_are_the_same_for_every_agent_and_observations_fit():
+    env = marl_highway.parallel_env(num_cars=5)
+    observations, _ = env.reset(seed=1)
+    spaces = {id(env.observation_space(a)) for a in env.possible_agents}
+    assert len(spaces) == 1
+    for agent, observation in observations.items():
+        assert env.observation_space(agent).contains(observation)
+        assert observation[0, marl_highway.OBS["slot"]] == env.agent_slot[agent]
+    assert env.state().shape == (6, len(marl_highway.OBSERVATION_FIELDS))

@@ -1,0 +1,262 @@
+"""The env's own behaviour: determinism, pickling, bad input, terminations, rewards, infos."""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import marl_highway
+from marl_highway.config import EnvConfig
+from marl_highway.runner import act_all
+
+from .conftest import idm_policies
+
+
+def action_sequence(env, seed, steps):
+    rng = np.random.default_rng(seed)
+    return [
+        {a: rng.uniform([-0.05, -3.0], [0.05, 2.0]) for a in env.possible_agents}
+        for _ in range(steps)
+    ]
+
+
+def rollout(seed, actions, **config):
+    env = marl_highway.parallel_env(**config)
+    observations, infos = env.reset(seed=seed)
+    record = [(observations, infos)]
+    for step_actions in actions:
+        if not env.agents:
+            break
+        output = env.step({a: step_actions[a] for a in env.agents})
+        record.append(output)
+    return record
+
+
+def assert_same(a, b):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for key in a:
+            assert_same(a[key], b[key])
+    elif isinstance(a, (tuple, list)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            assert_same(x, y)
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+    else:
+        assert a == b
+
+
+def test_same_seed_and_actions_give_exactly_the_same_episode():
+    env = marl_highway.parallel_env()
+    actions = action_sequence(env, 0, 100)
+    first = rollout(5, actions)
+    second = rollout(5, actions)
+    assert len(first) > 20
+    assert_same(first, second)
+    other = rollout(6, actions)
+    assert not np.array_equal(first[0][0]["truck"], other[0][0]["truck"])
+
+
+def test_policy_driven_episodes_repeat_across_processes():
+    import subprocess
+    import sys
+
+    code = (
+        "import marl_highway, json, sys\n"
+        "from tests.conftest import idm_policies\n"
+        "env = marl_highway.parallel_env(num_cars=10)\n"
+        "r = marl_highway.run_episode(env, idm_policies(env), seed=11)\n"
+        "sys.stdout.write(r.states.tobytes().hex()[:20000] + str(r.total_cost))\n"
+    )
+    outputs = {
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        ).stdout
+        for _ in range(2)
+    }
+    env = marl_highway.parallel_env(num_cars=10)
+    here = marl_highway.run_episode(env, idm_policies(env), seed=11)
+    outputs.add(here.states.tobytes().hex()[:20000] + str(here.total_cost))
+    assert len(outputs) == 1
+
+
+def test_pickle_round_trip_mid_episode_continues_identically():
+    env = marl_highway.parallel_env(num_cars=8)
+    policies = idm_policies(env)
+    observations, _ = env.reset(seed=2)
+    for _ in range(20):
+        observations, *_ = env.step(act_all(policies, observations))
+    clone_env, clone_policies = pickle.loads(pickle.dumps((env, policies)))
+    clone_observations = observations
+    for _ in range(30):
+        if not env.agents:
+            break
+        step = env.step(act_all(policies, observations))
+        clone_step = clone_env.step(act_all(clone_policies, clone_observations))
+        assert_same(step, clone_step)
+        observations, clone_observations = step[0], clone_step[0]
+    # and the RNG travelled with it: the next reset without a seed is the same scenario
+    np.testing.assert_array_equal(env.reset()[0]["truck"], clone_env.reset()[0]["truck"])
+
+
+@pytest.mark.parametrize(
+    "action, message",
+    [
+        (np.array([np.nan, 0.0]), "finite"),
+        (np.array([0.0, np.inf]), "finite"),
+        (np.array([0.0, 0.0, 0.0]), "shape"),
+        ("fast", "numbers"),
+    ],
+)
+def test_bad_actions_raise_and_leave_the_env_usable(action, message):
+    env = marl_highway.parallel_env(num_cars=3)
+    env.reset(seed=0)
+    before = env.world.state.copy()
+    actions = {a: np.zeros(2) for a in env.agents}
+    actions["car_1"] = action
+    with pytest.raises(ValueError, match="car_1") as error:
+        env.step(actions)
+    assert any(word in str(error.value) for word in message.split("|"))
+    np.testing.assert_array_equal(env.world.state, before)
+    assert env.world.time == 0.0
+    good = {a: np.zeros(2) for a in env.agents}
+    _observations, _rewards, *_ = env.step(good)
+    assert env.world.time == pytest.approx(0.2)
+
+
+def test_unknown_agent_raises():
+    env = marl_highway.parallel_env(num_cars=2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="'bus'"):
+        env.step({"bus": np.zeros(2)})
+    env.step({a: np.zeros(2) for a in env.agents})
+
+
+@pytest.mark.parametrize(
+    "keywords, name",
+    [
+        ({"num_lanes": 1}, "num_lanes"),
+        ({"num_lanes": 7}, "num_lanes"),
+        ({"lane_width": -3.0}, "lane_width"),
+        ({"dt": 0.0}, "dt"),
+        ({"num_cars": -1}, "num_cars"),
+        ({"max_time": float("nan")}, "max_time"),
+        ({"render_mode": "ascii"}, "render_mode"),
+        ({"truck_lane": 3}, "truck_lane"),
+        ({"lanes": 3}, "lanes"),
+    ],
+)
+def test_invalid_config_names_the_argument_and_what_is_allowed(keywords, name):
+    with pytest.raises(ValueError, match=name) as error:
+        marl_highway.parallel_env(**keywords)
+    assert "allowed" in str(error.value) or "expected" in str(error.value)
+
+
+def test_clipping_beyond_limits():
+    env = marl_highway.parallel_env(num_cars=0)
+    env.reset(seed=0)
+    env.step({"truck": np.array([0.0, 100.0])})
+    assert env.world.state[0, 2] == pytest.approx(30 / 3.6 + 4.0 * 0.2)
+
+
+def test_success_when_the_truck_reaches_the_right_lane():
+    env = marl_highway.parallel_env(num_cars=0)
+    env.reset(seed=0)
+    world = env.world
+    state = world.state.copy()
+    state[0, 1] = world.road.lane_centre(0) + 0.1
+    env._world = replace(world, state=state)  # place the truck by hand for this test
+    _, rewards, terminations, _, infos = env.step({"truck": np.zeros(2)})
+    assert terminations["truck"] and infos["truck"]["success"]
+    assert infos["truck"]["episode"]["outcome"] == "success"
+    assert rewards["truck"] > 50
+    assert env.agents == []
+
+
+def test_truck_collision_ends_the_episode_for_everyone_and_is_penalised():
+    env = marl_highway.parallel_env(num_cars=3)
+    env.reset(seed=0)
+    world = env.world
+    state = world.state.copy()
+    state[1] = [0.0, world.road.lane_centre(0), 8.0, 0.0, 0.0]
+    state[0, 1] = world.road.lane_centre(0) + 2.0  # the truck's side hits car_0
+    env._world = replace(world, state=state)
+    _, rewards, terminations, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    assert all(terminations.values())
+    assert infos["car_2"]["episode"]["outcome"] == "collision"
+    assert rewards["truck"] < -50 and rewards["car_0"] < -50
+
+
+def test_a_car_car_collision_removes_only_those_cars():
+    env = marl_highway.parallel_env(num_cars=3)
+    env.reset(seed=0)
+    world = env.world
+    state = world.state.copy()
+    state[1] = [100.0, world.road.lane_centre(2), 8.0, 0.0, 0.0]
+    state[2] = [103.0, world.road.lane_centre(2), 8.0, 0.0, 0.0]
+    env._world = replace(world, state=state)
+    observations, _, terminations, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    assert terminations["car_0"] and terminations["car_1"]
+    assert not terminations["truck"] and not terminations["car_2"]
+    assert set(env.agents) == {"truck", "car_2"}
+    assert infos["car_0"]["collision"]
+    # the crashed cars are gone from everyone's view
+    slots = observations["truck"][:, marl_highway.OBS["slot"]]
+    present = observations["truck"][:, marl_highway.OBS["present"]]
+    assert set(slots[present > 0].astype(int)) == {0, 3}
+
+
+def test_truncation_at_max_time_and_episode_summary():
+    env = marl_highway.parallel_env(num_cars=2, max_time=1.0)
+    result = marl_highway.run_episode(env, idm_policies(env), seed=0)
+    assert result.steps == 5 and result.outcome == "timeout"
+    assert result.states.shape == (6, 3, 5) and result.actions.shape == (5, 3, 2)
+    assert result.total_cost > 0
+
+
+def test_truck_reward_is_the_negative_stage_cost():
+    env = marl_highway.parallel_env(num_cars=0)
+    env.reset(seed=0)
+    config: EnvConfig = env.config
+    _, rewards, _, _, infos = env.step({"truck": np.array([0.01, 0.5])})
+    state = env.world.state[0]
+    expected = marl_highway.stage_cost(
+        state[1],
+        state[2],
+        0.01,
+        0.5,
+        0.0,
+        0.0,
+        config.road.lane_centre(0),
+        config.truck.reference_speed,
+        config.cost,
+    )
+    assert rewards["truck"] == pytest.approx(-expected)
+    assert infos["truck"]["stage_cost"] == pytest.approx(expected)
+
+
+def test_nearest_neighbour_observations_are_sorted_and_padded():
+    env = marl_highway.parallel_env(num_cars=3, observation_neighbours=5)
+    observations, _ = env.reset(seed=0)
+    obs = observations["truck"]
+    assert obs.shape == (6, len(marl_highway.OBSERVATION_FIELDS))
+    present = obs[:, marl_highway.OBS["present"]]
+    assert present.tolist() == [1, 1, 1, 1, 0, 0]
+    xy = obs[1:4, [marl_highway.OBS["p_x"], marl_highway.OBS["p_y"]]]
+    distance = np.hypot(*(xy - obs[0, [marl_highway.OBS["p_x"], marl_highway.OBS["p_y"]]]).T)
+    assert np.all(np.diff(distance) >= 0)
+
+
+def test_world_rebuilt_from_the_truck_observation_matches_the_world():
+    env = marl_highway.parallel_env(num_cars=6)
+    observations, _ = env.reset(seed=4)
+    rebuilt = marl_highway.world_from_observation(observations["truck"], env.config.road)
+    world = env.world
+    np.testing.assert_allclose(rebuilt.state, world.state, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(rebuilt.driver, world.driver, rtol=1e-6)
+    np.testing.assert_allclose(rebuilt.front_length, world.front_length, rtol=1e-6)
+    assert rebuilt.alive.all()

@@ -1,0 +1,166 @@
+"""Cooperative IDM: collision-free traffic, leaders, and yielding by cooperativeness."""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import marl_highway
+from marl_highway.config import EnvConfig, ScenarioConfig
+from marl_highway.geometry import vehicle_extents
+from marl_highway.scenario import sample_scenario
+from marl_highway.world import OBS, observe, observe_all
+from policies import CooperativeIDMPolicy, DriverParams, IDMConfig, world_controls
+
+from .conftest import idm_policies
+
+LANE = 3.75
+
+
+def two_vehicle_world(
+    truck_y: float,
+    car_x: float,
+    cooperativeness: float,
+    truck_x: float = 0.0,
+    truck_heading: float = -0.05,
+):
+    """The truck (heading slightly right by default) and one car in lane 0 (y = 1.875),
+    both at 8 m/s."""
+    config = EnvConfig(scenario=ScenarioConfig(num_cars=1))
+    world = sample_scenario(config, np.random.default_rng(0))
+    state = np.array(
+        [[truck_x, truck_y, 8.0, truck_heading, truck_heading], [car_x, 0.5 * LANE, 8.0, 0.0, 0.0]]
+    )
+    driver = world.driver.copy()
+    driver[1] = DriverParams(9.0, 1.5, 2.0, 1.5, 2.0, cooperativeness).as_array()
+    return replace(world, state=state, driver=driver)
+
+
+def car_accel(world) -> float:
+    return float(world_controls(world, np.array([1]))[0, 1])
+
+
+def free_road_accel(world) -> float:
+    alone = replace(world, alive=np.array([False, True]))
+    return car_accel(alone)
+
+
+def truck_y_at_edge_distance(edge_distance: float, heading: float = -0.03) -> float:
+    """Joint ``y`` that puts the truck's lowest corner ``edge_distance`` m above the line
+    between lanes 0 and 1, with the tractor and trailer at ``heading`` (towards lane 0)."""
+    truck = marl_highway.TruckConfig()
+    _, _, y_min, _ = vehicle_extents(
+        np.array(0.0),
+        np.array(0.0),
+        np.array(heading),
+        np.array(heading),
+        np.array(truck.l1),
+        np.array(truck.l2),
+        np.array(truck.width),
+    )
+    return LANE + edge_distance - float(y_min)
+
+
+@pytest.mark.parametrize("truck_x", [0.0, 6.0])
+def test_cooperative_car_yields_when_the_truck_leans_in_and_a_selfish_one_does_not(truck_x):
+    car_x = truck_x - 3.0  # the truck's front is ahead of the car's front
+
+    def accel_and_free(edge_distance, cooperativeness):
+        world = two_vehicle_world(
+            truck_y_at_edge_distance(edge_distance), car_x, cooperativeness, truck_x, -0.03
+        )
+        return car_accel(world), free_road_accel(world)
+
+    accel, free = accel_and_free(0.5, 1.0)  # iota = 0.5
+    assert accel < free - 0.5
+    accel, free = accel_and_free(0.5, 0.0)
+    assert accel == pytest.approx(free)
+    # c = 0.6 needs iota >= 0.4, i.e. the edge within 0.6 m of the line
+    accel, free = accel_and_free(0.35, 0.6)
+    assert accel < free - 0.5
+    accel, free = accel_and_free(0.7, 0.6)
+    assert accel == pytest.approx(free)
+    # nobody reacts beyond the reaction distance
+    accel, free = accel_and_free(1.05, 1.0)
+    assert accel == pytest.approx(free)
+
+
+def test_selfish_car_yields_only_once_the_truck_crosses_the_line():
+    touching = two_vehicle_world(truck_y_at_edge_distance(1e-6), -3.0, 0.0, 0.0, -0.03)
+    crossed = two_vehicle_world(truck_y_at_edge_distance(-0.1), -3.0, 0.0, 0.0, -0.03)
+    assert car_accel(touching) == pytest.approx(free_road_accel(touching))
+    assert car_accel(crossed) < free_road_accel(crossed) - 0.5
+
+
+def test_no_yielding_to_a_truck_that_does_not_lean_in_or_is_behind():
+    # centred in its lane and heading straight, its edge is 0.6 m from the line: not leaning
+    centred = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=0.0)
+    assert car_accel(centred) == pytest.approx(free_road_accel(centred))
+    # the same position while heading towards the car's lane is leaning in
+    turning = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=-0.05)
+    assert car_accel(turning) < free_road_accel(turning) - 0.5
+    # heading away from the car's lane is not
+    away = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=0.05)
+    assert car_accel(away) == pytest.approx(free_road_accel(away))
+    half_width = marl_highway.TruckConfig().width / 2
+    car_ahead = two_vehicle_world(LANE + 0.2 + half_width, 8.0, cooperativeness=1.0)
+    assert car_accel(car_ahead) == pytest.approx(free_road_accel(car_ahead))
+
+
+def test_the_truck_is_a_leader_as_soon_as_it_overlaps_the_lane_and_the_gap_ends_at_its_rear():
+    truck = marl_highway.TruckConfig()
+    # the truck straddles the marker, its trailer's rear 10 m ahead of the car's front
+    car_x = -truck.l2 - 10.0 - 2.4
+    world = two_vehicle_world(LANE + 0.2, car_x, cooperativeness=0.0)
+    follower = two_vehicle_world(0.5 * LANE, car_x, cooperativeness=0.0)  # truck in lane 0
+    assert car_accel(world) == pytest.approx(car_accel(follower))
+    assert car_accel(world) < free_road_accel(world) - 0.5
+
+
+def test_policy_on_observations_equals_the_world_level_law():
+    env = marl_highway.parallel_env(num_cars=12)
+    env.reset(seed=3)
+    world = env.world
+    observations = observe_all(world)
+    policy = CooperativeIDMPolicy(road=world.road)
+    batched = policy.act_batch(observations[1:])
+    direct = world_controls(world, np.arange(1, 13))
+    np.testing.assert_allclose(batched, direct, rtol=1e-5, atol=1e-5)  # float32 observations
+    single = policy.act(observe(world, 5))
+    np.testing.assert_array_equal(single, batched[4])
+
+
+def test_driver_comes_from_the_own_observation_row():
+    env = marl_highway.parallel_env(num_cars=3)
+    obs, _ = env.reset(seed=0)
+    row = obs["car_1"][0]
+    np.testing.assert_allclose(row[OBS["desired_speed"] :], env.world.driver[2], rtol=1e-6)
+    # other cars do not see car_1's driver
+    assert np.all(obs["car_0"][1:, OBS["desired_speed"] :] == 0)
+    # the truck does, by default
+    assert np.any(obs["truck"][1:, OBS["cooperativeness"]] > 0)
+
+
+def test_idm_policy_pickles():
+    policy = CooperativeIDMPolicy(config=IDMConfig(reaction_distance=1.5))
+    assert pickle.loads(pickle.dumps(policy)) == policy
+
+
+def test_two_hundred_scenarios_with_the_baseline_truck_have_no_collision():
+    env = marl_highway.parallel_env(num_cars=10)
+    policies = idm_policies(env)
+    outcomes = []
+    for seed in range(200):
+        result = marl_highway.run_episode(env, policies, seed=seed)
+        outcomes.append(result.outcome)
+        assert result.alive.all(), f"seed {seed}: a vehicle collided or left the road"
+    # the baseline never changes lane: it either runs out of time or passes the exit
+    assert set(outcomes) <= {"timeout", "missed_exit"}
+
+
+def test_bad_idm_config_names_the_field():
+    with pytest.raises(ValueError, match="reaction_distance"):
+        IDMConfig(reaction_distance=-1.0)
