@@ -62,15 +62,12 @@ def car_derivatives(
     wheelbase: Any,
     xp: Any = np,
 ) -> tuple[Any, Any, Any, Any]:
-    """Time derivatives of the car state (m/s, m/s, m/s^2, rad/s)."""
-    del p_x, p_y
-    cos_theta = xp.cos(theta)
-    return (
-        v_x,
-        v_x * xp.tan(theta),
-        accel * cos_theta,
-        v_x * xp.tan(delta) / (wheelbase * cos_theta),
-    )
+    """Time derivatives of the car state (m/s, m/s, m/s^2, rad/s).
+
+    The car is the tractor of the truck model without a trailer: the first four components
+    of ``truck_derivatives`` do not depend on the trailer, so they are taken from there.
+    """
+    return truck_derivatives(p_x, p_y, v_x, theta, theta, delta, accel, wheelbase, 1.0, xp)[:4]
 
 
 def truck_ode(state: np.ndarray, control: np.ndarray, l1: Any, l2: Any) -> np.ndarray:
@@ -86,6 +83,24 @@ def car_ode(state: np.ndarray, control: np.ndarray, wheelbase: Any) -> np.ndarra
     return np.stack(
         car_derivatives(*np.moveaxis(state, -1, 0), *np.moveaxis(control, -1, 0), wheelbase),
         axis=-1,
+    )
+
+
+def vehicle_rows_ode(
+    state_rows: np.ndarray,
+    control_rows: np.ndarray,
+    wheelbase: np.ndarray,
+    trailer_wheelbase: np.ndarray,
+) -> np.ndarray:
+    """All vehicles at once in component-major layout: ``state_rows (5, V)``,
+    ``control_rows (2, V)``, ``wheelbase (V,)`` = ``l_1`` or the car's wheelbase,
+    ``trailer_wheelbase (V,)`` = ``l_2`` (any positive value for cars) -> ``(5, V)``.
+
+    For a car the first four rows are exactly ``car_derivatives``; its fifth row is
+    meaningless and the simulator resets ``theta_2 = theta_1`` after each step.
+    """
+    return np.stack(
+        truck_derivatives(*state_rows, *control_rows, wheelbase, trailer_wheelbase), axis=0
     )
 
 

@@ -113,42 +113,53 @@ def colliding_vehicles(
     rear_length: np.ndarray,
     width: np.ndarray,
     active: np.ndarray,
+    extents: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Which of the ``V`` vehicles touch another active vehicle. Inputs ``(V,)``; ``(V,)`` bool.
 
-    A cheap bounding-circle test picks the candidate pairs of rectangles (of different
-    vehicles, both active); the separating-axis test decides them exactly.
+    A sweep over the vehicles' axis-aligned bounds (``extents`` from ``vehicle_extents``,
+    computed when not given) picks the candidate pairs; the separating-axis test decides
+    each pair of their rectangles exactly. In ordinary traffic no bounds overlap and the
+    test ends after the sweep.
     """
     num = p_x.shape[0]
     hit = np.zeros(num, dtype=bool)
     if num < 2:
         return hit
+    if extents is None:
+        extents = vehicle_extents(p_x, p_y, theta_1, theta_2, front_length, rear_length, width)
+    x_min, x_max, y_min, y_max = extents
+    # Inactive vehicles are moved out of the sweep's way.
+    x_min = np.where(active, x_min, np.inf)
+    order = np.argsort(x_min, kind="stable")
+    sorted_min = x_min[order]
+    upper = np.searchsorted(sorted_min, x_max[order], side="right")
+    counts = upper - np.arange(1, num + 1)
+    counts[~active[order]] = 0
+    np.maximum(counts, 0, out=counts)
+    total = int(counts.sum())
+    if total == 0:
+        return hit
+    starts = np.repeat(np.arange(num), counts)
+    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    first, second = order[starts], order[starts + 1 + offsets]
+    overlap_y = (y_min[first] <= y_max[second]) & (y_min[second] <= y_max[first])
+    first, second = first[overlap_y], second[overlap_y]
+    if first.size == 0:
+        return hit
     centres, axes, half = part_rectangles(
         p_x, p_y, theta_1, theta_2, front_length, rear_length, width
     )
-    owner = np.repeat(np.arange(num), 2)
-    live = np.repeat(active, 2)
-    bound = np.hypot(half[:, 0], half[:, 1])
-    # Sort by x so that the candidate search is a sweep over a window, not all pairs.
-    order = np.argsort(centres[:, 0], kind="stable")
-    x_sorted = centres[order, 0]
-    reach = 2.0 * bound.max()
-    upper = np.searchsorted(x_sorted, x_sorted + reach, side="right")
-    counts = upper - np.arange(order.size) - 1
-    if counts.sum() == 0:
-        return hit
-    first = np.repeat(np.arange(order.size), counts)
-    offsets = np.arange(first.size) - np.repeat(np.cumsum(counts) - counts, counts)
-    second = first + 1 + offsets
-    a, b = order[first], order[second]
-    gap = np.hypot(*(centres[a] - centres[b]).T)
-    keep = (owner[a] != owner[b]) & live[a] & live[b] & (gap <= bound[a] + bound[b] + 1e-9)
-    a, b = a[keep], b[keep]
-    if a.size == 0:
-        return hit
-    overlap = rectangles_overlap(centres[a], axes[a], half[a], centres[b], axes[b], half[b])
-    hit[owner[a[overlap]]] = True
-    hit[owner[b[overlap]]] = True
+    # every front/rear part of one vehicle against every part of the other
+    parts_a = (2 * first[:, None] + np.array([0, 0, 1, 1])).ravel()
+    parts_b = (2 * second[:, None] + np.array([0, 1, 0, 1])).ravel()
+    touching = rectangles_overlap(
+        *(centres[parts_a], axes[parts_a], half[parts_a]),
+        *(centres[parts_b], axes[parts_b], half[parts_b]),
+    )
+    touching = touching.reshape(-1, 4).any(axis=1)
+    hit[first[touching]] = True
+    hit[second[touching]] = True
     return hit
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from marl_highway.config import RoadConfig
-from marl_highway.dynamics import car_ode, rk4_step, truck_ode
+from marl_highway.dynamics import rk4_step, vehicle_rows_ode
 from marl_highway.geometry import colliding_vehicles, off_road_vehicles, vehicle_extents
 
 TRUCK = 0
@@ -121,8 +121,10 @@ def lane_index(p_y: np.ndarray, road: RoadConfig) -> np.ndarray:
 
 def clip_actions(world: World, actions: np.ndarray) -> np.ndarray:
     """Clip ``actions (V, 2)`` ``[delta, a]`` to each vehicle's steering and acceleration limits."""
-    limits = np.stack([world.max_steer, world.max_accel], axis=1)
-    return np.clip(actions, -limits, limits)
+    limits = np.empty((world.num_vehicles, 2))
+    limits[:, 0] = world.max_steer
+    limits[:, 1] = world.max_accel
+    return np.minimum(np.maximum(actions, -limits), limits)
 
 
 def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = True) -> World:
@@ -135,40 +137,26 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
     pass ``detect=False`` to skip that.
     """
     controls = clip_actions(world, np.asarray(actions, dtype=np.float64))
-    state = world.state
     alive = world.alive
-    new_state = state.copy()
-    new_state[0] = rk4_step(
-        lambda x, u: truck_ode(x, u, world.wheelbase[0], world.rear_length[0]),
-        state[0],
-        controls[0],
+    trailer = world.rear_length  # l_2 for the truck; any positive value serves for cars
+    rows = rk4_step(
+        lambda x, u: vehicle_rows_ode(x, u, world.wheelbase, trailer),
+        world.state.T,
+        controls.T,
         dt,
     )
-    new_state[1:, :4] = rk4_step(
-        lambda x, u: car_ode(x, u, world.wheelbase[1:]), state[1:, :4], controls[1:], dt
-    )
-    new_state[1:, 4] = new_state[1:, 3]
-    np.maximum(new_state[:, 2], 0.0, out=new_state[:, 2])
-    new_state[~alive] = state[~alive]
+    rows[4, 1:] = rows[3, 1:]  # cars have no trailer
+    np.maximum(rows[2], 0.0, out=rows[2])
+    new_state = np.where(alive[:, None], rows.T, world.state)
     if detect:
-        collided = alive & colliding_vehicles(
-            new_state[:, 0],
-            new_state[:, 1],
-            new_state[:, 3],
-            new_state[:, 4],
-            world.front_length,
-            world.rear_length,
-            world.width,
-            alive,
+        x_min, x_max, y_min, y_max = vehicle_extents(
+            rows[0], rows[1], rows[3], rows[4], world.front_length, world.rear_length, world.width
         )
-        _, _, y_min, y_max = vehicle_extents(
-            new_state[:, 0],
-            new_state[:, 1],
-            new_state[:, 3],
-            new_state[:, 4],
-            world.front_length,
-            world.rear_length,
-            world.width,
+        collided = colliding_vehicles(
+            *(rows[0], rows[1], rows[3], rows[4]),
+            *(world.front_length, world.rear_length, world.width),
+            alive,
+            extents=(x_min, x_max, y_min, y_max),
         )
         off_road = alive & off_road_vehicles(y_min, y_max, world.road.width)
         alive = alive & ~collided & ~off_road

@@ -101,54 +101,65 @@ def cooperative_idm_controls(
     ``driver (B, 6)`` its driver parameters. With ``cooperative=False`` nobody yields.
     """
     batch = self_index.shape[0]
-    scene_row = np.zeros(batch, dtype=np.int64) if scene.shape[0] == 1 else np.arange(batch)
-    present = scene[..., OBS["present"]] > 0.5
-    p_x, p_y = scene[..., OBS["p_x"]], scene[..., OBS["p_y"]]
-    speed_all = scene[..., OBS["v_x"]]
-    theta_1, theta_2 = scene[..., OBS["theta_1"]], scene[..., OBS["theta_2"]]
+    rows = np.arange(batch)
+    if scene.shape[0] == 1:
+        scene = scene[0]  # one shared scene: 1-D columns broadcast against (B, 1)
+    num_rows = scene.shape[-2]
+    # field-major copy: every column below is then contiguous, which numpy handles faster
+    scene = np.ascontiguousarray(np.moveaxis(scene, -1, 0))
+    present = scene[OBS["present"]] > 0.5
+    p_x, p_y = scene[OBS["p_x"]], scene[OBS["p_y"]]
+    speed_all = scene[OBS["v_x"]]
+    theta_1, theta_2 = scene[OBS["theta_1"]], scene[OBS["theta_2"]]
     x_min, x_max, y_min, y_max = vehicle_extents(
         p_x,
         p_y,
         theta_1,
         theta_2,
-        scene[..., OBS["front_length"]],
-        scene[..., OBS["rear_length"]],
-        scene[..., OBS["width"]],
+        scene[OBS["front_length"]],
+        scene[OBS["rear_length"]],
+        scene[OBS["width"]],
     )
 
+    def pick(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """Each acting vehicle's entry ``index`` of its scene's ``values``."""
+        return values[index] if values.ndim == 1 else values[rows, index]
+
     def own(values: np.ndarray) -> np.ndarray:
-        return values[scene_row, self_index]
+        return pick(values, self_index)
+
+    def lane_of(y: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(np.floor(y / road.lane_width), 0), road.num_lanes - 1)
 
     speed = own(speed_all)
     own_front = own(x_max)
     own_middle = 0.5 * (own(x_min) + own_front)
-    lane = np.clip(np.floor(own(p_y) / road.lane_width), 0, road.num_lanes - 1)
+    lane = lane_of(own(p_y))
     lane_low = lane * road.lane_width
     lane_high = lane_low + road.lane_width
 
-    is_self = np.arange(scene.shape[1])[None, :] == self_index[:, None]
+    is_self = np.arange(num_rows)[None, :] == self_index[:, None]
     others = present & ~is_self  # broadcasts to (B, V)
     in_lane = others & (y_max > lane_low[:, None]) & (y_min < lane_high[:, None])
     ahead = in_lane & (0.5 * (x_min + x_max) > own_middle[:, None])
     gaps = np.where(ahead, x_min - own_front[:, None], np.inf)
     leader = np.argmin(gaps, axis=1)
-    rows = np.arange(batch)
     gap = gaps[rows, leader]
     has_leader = np.isfinite(gap)
-    leader_speed = np.broadcast_to(speed_all, gaps.shape)[rows, leader]
+    leader_speed = pick(speed_all, leader)
     accel = idm_acceleration(
         speed, np.maximum(gap, config.min_gap), leader_speed, has_leader, driver
     )
 
     if cooperative:
-        is_truck = present & (scene[..., OBS["is_truck"]] > 0.5) & ~is_self
+        is_truck = present & (scene[OBS["is_truck"]] > 0.5) & ~is_self
         truck_row = np.argmax(is_truck, axis=1)
-        has_truck = np.broadcast_to(is_truck, gaps.shape)[rows, truck_row]
+        has_truck = is_truck[rows, truck_row]
 
         def truck(values: np.ndarray) -> np.ndarray:
-            return np.broadcast_to(values, gaps.shape)[rows, truck_row]
+            return pick(values, truck_row)
 
-        truck_lane = np.clip(np.floor(truck(p_y) / road.lane_width), 0, road.num_lanes - 1)
+        truck_lane = lane_of(truck(p_y))
         from_left = truck_lane == lane + 1
         from_right = truck_lane == lane - 1
         edge_distance = np.where(
@@ -175,8 +186,10 @@ def cooperative_idm_controls(
     lateral_error = own(p_y) - (lane + 0.5) * road.lane_width
     heading_ref = -np.arctan(config.lateral_gain * lateral_error / np.maximum(speed, 1.0))
     steer = config.heading_gain * (heading_ref - own(theta_1))
-    accel = np.clip(accel, -config.accel_limit, config.accel_limit)
-    return np.stack([steer, accel], axis=1)
+    controls = np.empty((batch, 2))
+    controls[:, 0] = steer
+    controls[:, 1] = np.minimum(np.maximum(accel, -config.accel_limit), config.accel_limit)
+    return controls
 
 
 @dataclass(frozen=True)
@@ -213,16 +226,23 @@ class CooperativeIDMPolicy:
         )
 
 
-def world_controls(world: World, slots: np.ndarray, config: IDMConfig | None = None) -> np.ndarray:
+def world_controls(
+    world: World,
+    slots: np.ndarray,
+    config: IDMConfig | None = None,
+    driver: np.ndarray | None = None,
+) -> np.ndarray:
     """Cooperative IDM controls ``(len(slots), 2)`` straight from the world's arrays.
 
     The same law as ``CooperativeIDMPolicy`` on full-roster observations, without building
-    one observation per vehicle: the fast path for simulation and prediction.
+    one observation per vehicle: the fast path for simulation and prediction. ``driver
+    (len(slots), 6)`` overrides the world's driver parameters (e.g. for the truck's row).
     """
     config = IDMConfig() if config is None else config
     slots = np.asarray(slots, dtype=np.int64)
     table = observation_table(world)[None]
-    return cooperative_idm_controls(table, slots, world.driver[slots], world.road, config)
+    drivers = world.driver[slots] if driver is None else driver
+    return cooperative_idm_controls(table, slots, drivers, world.road, config)
 
 
 def keep_lane_truck_policy(road: RoadConfig, reference_speed: float) -> CooperativeIDMPolicy:
