@@ -263,7 +263,7 @@ class CostWeights:
     cost of the evaluation and the MPC objective.
     """
 
-    lateral: float = 0.3
+    lateral: float = 1.0
     """``q_y`` in 1/m^2."""
     speed: float = 1.0
     """``q_v`` in s^2/m^2."""

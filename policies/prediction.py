@@ -1,0 +1,108 @@
+"""What the planner consumes from a predictor, and the constant-velocity default.
+
+The planner takes predictions as arrays and knows nothing about predictors; the predictor
+protocol itself lives in ``coupling``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from marl_highway.world import OBS
+
+VEHICLE_STATE = ("p_x", "p_y", "v_x", "theta")
+"""Columns of ``Prediction.states``."""
+
+
+@dataclass(frozen=True, eq=False)
+class EgoPlan:
+    """The truck's planned trajectory over the horizon.
+
+    Attributes:
+        states: ``(N + 1, 5)`` float64 ``[p_x, p_y, v_x, theta_1, theta_2]`` (m, m, m/s, rad,
+            rad) at ``t = 0, dt, ..., N dt``, the current state first.
+        inputs: ``(N, 2)`` float64 ``[delta, a]`` (rad, m/s^2) held over each step.
+    """
+
+    states: np.ndarray
+    inputs: np.ndarray
+
+    @property
+    def horizon(self) -> int:
+        return self.inputs.shape[0]
+
+
+@dataclass(frozen=True, eq=False)
+class Prediction:
+    """Predicted trajectories of ``M`` surrounding vehicles over the horizon.
+
+    Attributes:
+        states: ``(N + 1, M, 4)`` float64 ``[p_x, p_y, v_x, theta]`` (m, m, m/s, rad), the
+            current state first; a vehicle's reference point is its footprint centre for a car.
+        valid: ``(N + 1, M)`` bool, where the prediction holds (False: ignore the vehicle).
+        slots: ``(M,)`` int roster slots of the vehicles.
+        front_length: ``(M,)`` m of footprint ahead of the reference point.
+        rear_length: ``(M,)`` m behind it.
+        width: ``(M,)`` m.
+        inputs: ``(N, M, 2)`` float64 ``[delta, a]`` when the predictor has them, else None.
+    """
+
+    states: np.ndarray
+    valid: np.ndarray
+    slots: np.ndarray
+    front_length: np.ndarray
+    rear_length: np.ndarray
+    width: np.ndarray
+    inputs: np.ndarray | None = None
+
+    @property
+    def horizon(self) -> int:
+        return self.states.shape[0] - 1
+
+    @property
+    def num_vehicles(self) -> int:
+        return self.states.shape[1]
+
+
+def surrounding_rows(observation: np.ndarray) -> np.ndarray:
+    """Rows ``(M, F)`` of the present vehicles other than the observer."""
+    rows = np.asarray(observation)[1:]
+    return rows[rows[:, OBS["present"]] > 0.5]
+
+
+def prediction_from_rows(rows: np.ndarray, states: np.ndarray, inputs=None) -> Prediction:
+    """A ``Prediction`` for observation ``rows (M, F)`` with trajectories ``states``."""
+    rows = np.asarray(rows, dtype=np.float64)
+    return Prediction(
+        states=states,
+        valid=np.ones(states.shape[:2], dtype=bool),
+        slots=rows[:, OBS["slot"]].astype(np.int64),
+        front_length=rows[:, OBS["front_length"]].copy(),
+        rear_length=rows[:, OBS["rear_length"]].copy(),
+        width=rows[:, OBS["width"]].copy(),
+        inputs=inputs,
+    )
+
+
+def constant_velocity_prediction(
+    history: np.ndarray, ego_plan: EgoPlan, dt: float = 0.2
+) -> Prediction:
+    """Every observed vehicle keeps its speed and heading; the ego plan is ignored.
+
+    ``history (H, K + 1, F)`` holds the truck's last ``H`` observations, the current one last;
+    only that one is used. The horizon is the plan's ``N`` and the step ``dt`` s.
+    """
+    rows = surrounding_rows(np.asarray(history)[-1]).astype(np.float64)
+    horizon = ego_plan.horizon
+    time = dt * np.arange(horizon + 1)[:, None]
+    speed = rows[:, OBS["v_x"]]
+    heading = rows[:, OBS["theta_1"]]
+    states = np.empty((horizon + 1, rows.shape[0], 4))
+    states[..., 0] = rows[:, OBS["p_x"]] + time * speed * np.cos(heading)
+    states[..., 1] = rows[:, OBS["p_y"]] + time * speed * np.sin(heading)
+    states[..., 2] = speed
+    states[..., 3] = heading
+    inputs = np.zeros((horizon, rows.shape[0], 2))
+    return prediction_from_rows(rows, states, inputs)

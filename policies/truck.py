@@ -1,0 +1,281 @@
+"""The decision manager and the MPC truck policy (three controllers + decision manager)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from marl_highway.config import RoadConfig, TruckConfig
+from marl_highway.world import OBS
+from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
+from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
+
+PredictFunction = Callable[[np.ndarray, EgoPlan], Prediction]
+"""``predict(history (H, K + 1, F), ego_plan) -> Prediction``: the planner's view of a
+predictor (``coupling.Predictor`` is the full protocol)."""
+
+
+@dataclass(frozen=True)
+class DecisionConfig:
+    """Weights of the decision manager (paper eq. decision-manager).
+
+    ``J = q_e f_e^j + q_c f_c^j + q_s f_s^j``: ``f_e^j`` the controller's optimal cost,
+    ``f_c^j`` the number of the last ``memory`` decisions whose target lane differs from
+    ``j``'s, ``f_s^j = (1 - (d / d_max)^gamma) [j != j*]`` with ``d`` the distance to the exit
+    and ``j*`` the controller that leads towards the exit lane (``rc``; ``nc`` once in it).
+    """
+
+    cost_weight: float = 1.0
+    """``q_e``."""
+    switch_weight: float = 10.0
+    """``q_c`` per previous decision with another target lane."""
+    memory: int = 5
+    """``m``, previous decisions remembered."""
+    exit_weight: float = 2000.0
+    """``q_s``."""
+    exit_horizon: float = 300.0
+    """``d_max`` in m (larger than the initial distance to the exit)."""
+    exit_exponent: float = 0.5
+    """``gamma`` in [0, 1]."""
+
+    def __post_init__(self) -> None:
+        for name in ("cost_weight", "switch_weight", "exit_weight", "exit_horizon"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(
+                    f"DecisionConfig.{name} = {value!r} is not allowed; expected a number >= 0"
+                )
+        if not (isinstance(self.memory, int) and self.memory >= 0):
+            raise ValueError(
+                f"DecisionConfig.memory = {self.memory!r} is not allowed; expected an int >= 0"
+            )
+        if not 0.0 <= self.exit_exponent <= 1.0:
+            raise ValueError(
+                f"DecisionConfig.exit_exponent = {self.exit_exponent!r} is not allowed; "
+                "expected a number in [0, 1]"
+            )
+
+
+def exit_cost(distance_to_exit: float, config: DecisionConfig) -> float:
+    """``1 - (d / d_max)^gamma``, clipped to [0, 1]: 0 far from the exit, 1 at it."""
+    ratio = min(max(distance_to_exit / config.exit_horizon, 0.0), 1.0)
+    return 1.0 - ratio**config.exit_exponent
+
+
+def decide(
+    costs: dict[Maneuver, float],
+    lane: int,
+    distance_to_exit: float,
+    history: Sequence[int],
+    config: DecisionConfig,
+) -> tuple[Maneuver, dict[Maneuver, float]]:
+    """The decision and every controller's total decision cost.
+
+    ``costs`` holds the optimal cost of each controller that was solved (inf if it failed);
+    ``history`` the target lanes of the previous decisions, newest last.
+    """
+    desired = Maneuver.RIGHT if lane > 0 else Maneuver.KEEP
+    remembered = list(history)[-config.memory :] if config.memory else []
+    exit_term = exit_cost(distance_to_exit, config)
+    totals: dict[Maneuver, float] = {}
+    for maneuver, cost in costs.items():
+        target = lane + maneuver.lane_offset
+        switches = sum(1 for previous in remembered if previous != target)
+        totals[maneuver] = (
+            config.cost_weight * cost
+            + config.switch_weight * switches
+            + config.exit_weight * exit_term * (maneuver is not desired)
+        )
+    return min(totals, key=lambda m: (totals[m], list(Maneuver).index(m))), totals
+
+
+@dataclass
+class StepDiagnostics:
+    """What the planner did on one control step."""
+
+    decision: str
+    lane: int
+    costs: dict[str, float]
+    decision_costs: dict[str, float]
+    statuses: dict[str, str]
+    iterations: dict[str, int]
+    fallback: bool
+    solver_failures: int
+    solve_time: float
+    step_time: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def default_prediction(history: np.ndarray, ego_plan: EgoPlan, dt: float) -> Prediction:
+    return constant_velocity_prediction(history, ego_plan, dt)
+
+
+class MPCTruckPolicy:
+    """The truck on three NMPCs (keep lane, change left, change right) and a decision manager.
+
+    ``act(observation)`` takes the truck's observation (see ``marl_highway.HighwayEnv``) and
+    returns ``[delta (rad), a (m/s^2)]``. Each control step, for every controller that makes
+    sense in the current lane: start from the shifted previous solution, ask ``predict`` for
+    the surrounding vehicles conditioned on that shifted plan, solve, then let the decision
+    manager pick. ``predict(history, ego_plan) -> Prediction`` is injected (default: constant
+    velocity), with ``history`` the last ``history_length`` observations, newest last.
+
+    A failed solve never raises: the controller falls back to its shifted previous plan; the
+    failure is counted in ``solver_failures`` and reported in ``diagnostics`` (a
+    ``StepDiagnostics`` of the last step). If every controller fails the first input of the
+    shifted plan of the last decision is applied (zero steering, gentle braking without
+    one). Picklable: the solvers are rebuilt in the process that unpickles it.
+    """
+
+    def __init__(
+        self,
+        road: RoadConfig | None = None,
+        truck: TruckConfig | None = None,
+        config: MPCConfig | None = None,
+        decision: DecisionConfig | None = None,
+        predict: PredictFunction | None = None,
+        history_length: int = 10,
+    ) -> None:
+        self.road = RoadConfig() if road is None else road
+        self.truck = TruckConfig() if truck is None else truck
+        self.config = MPCConfig() if config is None else config
+        self.decision = DecisionConfig() if decision is None else decision
+        self.predict = predict
+        if not (isinstance(history_length, int) and history_length >= 1):
+            raise ValueError(
+                f"history_length = {history_length!r} is not allowed; expected an int >= 1"
+            )
+        self.history_length = history_length
+        self.controllers = {
+            m: LaneController(m, self.road, self.truck, self.config) for m in Maneuver
+        }
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the previous episode (plans, warm starts, decisions, counters)."""
+        del seed  # the planner is deterministic
+        self.history: deque[np.ndarray] = deque(maxlen=self.history_length)
+        self.solutions: dict[Maneuver, Solution] = {}
+        self.decisions: list[int] = []
+        self.previous_input = np.zeros(2)
+        self.last_decision: Maneuver | None = None
+        self.solver_failures = 0
+        self.diagnostics: StepDiagnostics | None = None
+
+    # -- the pieces a coupled planner overrides -----------------------------------------------
+    def prediction_for(self, history: np.ndarray, plan: EgoPlan) -> Prediction:
+        if self.predict is None:
+            return default_prediction(history, plan, self.config.dt)
+        return self.predict(history, plan)
+
+    def plan(
+        self,
+        controller: LaneController,
+        x0: np.ndarray,
+        lane: int,
+        history: np.ndarray,
+        guess: Solution | None,
+    ) -> tuple[Solution, dict[str, Any]]:
+        """One controller's plan for this step: predict along the shifted previous plan (or a
+        straight cold-start plan), then solve once. Returns the solution and extra
+        diagnostics. ``coupling.PPDMPCPolicy`` replaces this with Algorithm 1."""
+        plan = self.guess_plan(controller, x0, guess)
+        prediction = self.prediction_for(history, plan)
+        solution = controller.solve(
+            x0, self.previous_input, lane, self.truck.reference_speed, prediction, guess
+        )
+        return solution, {}
+
+    def guess_plan(
+        self, controller: LaneController, x0: np.ndarray, guess: Solution | None
+    ) -> EgoPlan:
+        if guess is None:
+            states, inputs, _ = controller.unpack(controller.initial_guess(x0))
+        else:
+            states, inputs = guess.states.copy(), guess.inputs
+            states[0] = x0
+        return EgoPlan(states=states, inputs=inputs)
+
+    # -- acting -------------------------------------------------------------------------------
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        observation = np.asarray(observation, dtype=np.float32)
+        self.history.append(observation)
+        history = np.stack(self.history)
+        own = observation[0].astype(np.float64)
+        x0 = own[OBS["p_x"] : OBS["theta_2"] + 1]
+        lane = int(np.clip(np.floor(x0[1] / self.road.lane_width), 0, self.road.num_lanes - 1))
+        maneuvers = [Maneuver.KEEP]
+        if lane < self.road.num_lanes - 1:
+            maneuvers.append(Maneuver.LEFT)
+        if lane > 0:
+            maneuvers.append(Maneuver.RIGHT)
+
+        solutions: dict[Maneuver, Solution] = {}
+        extras: dict[str, Any] = {}
+        failures = 0
+        solve_time = 0.0
+        for maneuver in maneuvers:
+            controller = self.controllers[maneuver]
+            previous = self.solutions.get(maneuver)
+            guess = controller.shift(previous) if previous is not None else None
+            solution, extra = self.plan(controller, x0, lane, history, guess)
+            solve_time += solution.solve_time + extra.get("extra_solve_time", 0.0)
+            if extra:
+                extras[maneuver.value] = extra
+            if not solution.success:
+                failures += 1
+                # keep the shifted previous plan as this controller's plan and warm start
+                if guess is not None:
+                    solution = guess
+            solutions[maneuver] = solution
+        self.solver_failures += failures
+
+        costs = {
+            m: (s.cost if s.status != "shifted" and np.isfinite(s.cost) else np.inf)
+            for m, s in solutions.items()
+        }
+        distance = self.road.exit_position - x0[0]
+        if all(np.isinf(c) for c in costs.values()):
+            chosen = self.last_decision if self.last_decision in solutions else Maneuver.KEEP
+            totals = dict.fromkeys(costs, np.inf)
+            fallback = True
+        else:
+            chosen, totals = decide(costs, lane, distance, self.decisions, self.decision)
+            fallback = False
+        plan = solutions[chosen]
+        if plan.inputs.shape[0] and np.all(np.isfinite(plan.inputs[0])):
+            action = plan.inputs[0].copy()
+        else:
+            action = np.array([0.0, -1.0])
+        self.solutions = {m: s for m, s in solutions.items() if s.lam_x is not None}
+        self.decisions.append(lane + chosen.lane_offset)
+        self.last_decision = chosen
+        self.previous_input = action
+        self.diagnostics = StepDiagnostics(
+            decision=chosen.value,
+            lane=lane,
+            costs={m.value: float(c) for m, c in costs.items()},
+            decision_costs={m.value: float(c) for m, c in totals.items()},
+            statuses={m.value: s.status for m, s in solutions.items()},
+            iterations={m.value: s.iterations for m, s in solutions.items()},
+            fallback=fallback or not solutions[chosen].success,
+            solver_failures=failures,
+            solve_time=solve_time,
+            step_time=time.perf_counter() - start,
+            extra=extras,
+        )
+        return action
+
+    @property
+    def chosen_plan(self) -> Solution | None:
+        """The plan of the last decision."""
+        if self.last_decision is None:
+            return None
+        return self.solutions.get(self.last_decision)
