@@ -8,10 +8,12 @@ import logging
 import sys
 from collections.abc import Sequence
 
-import marl_highway
-from policies import CooperativeIDMPolicy, keep_lane_truck_policy
+import numpy as np
 
-CONTROLLERS = ("keep-lane",)
+import marl_highway
+from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
+
+CONTROLLERS = ("keep-lane", "mpc")
 
 
 def traffic_policies(env: marl_highway.HighwayEnv, truck_policy) -> dict:
@@ -26,7 +28,22 @@ def make_truck_policy(name: str, env: marl_highway.HighwayEnv):
     """The truck's policy called ``name`` (one of ``CONTROLLERS``)."""
     if name == "keep-lane":
         return keep_lane_truck_policy(env.config.road, env.config.truck.reference_speed)
+    if name == "mpc":
+        return MPCTruckPolicy(env.config.road, env.config.truck)
     raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+
+
+def planner_metrics(truck_policy, result: marl_highway.EpisodeResult) -> dict:
+    """Solver failures and planner time per control step (ms), for planners that report them."""
+    steps = [d.step_time for d in result.diagnostics if hasattr(d, "step_time")]
+    if not steps:
+        return {}
+    milliseconds = 1000.0 * np.asarray(steps)
+    return {
+        "solver_failures": int(getattr(truck_policy, "solver_failures", 0)),
+        "step_compute_ms_median": float(np.median(milliseconds)),
+        "step_compute_ms_p90": float(np.percentile(milliseconds, 90)),
+    }
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -40,6 +57,7 @@ def _run(args: argparse.Namespace) -> int:
     result = marl_highway.run_episode(env, policies, seed=args.seed, record_frames=bool(args.gif))
     summary = result.summary()
     summary["controller"] = args.controller
+    summary.update(planner_metrics(policies[marl_highway.TRUCK_AGENT], result))
     if args.gif:
         marl_highway.save_gif(result.frames, args.gif, fps=env.metadata["render_fps"])
         summary["gif"] = args.gif

@@ -1,5 +1,8 @@
-"""Everything that maps an observation to an action: the Policy protocol, cooperative IDM and
-(next) the truck's NMPC. Imports ``marl_highway``, never ``coupling``."""
+"""Everything that maps an observation to an action: the Policy protocol, cooperative IDM
+and the truck's NMPC (three controllers and a decision manager).
+
+Imports ``marl_highway``, never ``coupling``.
+"""
 
 from marl_highway.scenario import DriverParams
 from policies.base import Policy
@@ -10,13 +13,27 @@ from policies.idm import (
     keep_lane_truck_policy,
     world_controls,
 )
+from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
+from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
+from policies.truck import DecisionConfig, MPCTruckPolicy, StepDiagnostics, decide
 
 __all__ = [
     "CooperativeIDMPolicy",
+    "DecisionConfig",
     "DriverParams",
+    "EgoPlan",
     "IDMConfig",
+    "LaneController",
+    "MPCConfig",
+    "MPCTruckPolicy",
+    "Maneuver",
     "Policy",
+    "Prediction",
+    "Solution",
+    "StepDiagnostics",
+    "constant_velocity_prediction",
     "cooperative_idm_controls",
+    "decide",
     "keep_lane_truck_policy",
     "world_controls",
 ]

@@ -314,23 +314,17 @@ class LaneController:
     def num_per_stage_parameters(self) -> int:
         return 3 if self.maneuver is Maneuver.KEEP else 6 * self.num_constraints
 
-    def _build(self) -> dict[str, Any]:
+    def expressions(self, states, inputs, slacks, x0, u_prev, y_ref, v_ref, per_stage):
+        """Objective and constraint blocks of the NLP for symbolic arguments of any CasADi
+        type (SX here; the benchmark feeds ``casadi.Opti`` MX variables to compare).
+
+        ``states (5, N+1)``, ``inputs (2, N)``, ``slacks (M, N)``, ``x0 (5)``, ``u_prev (2)``,
+        scalars ``y_ref``, ``v_ref`` and ``per_stage (P, N)``. Returns ``(objective,
+        equalities, inequalities)``; equalities ``== 0``, inequalities ``<= 0``.
+        """
         cfg = self.config
         n, m = cfg.horizon, self.num_constraints
-        states = casadi.SX.sym("X", NX, n + 1)
-        inputs = casadi.SX.sym("U", NU, n)
-        slacks = casadi.SX.sym("S", m, n)
-        x0 = casadi.SX.sym("x0", NX)
-        u_prev = casadi.SX.sym("u_prev", NU)
-        references = casadi.SX.sym("ref", 2)  # y_ref, v_ref
-        y_ref, v_ref = casadi.vertsplit(references)
-        per_stage = casadi.SX.sym("veh", self.num_per_stage_parameters, n)
-        params = casadi.vertcat(x0, u_prev, references, casadi.vec(per_stage))
-
         ode = casadi_truck_ode(self.truck)
-        x_sym, u_sym = casadi.SX.sym("x", NX), casadi.SX.sym("u", NU)
-        step = casadi.Function("step", [x_sym, u_sym], [rk4_step(ode, x_sym, u_sym, cfg.dt)])
-
         objective = 0
         previous = u_prev
         for k in range(n):
@@ -348,49 +342,44 @@ class LaneController:
             previous = inputs[:, k]
         terminal_error = states[:, n] - casadi.vertcat(0, y_ref, v_ref, 0, 0)
         objective += casadi.bilin(self.terminal_matrix, terminal_error, terminal_error)
-        objective += cfg.slack_weight * casadi.sumsqr(
-            slacks
-        ) + cfg.slack_linear_weight * casadi.sum1(casadi.sum2(slacks))
+        objective += cfg.slack_weight * casadi.sumsqr(slacks)
+        objective += cfg.slack_linear_weight * casadi.sum1(casadi.sum2(slacks))
 
-        constraints = [states[:, 0] - x0]
-        constraints += [states[:, k + 1] - step(states[:, k], inputs[:, k]) for k in range(n)]
+        equalities = [states[:, 0] - x0]
+        equalities += [
+            states[:, k + 1] - rk4_step(ode, states[:, k], inputs[:, k], cfg.dt) for k in range(n)
+        ]
+        inequalities = []
+        sharp = cfg.window_sharpness
         for k in range(n):
-            x = states[:, k + 1]
-            p_x, p_y, v_x = x[0], x[1], x[2]
+            p_x, p_y, v_x = states[0, k + 1], states[1, k + 1], states[2, k + 1]
             s = slacks[:, k]
             if self.maneuver is Maneuver.KEEP:
-                leader_rear, lane_low, lane_high = casadi.vertsplit(per_stage[:, k])
-                constraints.append(
+                leader_rear, lane_low, lane_high = (per_stage[c, k] for c in range(3))
+                headway = self.truck.l1 + cfg.distance_margin + cfg.time_headway * v_x
+                inequalities.append(
                     casadi.vertcat(
-                        p_x
-                        - leader_rear
-                        + self.truck.l1
-                        + cfg.distance_margin
-                        + cfg.time_headway * v_x
-                        - s[0],
+                        p_x - leader_rear + headway - s[0],
                         lane_low - p_y - s[1],
                         p_y - lane_high - s[2],
                     )
                 )
-            else:
-                rows = []
-                for i in range(m):
-                    px_i, a0, a1, a2, a3, beta = (per_stage[6 * i + c, k] for c in range(6))
-                    sharp = cfg.window_sharpness
-                    boundary = (
-                        0.5
-                        * a0
-                        * (
-                            casadi.tanh(sharp * (p_x - px_i + a1))
-                            + casadi.tanh(sharp * (px_i - p_x + a2))
-                        )
-                        + a3
-                    )
-                    rows.append(beta * (boundary - p_y) + self.span - s[i])
-                constraints.append(casadi.vertcat(*rows))
-        variables = casadi.vertcat(casadi.vec(states), casadi.vec(inputs), casadi.vec(slacks))
-        problem = {"x": variables, "p": params, "f": objective, "g": casadi.vertcat(*constraints)}
-        base = {
+                continue
+            rows = []
+            for i in range(m):
+                px_i, a0, a1, a2, a3, beta = (per_stage[6 * i + c, k] for c in range(6))
+                window = casadi.tanh(sharp * (p_x - px_i + a1)) + casadi.tanh(
+                    sharp * (px_i - p_x + a2)
+                )
+                boundary = 0.5 * a0 * window + a3
+                rows.append(beta * (boundary - p_y) + self.span - s[i])
+            inequalities.append(casadi.vertcat(*rows))
+        return objective, equalities, inequalities
+
+    def ipopt_options(self, warm: bool) -> dict[str, Any]:
+        """IPOPT options, silent; with ``warm`` the warm-start settings."""
+        cfg = self.config
+        options: dict[str, Any] = {
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "print_time": False,
@@ -400,24 +389,48 @@ class LaneController:
             "ipopt.acceptable_iter": 5,
             "error_on_fail": False,
         }
-        push = cfg.warm_bound_push
-        warm = dict(
-            base,
-            **{
-                "ipopt.warm_start_init_point": "yes",
-                "ipopt.mu_init": cfg.warm_mu_init,
-                "ipopt.warm_start_bound_push": push,
-                "ipopt.warm_start_bound_frac": push,
-                "ipopt.warm_start_slack_bound_push": push,
-                "ipopt.warm_start_slack_bound_frac": push,
-                "ipopt.warm_start_mult_bound_push": push,
-            },
+        if warm:
+            push = cfg.warm_bound_push
+            options.update(
+                {
+                    "ipopt.warm_start_init_point": "yes",
+                    "ipopt.mu_init": cfg.warm_mu_init,
+                    "ipopt.warm_start_bound_push": push,
+                    "ipopt.warm_start_bound_frac": push,
+                    "ipopt.warm_start_slack_bound_push": push,
+                    "ipopt.warm_start_slack_bound_frac": push,
+                    "ipopt.warm_start_mult_bound_push": push,
+                }
+            )
+        return options
+
+    def _build(self) -> dict[str, Any]:
+        cfg = self.config
+        n, m = cfg.horizon, self.num_constraints
+        states = casadi.SX.sym("X", NX, n + 1)
+        inputs = casadi.SX.sym("U", NU, n)
+        slacks = casadi.SX.sym("S", m, n)
+        x0 = casadi.SX.sym("x0", NX)
+        u_prev = casadi.SX.sym("u_prev", NU)
+        references = casadi.SX.sym("ref", 2)  # y_ref, v_ref
+        y_ref, v_ref = casadi.vertsplit(references)
+        per_stage = casadi.SX.sym("veh", self.num_per_stage_parameters, n)
+        params = casadi.vertcat(x0, u_prev, references, casadi.vec(per_stage))
+        objective, equalities, inequalities = self.expressions(
+            states, inputs, slacks, x0, u_prev, y_ref, v_ref, per_stage
         )
+        constraints = equalities + inequalities
+        variables = casadi.vertcat(casadi.vec(states), casadi.vec(inputs), casadi.vec(slacks))
+        problem = {"x": variables, "p": params, "f": objective, "g": casadi.vertcat(*constraints)}
         num_equalities = NX * (n + 1)
         num_inequalities = m * n
         return {
-            "cold": casadi.nlpsol(f"mpc_{self.maneuver.value}_cold", "ipopt", problem, base),
-            "warm": casadi.nlpsol(f"mpc_{self.maneuver.value}_warm", "ipopt", problem, warm),
+            "cold": casadi.nlpsol(
+                f"mpc_{self.maneuver.value}_cold", "ipopt", problem, self.ipopt_options(False)
+            ),
+            "warm": casadi.nlpsol(
+                f"mpc_{self.maneuver.value}_warm", "ipopt", problem, self.ipopt_options(True)
+            ),
             "lbg": np.concatenate([np.zeros(num_equalities), np.full(num_inequalities, -np.inf)]),
             "ubg": np.zeros(num_equalities + num_inequalities),
         }
@@ -611,6 +624,9 @@ class LaneController:
         returns ``success=False`` and ``cost=inf`` with IPOPT's iterate, for the caller to
         fall back on.
         """
+        if not np.all(np.isfinite(prediction.states[prediction.valid])):
+            guess_primal = guess.primal if guess is not None else self.initial_guess(x0)
+            return self._failure(guess_primal, "non-finite prediction", 0, 0.0)
         parameters = np.concatenate(
             [
                 np.asarray(x0, dtype=np.float64),

@@ -1,0 +1,255 @@
+"""The truck's NMPC: tracking, constraints, terminal cost, warm starts, failures, closed loop."""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import marl_highway
+from marl_highway.config import RoadConfig, ScenarioConfig, TruckConfig
+from policies import (
+    DecisionConfig,
+    EgoPlan,
+    LaneController,
+    Maneuver,
+    MPCTruckPolicy,
+    Prediction,
+    decide,
+)
+from policies.mpc import linearised_model, riccati_residual, solve_dare, terminal_weights
+
+from .conftest import idm_policies
+
+ROAD = RoadConfig()
+TRUCK = TruckConfig()
+V_REF = TRUCK.reference_speed
+N = 30
+
+
+@pytest.fixture(scope="module")
+def controllers():
+    return {m: LaneController(m, ROAD, TRUCK) for m in Maneuver}
+
+
+def prediction(states: np.ndarray, valid: np.ndarray | None = None) -> Prediction:
+    """Cars (4.8 m x 1.9 m) following ``states (N + 1, M, 4)``."""
+    count = states.shape[1]
+    return Prediction(
+        states=states,
+        valid=np.ones(states.shape[:2], dtype=bool) if valid is None else valid,
+        slots=np.arange(1, count + 1),
+        front_length=np.full(count, 2.4),
+        rear_length=np.full(count, 2.4),
+        width=np.full(count, 1.9),
+    )
+
+
+def constant_speed(x: float, y: float, v: float) -> np.ndarray:
+    time = 0.2 * np.arange(N + 1)
+    return np.stack([x + v * time, np.full(N + 1, y), np.full(N + 1, v), np.zeros(N + 1)], axis=1)
+
+
+def no_traffic() -> Prediction:
+    return prediction(np.zeros((N + 1, 0, 4)))
+
+
+def truck_state(y: float = ROAD.lane_centre(1), v: float = V_REF) -> np.ndarray:
+    return np.array([0.0, y, v, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("maneuver", list(Maneuver))
+def test_free_road_tracks_speed_and_lane_centre_without_slack(controllers, maneuver):
+    solution = controllers[maneuver].solve(
+        truck_state(v=V_REF - 1.0), np.zeros(2), 1, V_REF, no_traffic()
+    )
+    assert solution.success, solution.status
+    target = ROAD.lane_centre(1 + maneuver.lane_offset)
+    assert abs(solution.states[-1, 1] - target) < 0.15
+    assert abs(solution.states[-1, 2] - V_REF) < 0.1
+    assert abs(solution.states[-1, 3]) < 0.02
+    assert np.all(solution.slacks < 1e-6)
+    assert np.all(np.abs(solution.inputs[:, 1]) <= TRUCK.max_accel + 1e-6)
+
+
+def test_keep_lane_keeps_its_distance_behind_a_braking_leader(controllers):
+    time = 0.2 * np.arange(N + 1)
+    speed = np.maximum(V_REF - 2.0 * time, 0.0)
+    position = 30.0 + np.concatenate([[0.0], np.cumsum(0.1 * (speed[1:] + speed[:-1]))])
+    leader = np.stack([position, np.full(N + 1, ROAD.lane_centre(1)), speed, np.zeros(N + 1)], 1)
+    controller = controllers[Maneuver.KEEP]
+    solution = controller.solve(truck_state(), np.zeros(2), 1, V_REF, prediction(leader[:, None]))
+    assert solution.success, solution.status
+    config = controller.config
+    x = solution.states[1:]
+    rear = leader[1:, 0] - 2.4
+    margin = x[:, 0] - rear + TRUCK.l1 + config.distance_margin + config.time_headway * x[:, 2]
+    assert np.all(margin <= 1e-5)
+    assert np.all(solution.slacks < 1e-6)
+    assert solution.inputs[:5, 1].min() < -0.5  # it brakes
+    assert np.all(np.abs(x[:, 1] - ROAD.lane_centre(1)) < 0.5)
+
+
+@pytest.mark.parametrize("maneuver", [Maneuver.RIGHT, Maneuver.LEFT])
+def test_car_alongside_in_target_lane_keeps_the_plan_in_lane_near_the_marker(controllers, maneuver):
+    target_lane = 1 + maneuver.lane_offset
+    beside = constant_speed(-3.0, ROAD.lane_centre(target_lane), V_REF)
+    controller = controllers[maneuver]
+    solution = controller.solve(truck_state(), np.zeros(2), 1, V_REF, prediction(beside[:, None]))
+    assert solution.success, solution.status
+    y = solution.states[:, 1]
+    marker = ROAD.lane_width if maneuver is Maneuver.RIGHT else 2 * ROAD.lane_width
+    side = -maneuver.lane_offset  # +1: the marker is below the truck
+    car_edge = ROAD.lane_centre(target_lane) + side * 0.95
+    # the truck moves towards the marker ...
+    assert side * (ROAD.lane_centre(1) - y[-1]) > 0.5
+    # ... and its body stays clear of the car
+    body_edge = y - side * (TRUCK.width / 2)
+    assert np.all(side * (body_edge - car_edge) > 0.0)
+    assert np.all(side * (y - marker) > 0.0)  # the joint never crosses the marker
+    assert np.all(solution.slacks < 1e-4)
+
+
+@pytest.mark.parametrize("maneuver", [Maneuver.RIGHT, Maneuver.LEFT])
+def test_free_gap_in_target_lane_changes_lane(controllers, maneuver):
+    target_lane = 1 + maneuver.lane_offset
+    y = ROAD.lane_centre(target_lane)
+    cars = np.stack([constant_speed(45.0, y, V_REF), constant_speed(-40.0, y, V_REF)], axis=1)
+    solution = controllers[maneuver].solve(truck_state(), np.zeros(2), 1, V_REF, prediction(cars))
+    assert solution.success, solution.status
+    assert abs(solution.states[-1, 1] - y) < 0.2
+    assert np.all(solution.slacks < 1e-6)
+
+
+def test_invalid_predictions_are_ignored(controllers):
+    beside = constant_speed(-3.0, ROAD.lane_centre(0), V_REF)[:, None]
+    ignored = controllers[Maneuver.RIGHT].solve(
+        truck_state(), np.zeros(2), 1, V_REF, prediction(beside, np.zeros((N + 1, 1), bool))
+    )
+    assert abs(ignored.states[-1, 1] - ROAD.lane_centre(0)) < 0.15
+
+
+def test_terminal_matrix_solves_the_riccati_equation_and_is_psd(controllers):
+    a, b = linearised_model(TRUCK, V_REF, 0.2)
+    q, r = terminal_weights(controllers[Maneuver.KEEP].config.cost)
+    p = controllers[Maneuver.KEEP].terminal_matrix
+    assert riccati_residual(p, a, b, q, r) < 1e-8
+    np.testing.assert_array_equal(p, p.T)
+    assert np.linalg.eigvalsh(p).min() > -1e-10
+    assert p[1, 1] > q[1, 1]  # the terminal weight on lateral error exceeds one stage's
+    np.testing.assert_allclose(solve_dare(a, b, q, r), p)
+
+
+def test_warm_starts_need_fewer_iterations_than_cold_starts(controllers):
+    controller = controllers[Maneuver.RIGHT]
+    cars = np.stack(
+        [constant_speed(30.0, ROAD.lane_centre(0), V_REF), constant_speed(-35.0, 1.875, V_REF)], 1
+    )
+    x0 = truck_state()
+    previous_input = np.zeros(2)
+    solution = controller.solve(x0, previous_input, 1, V_REF, prediction(cars))
+    warm_iterations, cold_iterations = [], []
+    for step in range(1, 10):
+        x0 = solution.states[1]
+        shifted_cars = prediction(np.concatenate([cars[step:], np.repeat(cars[-1:], step, 0)]))
+        cold = controller.solve(x0, solution.inputs[0], 1, V_REF, shifted_cars)
+        warm = controller.solve(
+            x0, solution.inputs[0], 1, V_REF, shifted_cars, controller.shift(solution)
+        )
+        assert cold.success and warm.success
+        np.testing.assert_allclose(warm.inputs[0], cold.inputs[0], atol=1e-3)
+        warm_iterations.append(warm.iterations)
+        cold_iterations.append(cold.iterations)
+        solution = warm
+    assert sum(warm_iterations) < 0.7 * sum(cold_iterations)
+
+
+def test_decision_manager_hysteresis_from_the_switching_cost():
+    config = DecisionConfig(switch_weight=10.0, memory=5, exit_weight=0.0)
+    costs = {Maneuver.KEEP: 100.0, Maneuver.RIGHT: 95.0, Maneuver.LEFT: 300.0}
+    chosen, _ = decide(costs, 1, 200.0, [1] * 5, config)  # kept lane 1 so far
+    assert chosen is Maneuver.KEEP  # 5 cheaper is not worth switching
+    chosen, _ = decide({**costs, Maneuver.RIGHT: 40.0}, 1, 200.0, [1] * 5, config)
+    assert chosen is Maneuver.RIGHT
+    chosen, _ = decide(costs, 1, 200.0, [0] * 5, config)  # already heading for lane 0
+    assert chosen is Maneuver.RIGHT
+
+
+def test_exit_cost_pushes_right_as_the_exit_nears():
+    config = DecisionConfig(switch_weight=0.0, exit_weight=200.0, exit_horizon=300.0)
+    costs = {Maneuver.KEEP: 10.0, Maneuver.RIGHT: 60.0, Maneuver.LEFT: 60.0}
+    far, _ = decide(costs, 1, 290.0, [], config)
+    near, totals = decide(costs, 1, 20.0, [], config)
+    assert far is Maneuver.KEEP and near is Maneuver.RIGHT
+    assert totals[Maneuver.LEFT] > totals[Maneuver.RIGHT]
+    in_exit_lane, _ = decide({Maneuver.KEEP: 10.0, Maneuver.LEFT: 5.0}, 0, 20.0, [], config)
+    assert in_exit_lane is Maneuver.KEEP
+
+
+def test_nan_prediction_falls_back_without_raising_and_is_counted():
+    env = marl_highway.parallel_env(num_cars=4)
+    observations, _ = env.reset(seed=0)
+    truck = MPCTruckPolicy(env.config.road, env.config.truck)
+    first = truck.act(observations["truck"])
+    assert truck.solver_failures == 0
+
+    def broken(history, plan: EgoPlan) -> Prediction:
+        rows = history[-1][1:]
+        states = np.full((N + 1, rows.shape[0], 4), np.nan)
+        return prediction(states)
+
+    truck.predict = broken
+    observations, *_ = env.step({a: np.zeros(2) for a in env.agents} | {"truck": first})
+    action = truck.act(observations["truck"])
+    assert np.all(np.isfinite(action))
+    assert truck.solver_failures == 3
+    assert truck.diagnostics.fallback
+    assert set(truck.diagnostics.statuses.values()) == {"shifted"}
+
+
+def test_infeasible_start_is_a_counted_failure(controllers):
+    too_fast = truck_state(v=40.0)  # above max_speed 20 m/s, unreachable in one step
+    solution = controllers[Maneuver.KEEP].solve(too_fast, np.zeros(2), 1, V_REF, no_traffic())
+    assert not solution.success and solution.cost == np.inf
+
+
+FREE_GAP_SEEDS = (0, 1, 2, 3)
+
+
+@pytest.mark.parametrize("seed", FREE_GAP_SEEDS)
+def test_closed_loop_forced_lane_change_with_a_free_gap(seed):
+    config = marl_highway.EnvConfig(scenario=ScenarioConfig(num_cars=10, platoon_gap=(26.0, 32.0)))
+    env = marl_highway.HighwayEnv(config)
+    policies = idm_policies(env)
+    policies["truck"] = MPCTruckPolicy(config.road, config.truck)
+    result = marl_highway.run_episode(env, policies, seed=seed)
+    assert result.outcome == "success", result.outcome
+    assert policies["truck"].solver_failures == 0
+
+
+def test_pickle_round_trip_gives_the_same_next_action():
+    env = marl_highway.parallel_env(num_cars=6)
+    observations, _ = env.reset(seed=3)
+    policies = idm_policies(env)
+    truck = MPCTruckPolicy(env.config.road, env.config.truck)
+    policies["truck"] = truck
+    from marl_highway.runner import act_all
+
+    for _ in range(3):
+        observations, *_ = env.step(act_all(policies, observations))
+    clone = pickle.loads(pickle.dumps(truck))
+    np.testing.assert_array_equal(
+        truck.act(observations["truck"]), clone.act(observations["truck"])
+    )
+
+
+def test_bad_mpc_config_names_the_field():
+    from policies import MPCConfig
+
+    with pytest.raises(ValueError, match="horizon"):
+        MPCConfig(horizon=1)
+    with pytest.raises(ValueError, match="slack_weight"):
+        MPCConfig(slack_weight=-1.0)
+    assert replace(MPCConfig(), horizon=10).horizon == 10
