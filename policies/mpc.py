@@ -128,8 +128,8 @@ class MPCConfig:
     """m; vehicles farther than this from the truck are not constrained."""
     max_iterations: int = 150
     """IPOPT ``max_iter``."""
-    tolerance: float = 1e-6
-    """IPOPT ``tol``."""
+    tolerance: float = 1e-4
+    """IPOPT ``tol`` (a plan is re-solved 0.2 s later: more digits buy nothing)."""
     warm_mu_init: float = 1e-4
     """IPOPT ``mu_init`` when warm started."""
     warm_bound_push: float = 1e-6
@@ -385,7 +385,7 @@ class LaneController:
             "print_time": False,
             "ipopt.max_iter": cfg.max_iterations,
             "ipopt.tol": cfg.tolerance,
-            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_tol": 10 * cfg.tolerance,
             "ipopt.acceptable_iter": 5,
             "error_on_fail": False,
         }
@@ -469,6 +469,10 @@ class LaneController:
         truck_middle = x0[0] + 0.5 * (self.truck.l1 - self.truck.l2)
         distance = np.abs(prediction.states[0, in_target, 0] - truck_middle)
         in_target = in_target[np.argsort(distance, kind="stable")][: cfg.target_lane_vehicles]
+        # Constraint rows in roster order, so that a vehicle keeps its row (and the warm
+        # start its multipliers) from one step to the next.
+        current = current[np.argsort(prediction.slots[current], kind="stable")]
+        in_target = in_target[np.argsort(prediction.slots[in_target], kind="stable")]
         # Current-lane vehicles: the truck must be on the target side of them while overlapping.
         to_right = self.maneuver is Maneuver.RIGHT
         chosen = [(i, -1.0 if to_right else 1.0) for i in current]
@@ -546,28 +550,34 @@ class LaneController:
     def initial_guess(self, x0: np.ndarray) -> np.ndarray:
         """A feasible-looking cold start: keep speed and heading straight for the horizon."""
         n, m = self.config.horizon, self.num_constraints
-        states = np.empty((n + 1, NX))
-        states[0] = x0
-        inputs = np.zeros((n, NU))
-        for k in range(n):
-            states[k + 1] = rk4_step(self._ode, states[k], inputs[k], self.config.dt)
-        return np.concatenate([states.ravel(), inputs.ravel(), np.zeros(n * m)])
+        states = self.rollout(np.asarray(x0, dtype=np.float64), np.zeros((n, NU)))
+        return np.concatenate([states.ravel(), np.zeros(n * NU), np.zeros(n * m)])
 
     def _ode(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return truck_ode(x, u, self.truck.l1, self.truck.l2)
 
-    def shift(self, solution: Solution) -> Solution:
+    def rollout(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """States ``(N + 1, 5)`` of the model driven by ``inputs (N, 2)`` from ``x0``."""
+        states = np.empty((inputs.shape[0] + 1, NX))
+        states[0] = x0
+        for k, u in enumerate(inputs):
+            states[k + 1] = rk4_step(self._ode, states[k], u, self.config.dt)
+        return states
+
+    def shift(self, solution: Solution, x0: np.ndarray | None = None) -> Solution:
         """The previous solution moved one step on (paper's ``shift``): drop the first stage,
-        pad the states by applying zero control and the inputs and slacks with zeros; the
-        multipliers move likewise (padded with the last stage's)."""
+        pad the inputs with zero control and the slacks with zeros; the multipliers move
+        likewise (padded with the last stage's). The states are the previous ones shifted and
+        padded by applying zero control, or, given the measured ``x0``, the shifted inputs
+        rolled out from it, so that the guess meets the dynamics exactly even when the truck
+        followed another controller's plan."""
         n, m = self.config.horizon, self.num_constraints
-        states = np.vstack(
-            [
-                solution.states[1:],
-                rk4_step(self._ode, solution.states[-1], np.zeros(NU), self.config.dt),
-            ]
-        )
         inputs = np.vstack([solution.inputs[1:], np.zeros((1, NU))])
+        if x0 is None:
+            last = rk4_step(self._ode, solution.states[-1], np.zeros(NU), self.config.dt)
+            states = np.vstack([solution.states[1:], last])
+        else:
+            states = self.rollout(np.asarray(x0, dtype=np.float64), inputs)
         slacks = np.vstack([solution.slacks[1:], np.zeros((1, m))])
         primal = np.concatenate([states.ravel(), inputs.ravel(), slacks.ravel()])
 

@@ -198,8 +198,7 @@ class MPCTruckPolicy:
         if guess is None:
             states, inputs, _ = controller.unpack(controller.initial_guess(x0))
         else:
-            states, inputs = guess.states.copy(), guess.inputs
-            states[0] = x0
+            states, inputs = guess.states, guess.inputs
         return EgoPlan(states=states, inputs=inputs)
 
     # -- acting -------------------------------------------------------------------------------
@@ -224,7 +223,7 @@ class MPCTruckPolicy:
         for maneuver in maneuvers:
             controller = self.controllers[maneuver]
             previous = self.solutions.get(maneuver)
-            guess = controller.shift(previous) if previous is not None else None
+            guess = controller.shift(previous, x0) if previous is not None else None
             solution, extra = self.plan(controller, x0, lane, history, guess)
             solve_time += solution.solve_time + extra.get("extra_solve_time", 0.0)
             if extra:

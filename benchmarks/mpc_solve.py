@@ -1,0 +1,193 @@
+"""Solve times of the truck's NMPCs, ours (SX + nlpsol) beside the same NLP in casadi.Opti.
+
+    taskset -c 0 python benchmarks/mpc_solve.py [--episodes 2] [--steps 40]
+
+Records the problems the MPC truck meets in closed loop (10 cars, N = 30, constant-velocity
+predictions), then re-solves every recorded problem per controller: cold (straight-line
+guess), warm (the shifted previous solution, primal and dual) and both again with the same
+objective and constraints written for ``casadi.Opti``, the formulation of the paper's prior
+public code. Prints median and p90 solve time and IPOPT iterations, the ratio Opti / ours,
+and the whole control step (all controllers and the decision manager).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import casadi
+import numpy as np
+
+import marl_highway
+from marl_highway.runner import act_all
+from policies import CooperativeIDMPolicy, LaneController, Maneuver, MPCTruckPolicy, Solution
+from policies.mpc import NU, NX
+
+
+class RecordingTruck(MPCTruckPolicy):
+    """The MPC truck, keeping every problem it solves."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.problems: list[tuple] = []
+
+    def plan(self, controller, x0, lane, history, guess):
+        plan = self.guess_plan(controller, x0, guess)
+        prediction = self.prediction_for(history, plan)
+        self.problems.append(
+            (controller.maneuver, x0.copy(), self.previous_input.copy(), lane, prediction, guess)
+        )
+        return super().plan(controller, x0, lane, history, guess)
+
+
+class OptiController:
+    """The same NLP as ``LaneController`` built with ``casadi.Opti`` (MX)."""
+
+    def __init__(self, controller: LaneController, warm: bool) -> None:
+        self.controller = controller
+        cfg = controller.config
+        n, m = cfg.horizon, controller.num_constraints
+        opti = casadi.Opti()
+        self.states = opti.variable(NX, n + 1)
+        self.inputs = opti.variable(NU, n)
+        self.slacks = opti.variable(m, n)
+        self.x0 = opti.parameter(NX)
+        self.u_prev = opti.parameter(NU)
+        self.refs = opti.parameter(2)
+        self.per_stage = opti.parameter(controller.num_per_stage_parameters, n)
+        objective, equalities, inequalities = controller.expressions(
+            self.states,
+            self.inputs,
+            self.slacks,
+            self.x0,
+            self.u_prev,
+            self.refs[0],
+            self.refs[1],
+            self.per_stage,
+        )
+        opti.minimize(objective)
+        for expression in equalities:
+            opti.subject_to(expression == 0)
+        for expression in inequalities:
+            opti.subject_to(expression <= 0)
+        lbx, ubx = controller.bounds()
+        variables = casadi.vertcat(
+            casadi.vec(self.states), casadi.vec(self.inputs), casadi.vec(self.slacks)
+        )
+        finite_low, finite_high = np.isfinite(lbx), np.isfinite(ubx)
+        opti.subject_to(variables[np.flatnonzero(finite_low).tolist()] >= lbx[finite_low])
+        opti.subject_to(variables[np.flatnonzero(finite_high).tolist()] <= ubx[finite_high])
+        options = controller.ipopt_options(warm)
+        options.pop("error_on_fail")
+        opti.solver(
+            "ipopt",
+            {k: v for k, v in options.items() if not k.startswith("ipopt.")},
+            {k[len("ipopt.") :]: v for k, v in options.items() if k.startswith("ipopt.")},
+        )
+        self.opti = opti
+        self.variables = variables
+
+    def solve(self, x0, u_prev, lane, prediction, guess: Solution | None) -> tuple[float, int]:
+        controller = self.controller
+        opti = self.opti
+        opti.set_value(self.x0, x0)
+        opti.set_value(self.u_prev, u_prev)
+        opti.set_value(self.refs, controller.references(lane, controller.truck.reference_speed))
+        opti.set_value(self.per_stage, controller.stage_parameters(x0, lane, prediction))
+        primal = guess.primal if guess is not None else controller.initial_guess(x0)
+        opti.set_initial(self.variables, primal)
+        start = time.perf_counter()
+        try:
+            opti.solve()
+        except RuntimeError:
+            pass  # a failed solve still has timing and iterations
+        elapsed = time.perf_counter() - start
+        return elapsed, int(opti.stats().get("iter_count", 0))
+
+
+def summary(values: list[float]) -> tuple[float, float]:
+    return float(np.median(values)), float(np.percentile(values, 90))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--steps", type=int, default=40)
+    args = parser.parse_args()
+
+    env = marl_highway.parallel_env(num_cars=10)
+    truck = RecordingTruck(env.config.road, env.config.truck)
+    cars = CooperativeIDMPolicy(road=env.config.road)
+    policies = dict.fromkeys(env.possible_agents, cars)
+    policies["truck"] = truck
+    step_times = []
+    for seed in range(args.episodes):
+        truck.reset()
+        observations, _ = env.reset(seed=seed)
+        for _ in range(args.steps):
+            if not env.agents:
+                break
+            actions = act_all(policies, observations)
+            step_times.append(truck.diagnostics.step_time)
+            observations, *_ = env.step(actions)
+
+    controllers = truck.controllers
+    opti = {m: {w: OptiController(controllers[m], w) for w in (False, True)} for m in Maneuver}
+    rows = []
+    for maneuver in Maneuver:
+        problems = [p for p in truck.problems if p[0] is maneuver and p[5] is not None]
+        if not problems:
+            continue
+        results: dict[str, list] = {k: [] for k in ("cold", "warm", "opti cold", "opti warm")}
+        iterations: dict[str, list] = {k: [] for k in results}
+        controller = controllers[maneuver]
+        for _, x0, u_prev, lane, prediction, guess in problems:
+            speed = controller.truck.reference_speed
+            for name, start in (("cold", None), ("warm", guess)):
+                solution = controller.solve(x0, u_prev, lane, speed, prediction, start)
+                results[name].append(solution.solve_time)
+                iterations[name].append(solution.iterations)
+                elapsed, count = opti[maneuver][start is not None].solve(
+                    x0, u_prev, lane, prediction, start
+                )
+                results[f"opti {name}"].append(elapsed)
+                iterations[f"opti {name}"].append(count)
+        for name in results:
+            median, p90 = summary(results[name])
+            rows.append(
+                (
+                    maneuver.value,
+                    name,
+                    len(results[name]),
+                    1e3 * median,
+                    1e3 * p90,
+                    float(np.median(iterations[name])),
+                )
+            )
+        ours_warm = summary(results["warm"])[0]
+        ours_cold = summary(results["cold"])[0]
+        rows.append(
+            (
+                maneuver.value,
+                "ratio opti/ours",
+                0,
+                summary(results["opti cold"])[0] / ours_cold,
+                summary(results["opti warm"])[0] / ours_warm,
+                float("nan"),
+            )
+        )
+    print(f"{'ctrl':<5} {'variant':<16} {'n':>4} {'median ms':>10} {'p90 ms':>8} {'iters':>6}")
+    for ctrl, name, count, median, p90, iters in rows:
+        if name.startswith("ratio"):
+            print(f"{ctrl:<5} {name:<16} {'':>4} {median:>9.1f}x {p90:>7.1f}x  (cold, warm)")
+        else:
+            print(f"{ctrl:<5} {name:<16} {count:>4} {median:>10.2f} {p90:>8.2f} {iters:>6.0f}")
+    median, p90 = summary(step_times)
+    print(
+        f"control step (all controllers + decision): median {1e3 * median:.1f} ms, "
+        f"p90 {1e3 * p90:.1f} ms over {len(step_times)} steps"
+    )
+
+
+if __name__ == "__main__":
+    main()
