@@ -11,26 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 import marl_highway
-from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
-
-CONTROLLERS = ("keep-lane", "mpc")
-
-
-def traffic_policies(env: marl_highway.HighwayEnv, truck_policy) -> dict:
-    """Every car on one shared cooperative IDM policy, the truck on ``truck_policy``."""
-    cars = CooperativeIDMPolicy(road=env.config.road)
-    policies = dict.fromkeys(env.possible_agents, cars)
-    policies[marl_highway.TRUCK_AGENT] = truck_policy
-    return policies
-
-
-def make_truck_policy(name: str, env: marl_highway.HighwayEnv):
-    """The truck's policy called ``name`` (one of ``CONTROLLERS``)."""
-    if name == "keep-lane":
-        return keep_lane_truck_policy(env.config.road, env.config.truck.reference_speed)
-    if name == "mpc":
-        return MPCTruckPolicy(env.config.road, env.config.truck)
-    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+from coupling.registry import CONTROLLERS, PREDICTORS, make_policies
 
 
 def planner_metrics(truck_policy, result: marl_highway.EpisodeResult) -> dict:
@@ -39,11 +20,18 @@ def planner_metrics(truck_policy, result: marl_highway.EpisodeResult) -> dict:
     if not steps:
         return {}
     milliseconds = 1000.0 * np.asarray(steps)
-    return {
+    metrics = {
         "solver_failures": int(getattr(truck_policy, "solver_failures", 0)),
         "step_compute_ms_median": float(np.median(milliseconds)),
         "step_compute_ms_p90": float(np.percentile(milliseconds, 90)),
     }
+    runs = [run for d in result.diagnostics for run in d.extra.values() if "termination" in run]
+    if runs:
+        metrics["mean_iterations"] = float(np.mean([run["iterations"] for run in runs]))
+        metrics["convergence_rate"] = float(
+            np.mean([run["termination"] == "converged" for run in runs])
+        )
+    return metrics
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -53,7 +41,7 @@ def _run(args: argparse.Namespace) -> int:
         max_time=args.max_time,
         render_mode="rgb_array" if args.gif else None,
     )
-    policies = traffic_policies(env, make_truck_policy(args.controller, env))
+    policies = make_policies(env.config, args.controller, args.predictor, args.sigma, args.seed)
     result = marl_highway.run_episode(env, policies, seed=args.seed, record_frames=bool(args.gif))
     summary = result.summary()
     summary["controller"] = args.controller
@@ -84,7 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--lanes", type=int, default=3, help="number of lanes (default 3)")
     run.add_argument("--max-time", type=float, default=30.0, help="episode length in s")
     run.add_argument(
-        "--controller", default="keep-lane", choices=CONTROLLERS, help="the truck's policy"
+        "--controller", default="pp-dmpc", choices=CONTROLLERS, help="the truck's policy"
+    )
+    run.add_argument(
+        "--predictor", default="model", choices=PREDICTORS, help="what the truck predicts with"
+    )
+    run.add_argument(
+        "--sigma", type=float, default=0.1, help="model predictor noise, m/s^2 (default 0.1)"
     )
     run.add_argument("--gif", default=None, help="write the episode to this GIF file")
     run.add_argument("--json", action="store_true", help="print one JSON object instead")

@@ -225,6 +225,23 @@ class CooperativeIDMPolicy:
             scene, self_index, driver, self.road, self.config, self.cooperative
         )
 
+    def act_world(
+        self, world: World, slots: np.ndarray, driver: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``(len(slots), 2)`` controls of the vehicles ``slots`` straight from ``world``:
+        the same law as ``act_batch`` on their full-roster observations (up to the
+        observations' float32 rounding), without building them. ``driver (len(slots), 6)``
+        overrides the driver parameters."""
+        slots = np.asarray(slots, dtype=np.int64)
+        if driver is None and self.driver is None:
+            driver = world.driver[slots]
+        elif driver is None:
+            driver = np.broadcast_to(self.driver.as_array(), (slots.size, 6))
+        table = observation_table(world)[None]
+        return cooperative_idm_controls(
+            table, slots, driver, self.road, self.config, self.cooperative
+        )
+
 
 def world_controls(
     world: World,
@@ -239,10 +256,7 @@ def world_controls(
     (len(slots), 6)`` overrides the world's driver parameters (e.g. for the truck's row).
     """
     config = IDMConfig() if config is None else config
-    slots = np.asarray(slots, dtype=np.int64)
-    table = observation_table(world)[None]
-    drivers = world.driver[slots] if driver is None else driver
-    return cooperative_idm_controls(table, slots, drivers, world.road, config)
+    return CooperativeIDMPolicy(road=world.road, config=config).act_world(world, slots, driver)
 
 
 def keep_lane_truck_policy(road: RoadConfig, reference_speed: float) -> CooperativeIDMPolicy:

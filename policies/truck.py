@@ -184,7 +184,8 @@ class MPCTruckPolicy:
     ) -> tuple[Solution, dict[str, Any]]:
         """One controller's plan for this step: predict along the shifted previous plan (or a
         straight cold-start plan), then solve once. Returns the solution and extra
-        diagnostics. ``coupling.PPDMPCPolicy`` replaces this with Algorithm 1."""
+        diagnostics (``solve_time``, s, when it solved more than once).
+        ``coupling.PPDMPCPolicy`` replaces this with Algorithm 1."""
         plan = self.guess_plan(controller, x0, guess)
         prediction = self.prediction_for(history, plan)
         solution = controller.solve(
@@ -225,7 +226,7 @@ class MPCTruckPolicy:
             previous = self.solutions.get(maneuver)
             guess = controller.shift(previous, x0) if previous is not None else None
             solution, extra = self.plan(controller, x0, lane, history, guess)
-            solve_time += solution.solve_time + extra.get("extra_solve_time", 0.0)
+            solve_time += extra.get("solve_time", solution.solve_time)
             if extra:
                 extras[maneuver.value] = extra
             if not solution.success:

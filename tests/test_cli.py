@@ -44,3 +44,19 @@ def test_console_script():
         check=True,
     ).stdout
     assert json.loads(output)["steps"] == 2
+
+
+def test_pp_dmpc_json_has_iteration_metrics(capsys):
+    argv = ["run", "--controller", "pp-dmpc", "--predictor", "model", "--sigma", "0.5"]
+    assert main([*argv, "--cars", "4", "--max-time", "1", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["controller"] == "pp-dmpc"
+    assert summary["mean_iterations"] >= 1
+    assert 0 <= summary["convergence_rate"] <= 1
+    assert summary["solver_failures"] == 0 and summary["step_compute_ms_median"] > 0
+
+
+def test_mpc_controller_json(capsys):
+    assert main(["run", "--controller", "mpc", "--cars", "4", "--max-time", "1", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert "step_compute_ms_p90" in summary and "mean_iterations" not in summary

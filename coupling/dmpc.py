@@ -1,0 +1,209 @@
+"""Algorithm 1 of the paper: predicting and planning by distributed-MPC iteration.
+
+For one controller at one time step, with ``P_MPC`` the planner for a fixed prediction and
+``Pi`` the predictor::
+
+    (X_e^0, U_e^0) = shift(previous optimum);  (Xh^0, Uh^0) = Pi(obs, X_e^0, U_e^0);  L^0 = inf
+    for p = 0 .. p_max:
+        (X_e^{p+1}, U_e^{p+1})* = P_MPC(Xh^p, Uh^p)                       plan
+        X_e^{p+1} = w_e X_e^{p+1}* + (1 - w_e) X_e^p   (and U)             update
+        (Xh, Uh) = Pi(obs, X_e^{p+1}, U_e^{p+1})                           predict
+        Xh^{p+1} = w Xh + (1 - w) Xh^p                 (and U)             update
+        L^{p+1} = |Xh^{p+1} - Xh^p| + |Uh^{p+1} - Uh^p| + |X_e^{p+1} - X_e^p| + |U_e^{p+1} - U_e^p|
+        if L^p < L^{p+1}: return (X_e^p, U_e^p)*          (the loss rose)
+        elif L^{p+1} < epsilon: return (X_e^{p+1}, U_e^{p+1})*            (converged)
+    return the last plan                                                  (p_max reached)
+
+Norms are Euclidean (Frobenius) over whole trajectories; predicted vehicles that are not
+valid at a stage count as zero there. The returned plan is always one that came out of a
+planning step, never an updated (convex-combined) trajectory. A solver failure ends the
+iteration and returns the last successful plan, if any.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from policies import EgoPlan, Prediction, Solution
+
+CONVERGED = "converged"
+LOSS_INCREASED = "loss increased"
+MAX_ITERATIONS = "p_max reached"
+SOLVER_FAILURE = "solver failure"
+
+
+@dataclass(frozen=True)
+class DMPCConfig:
+    """Hyperparameters of Algorithm 1 (paper Sec. VI-A defaults)."""
+
+    max_iterations: int = 15
+    """``p_max``: planning steps are ``p = 0 .. p_max``."""
+    ego_weight: float | None = None
+    """``w_e`` in (0, 1]; None is ``1 / (M + 1)`` with ``M`` the predicted vehicles."""
+    prediction_weight: float | None = None
+    """``w`` in (0, 1]; None is ``1 / (M + 1)``."""
+    tolerance: float = 5.0
+    """``epsilon`` on the loss."""
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
+            raise ValueError(
+                f"DMPCConfig.max_iterations = {self.max_iterations!r} is not allowed; "
+                "expected an integer >= 0"
+            )
+        for name in ("ego_weight", "prediction_weight"):
+            value = getattr(self, name)
+            if value is not None and not (0.0 < value <= 1.0):
+                raise ValueError(
+                    f"DMPCConfig.{name} = {value!r} is not allowed; expected None or (0, 1]"
+                )
+        if not (np.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ValueError(
+                f"DMPCConfig.tolerance = {self.tolerance!r} is not allowed; expected > 0"
+            )
+
+    def weights(self, num_vehicles: int) -> tuple[float, float]:
+        """``(w_e, w)`` for ``num_vehicles`` predicted vehicles."""
+        default = 1.0 / (num_vehicles + 1)
+        ego = default if self.ego_weight is None else self.ego_weight
+        other = default if self.prediction_weight is None else self.prediction_weight
+        return ego, other
+
+
+@dataclass
+class DMPCResult:
+    """The outcome of Algorithm 1 for one controller and step.
+
+    ``iterations`` counts planning steps (``p + 1`` at the exit); ``losses`` holds
+    ``L^1, L^2, ...``; ``plans`` every iterate's planned solution and ``predictions`` the
+    predictions ``Xh^0, Xh^1, ...`` (for figures); ``solve_time`` sums the solves, s.
+    """
+
+    solution: Solution
+    iterations: int
+    losses: list[float]
+    termination: str
+    solve_time: float
+    plans: list[Solution] = field(default_factory=list)
+    predictions: list[Prediction] = field(default_factory=list)
+    ego_iterates: list[EgoPlan] = field(default_factory=list)
+
+    @property
+    def converged(self) -> bool:
+        return self.termination == CONVERGED
+
+
+def _masked(prediction: Prediction) -> tuple[np.ndarray, np.ndarray]:
+    states = np.where(prediction.valid[..., None], prediction.states, 0.0)
+    if prediction.inputs is None:
+        inputs = np.zeros((prediction.horizon, prediction.num_vehicles, 2))
+    else:
+        inputs = np.where(prediction.valid[1:, :, None], prediction.inputs, 0.0)
+    return states, inputs
+
+
+def blend_predictions(new: Prediction, old: Prediction, weight: float) -> Prediction:
+    """``weight * new + (1 - weight) * old`` of states and inputs; valid where both are."""
+    if new.states.shape != old.states.shape or not np.array_equal(new.slots, old.slots):
+        raise ValueError(
+            "predictions to blend must cover the same vehicles over the same horizon, got "
+            f"{new.states.shape} for slots {new.slots.tolist()} and {old.states.shape} for "
+            f"{old.slots.tolist()}"
+        )
+    new_states, new_inputs = _masked(new)
+    old_states, old_inputs = _masked(old)
+    return Prediction(
+        states=weight * new_states + (1.0 - weight) * old_states,
+        valid=new.valid & old.valid,
+        slots=new.slots,
+        front_length=new.front_length,
+        rear_length=new.rear_length,
+        width=new.width,
+        inputs=weight * new_inputs + (1.0 - weight) * old_inputs,
+    )
+
+
+def loss(
+    prediction: Prediction, previous_prediction: Prediction, plan: EgoPlan, previous_plan: EgoPlan
+) -> float:
+    """The paper's loss ``L`` between two iterates (eq. loss-function)."""
+    states, inputs = _masked(prediction)
+    previous_states, previous_inputs = _masked(previous_prediction)
+    return float(
+        np.linalg.norm(states - previous_states)
+        + np.linalg.norm(inputs - previous_inputs)
+        + np.linalg.norm(plan.states - previous_plan.states)
+        + np.linalg.norm(plan.inputs - previous_plan.inputs)
+    )
+
+
+def predict_and_plan(
+    plan_for: Callable[[Prediction, Solution | None], Solution],
+    predict: Callable[[EgoPlan], Prediction],
+    initial_plan: EgoPlan,
+    initial_guess: Solution | None,
+    config: DMPCConfig,
+    keep_iterates: bool = False,
+) -> DMPCResult:
+    """Run Algorithm 1 once (see the module docstring).
+
+    ``plan_for(prediction, warm_start) -> Solution`` solves ``P_MPC``; ``predict(plan) ->
+    Prediction`` is ``Pi`` with the observations bound; ``initial_plan`` is the shifted
+    previous optimum and ``initial_guess`` its warm start (None for a cold start). Each
+    planning step is warm started from the previous one's solution.
+    """
+    ego = initial_plan
+    prediction = predict(ego)
+    ego_weight, prediction_weight = config.weights(prediction.num_vehicles)
+    previous_loss = np.inf
+    losses: list[float] = []
+    plans: list[Solution] = []
+    predictions = [prediction]
+    ego_iterates = [ego]
+    solve_time = 0.0
+    warm = initial_guess
+    for _ in range(config.max_iterations + 1):
+        solution = plan_for(prediction, warm)
+        solve_time += solution.solve_time
+        if not solution.success:
+            best = plans[-1] if plans else solution
+            return DMPCResult(
+                best, len(plans) + 1, losses, SOLVER_FAILURE, solve_time,
+                plans if keep_iterates else [], predictions if keep_iterates else [],
+                ego_iterates if keep_iterates else [],
+            )  # fmt: skip
+        plans.append(solution)
+        warm = solution
+        updated = EgoPlan(
+            states=ego_weight * solution.states + (1.0 - ego_weight) * ego.states,
+            inputs=ego_weight * solution.inputs + (1.0 - ego_weight) * ego.inputs,
+        )
+        blended = blend_predictions(predict(updated), prediction, prediction_weight)
+        current_loss = loss(blended, prediction, updated, ego)
+        losses.append(current_loss)
+        ego, prediction = updated, blended
+        if keep_iterates:
+            predictions.append(prediction)
+            ego_iterates.append(ego)
+        if previous_loss < current_loss:
+            termination, chosen = LOSS_INCREASED, plans[-2]
+            break
+        if current_loss < config.tolerance:
+            termination, chosen = CONVERGED, plans[-1]
+            break
+        previous_loss = current_loss
+    else:
+        termination, chosen = MAX_ITERATIONS, plans[-1]
+    return DMPCResult(
+        chosen,
+        len(plans),
+        losses,
+        termination,
+        solve_time,
+        plans if keep_iterates else [],
+        predictions if keep_iterates else [],
+        ego_iterates if keep_iterates else [],
+    )

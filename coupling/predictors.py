@@ -1,0 +1,234 @@
+"""Predictors (the paper's Pi): trajectories of the surrounding vehicles given the ego plan.
+
+The protocol: a predictor is any callable ::
+
+    predictor(history, ego_plan) -> Prediction
+
+* ``history``: ``(H, K + 1, F)`` float32, the truck's last ``H`` observations, newest last
+  (the env's observation layout, ``marl_highway.OBSERVATION_FIELDS``; row 0 the truck).
+* ``ego_plan``: ``policies.EgoPlan`` with ``states (N + 1, 5)`` ``[p_x, p_y, v_x, theta_1,
+  theta_2]`` and ``inputs (N, 2)`` ``[delta, a]`` over the horizon, SI units.
+* returns ``policies.Prediction``: ``states (N + 1, M, 4)`` ``[p_x, p_y, v_x, theta]`` of the
+  ``M`` vehicles present in the newest observation (in its row order), ``valid (N + 1, M)``,
+  their ``slots`` and sizes, and ``inputs (N, M, 2)`` where the predictor has them.
+
+A plain function or lambda works without subclassing anything. ``as_predictor`` also accepts
+black boxes that return bare arrays: positions ``(N + 1, M, 2)`` or states ``(N + 1, M, 4)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from marl_highway.config import EnvConfig
+from marl_highway.world import OBS, TRUCK, World, observe_all, step_world, world_from_observation
+from policies import CooperativeIDMPolicy, EgoPlan, Prediction
+from policies.prediction import (
+    constant_velocity_prediction,
+    prediction_from_rows,
+    surrounding_rows,
+)
+
+
+@runtime_checkable
+class Predictor(Protocol):
+    """``predictor(history (H, K + 1, F), ego_plan) -> Prediction``; see the module docstring."""
+
+    def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction: ...
+
+
+class ConstantVelocityPredictor:
+    """Every vehicle keeps its observed speed and heading; the ego plan is ignored."""
+
+    def __init__(self, dt: float = 0.2) -> None:
+        self.dt = dt
+
+    def reset(self, seed: int | None = None) -> None:
+        """Stateless."""
+
+    def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
+        return constant_velocity_prediction(history, ego_plan, self.dt)
+
+
+def _states_from_positions(positions: np.ndarray, dt: float) -> np.ndarray:
+    """``(N + 1, M, 4)`` states from positions ``(N + 1, M, 2)`` by finite differences."""
+    velocity = np.gradient(positions, dt, axis=0) if positions.shape[0] > 1 else 0 * positions
+    states = np.empty((*positions.shape[:2], 4))
+    states[..., :2] = positions
+    states[..., 2] = np.hypot(velocity[..., 0], velocity[..., 1])
+    states[..., 3] = np.arctan2(velocity[..., 1], np.maximum(velocity[..., 0], 1e-9))
+    return states
+
+
+class PredictorAdapter:
+    """Makes a black box a ``Predictor``: it may return a ``Prediction``, positions
+    ``(N + 1, M, 2)`` (speeds and headings are then differentiated from them) or states
+    ``(N + 1, M, 4)``, for the ``M`` vehicles present in the newest observation."""
+
+    def __init__(self, function: Callable[[np.ndarray, EgoPlan], Any], dt: float = 0.2) -> None:
+        self.function = function
+        self.dt = dt
+
+    def reset(self, seed: int | None = None) -> None:
+        reset = getattr(self.function, "reset", None)
+        if callable(reset):
+            reset(seed=seed)
+
+    def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
+        output = self.function(history, ego_plan)
+        if isinstance(output, Prediction):
+            return output
+        array = np.asarray(output, dtype=np.float64)
+        rows = surrounding_rows(np.asarray(history)[-1])
+        expected = (ego_plan.horizon + 1, rows.shape[0])
+        if array.ndim != 3 or array.shape[:2] != expected or array.shape[2] not in (2, 4):
+            raise ValueError(
+                f"a black-box predictor must return a Prediction or an array of shape "
+                f"{(*expected, 2)} (positions) or {(*expected, 4)} (states), got "
+                f"{array.shape}"
+            )
+        states = _states_from_positions(array, self.dt) if array.shape[2] == 2 else array
+        return prediction_from_rows(rows, states)
+
+
+def as_predictor(predictor: Any, dt: float = 0.2) -> PredictorAdapter | Any:
+    """``predictor`` ready for the planners: known predictors as they are, anything else
+    callable wrapped in ``PredictorAdapter``."""
+    if isinstance(predictor, (PolicyPredictor, ConstantVelocityPredictor, PredictorAdapter)):
+        return predictor
+    if not callable(predictor):
+        raise ValueError(
+            f"predictor must be callable (history, ego_plan) -> ..., got {predictor!r}"
+        )
+    return PredictorAdapter(predictor, dt)
+
+
+class PolicyPredictor:
+    """Roll the other agents' own policies forward along the ego plan.
+
+    The world is rebuilt from the truck's newest observation (``world_from_observation``);
+    for ``N`` steps the truck is put on the ego plan's states and every car acts with its
+    policy from ``policies`` (agent id -> ``Policy``; agents not in it, or all when None,
+    drive cooperative IDM) on the observation it would get in that world, then the world
+    steps. Policies with ``act_world(world, slots)`` (cooperative IDM) are called on the world
+    directly, others in batches (``act_batch``) or one by one. This is the non-cooperative
+    DMPC view in which the other agents' policies are the predictor.
+
+    ``config`` must be the env's configuration (road, limits, observation layout, ``dt``).
+    """
+
+    def __init__(self, config: EnvConfig, policies: Mapping[str, Any] | None = None) -> None:
+        self.config = config
+        self.policies = dict(policies or {})
+        self.default_policy = CooperativeIDMPolicy(road=config.road)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Stateless apart from subclasses' noise."""
+
+    def policy_for(self, slot: int) -> Any:
+        return self.policies.get(f"car_{slot - 1}", self.default_policy)
+
+    def perturb(self, controls: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """Hook on the cars' controls ``(len(slots), 2)`` at each predicted step."""
+        return controls
+
+    def groups(self, slots: np.ndarray) -> list[tuple[Any, np.ndarray, np.ndarray]]:
+        """``(policy, rows, slots)`` for each distinct policy among the cars ``slots``."""
+        members: dict[int, list[int]] = {}
+        for row, slot in enumerate(slots.tolist()):
+            members.setdefault(id(self.policy_for(slot)), []).append(row)
+        return [
+            (self.policy_for(int(slots[rows[0]])), np.array(rows), slots[rows])
+            for rows in members.values()
+        ]
+
+    def car_controls(
+        self, world: World, slots: np.ndarray, groups: list[tuple[Any, np.ndarray, np.ndarray]]
+    ) -> np.ndarray:
+        """Controls ``(len(slots), 2)`` of the cars ``slots`` in ``world``."""
+        controls = np.zeros((slots.size, 2))
+        observations = None
+        for policy, rows, member_slots in groups:
+            if hasattr(policy, "act_world"):
+                controls[rows] = policy.act_world(world, member_slots)
+                continue
+            if observations is None:
+                observations = observe_all(
+                    world, self.config.observation_neighbours, self.config.truck_observes_drivers
+                )
+            batch = observations[member_slots]
+            if hasattr(policy, "act_batch"):
+                controls[rows] = policy.act_batch(batch)
+            else:
+                controls[rows] = np.stack([policy.act(o) for o in batch])
+        return controls
+
+    def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
+        observation = np.asarray(history)[-1]
+        rows = surrounding_rows(observation)
+        world = world_from_observation(observation, self.config.road)
+        slots = rows[:, OBS["slot"]].astype(np.int64)
+        horizon = ego_plan.horizon
+        states = np.empty((horizon + 1, slots.size, 4))
+        inputs = np.zeros((horizon, slots.size, 2))
+        valid = np.ones((horizon + 1, slots.size), dtype=bool)
+        states[0] = world.state[slots, :4]
+        actions = np.zeros((world.num_vehicles, 2))
+        limits = world.max_accel[slots]
+        groups = self.groups(slots)
+        for k in range(horizon):
+            # the truck is where the plan puts it, not where its inputs would take it: the
+            # plans of Algorithm 1 are convex combinations, not model rollouts
+            world.state[TRUCK] = ego_plan.states[k]
+            controls = self.perturb(self.car_controls(world, slots, groups), slots)
+            controls[:, 1] = np.minimum(np.maximum(controls[:, 1], -limits), limits)
+            actions[slots] = controls
+            inputs[k] = controls
+            world = step_world(world, actions, self.config.dt, detect=False)
+            states[k + 1] = world.state[slots, :4]
+            valid[k + 1] = world.alive[slots]
+        prediction = prediction_from_rows(rows, states, inputs)
+        return Prediction(
+            states=prediction.states,
+            valid=valid,
+            slots=prediction.slots,
+            front_length=prediction.front_length,
+            rear_length=prediction.rear_length,
+            width=prediction.width,
+            inputs=inputs,
+        )
+
+
+class ModelPredictor(PolicyPredictor):
+    """The paper's predictor: the cars' true cooperative-IDM models conditioned on the ego
+    plan, with ``N(0, sigma)`` added to each car's acceleration at every predicted step and
+    the result kept within the cars' limits (+-4 m/s^2).
+
+    ``sigma`` in m/s^2; the noise comes from its own generator, seeded by ``seed`` and again
+    by ``reset(seed)``. ``policies`` as in ``PolicyPredictor`` (default: cooperative IDM).
+    """
+
+    def __init__(
+        self,
+        config: EnvConfig,
+        sigma: float = 0.1,
+        seed: int | None = None,
+        policies: Mapping[str, Any] | None = None,
+    ) -> None:
+        if not (isinstance(sigma, (int, float)) and np.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"sigma = {sigma!r} is not allowed; expected a number >= 0 (m/s^2)")
+        super().__init__(config, policies)
+        self.sigma = float(sigma)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def perturb(self, controls: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        if self.sigma > 0:
+            controls = controls.copy()
+            controls[:, 1] += self.rng.normal(0.0, self.sigma, size=slots.size)
+        return controls

@@ -1,0 +1,76 @@
+"""Named controllers and predictors, as the command line and the evaluation use them."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from coupling.predictors import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor
+from coupling.trucks import DCMPCPolicy, PPDMPCPolicy
+from marl_highway.config import EnvConfig
+from marl_highway.env import TRUCK_AGENT, car_agent
+from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
+
+CONTROLLERS = ("pp-dmpc", "dc-mpc", "mpc", "keep-lane")
+"""``pp-dmpc``: Algorithm 1 around the three MPCs; ``dc-mpc``: the same planner without the
+iteration; ``mpc``: the planner with constant-velocity predictions; ``keep-lane``: IDM in
+the truck's lane (never changes lane)."""
+
+PREDICTORS = ("model", "policy", "constant-velocity")
+"""``model``: the cars' true cooperative IDM plus ``N(0, sigma)`` acceleration noise;
+``policy``: the cars' own policy objects rolled forward; ``constant-velocity``."""
+
+
+def _check(name: str, allowed: tuple[str, ...], what: str) -> None:
+    if name not in allowed:
+        raise ValueError(f"unknown {what} {name!r}; allowed: {', '.join(allowed)}")
+
+
+def make_predictor(
+    name: str,
+    config: EnvConfig,
+    sigma: float = 0.1,
+    seed: int | None = None,
+    car_policies: dict[str, Any] | None = None,
+):
+    """The predictor called ``name`` (see ``PREDICTORS``)."""
+    _check(name, PREDICTORS, "predictor")
+    if name == "model":
+        return ModelPredictor(config, sigma=sigma, seed=seed)
+    if name == "policy":
+        return PolicyPredictor(config, car_policies)
+    return ConstantVelocityPredictor(config.dt)
+
+
+def make_truck_policy(
+    name: str,
+    config: EnvConfig,
+    predictor: str = "model",
+    sigma: float = 0.1,
+    seed: int | None = None,
+    car_policies: dict[str, Any] | None = None,
+):
+    """The truck's policy called ``name`` (see ``CONTROLLERS``) for the env ``config``."""
+    _check(name, CONTROLLERS, "controller")
+    if name == "keep-lane":
+        return keep_lane_truck_policy(config.road, config.truck.reference_speed)
+    if name == "mpc":
+        return MPCTruckPolicy(config.road, config.truck)
+    chosen = make_predictor(predictor, config, sigma, seed, car_policies)
+    if name == "dc-mpc":
+        return DCMPCPolicy(chosen, config.road, config.truck)
+    return PPDMPCPolicy(chosen, config.road, config.truck)
+
+
+def make_policies(
+    config: EnvConfig,
+    controller: str = "pp-dmpc",
+    predictor: str = "model",
+    sigma: float = 0.1,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """Every agent's policy: all cars on one shared cooperative IDM, the truck on
+    ``controller`` (whose ``policy`` predictor, if chosen, rolls that very car policy)."""
+    cars = CooperativeIDMPolicy(road=config.road)
+    policies: dict[str, Any] = {car_agent(i): cars for i in range(config.scenario.num_cars)}
+    policies[TRUCK_AGENT] = make_truck_policy(controller, config, predictor, sigma, seed, policies)
+    return policies

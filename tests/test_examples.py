@@ -1,0 +1,33 @@
+"""Every example runs as a newcomer would run it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+@pytest.mark.parametrize(
+    "script, expected",
+    [
+        ("parallel_loop.py", "outcome: success"),
+        ("swap_predictors.py", "black-box lambda"),
+        ("custom_policy.py", "outcome: success"),
+    ],
+)
+def test_example_runs(script, expected):
+    output = subprocess.run(
+        [sys.executable, str(EXAMPLES / script)],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    ).stdout
+    assert expected in output
+    if script == "swap_predictors.py":
+        lines = [line for line in output.splitlines() if line and not line.startswith("predictor")]
+        assert len(lines) == 4 and all("success" in line for line in lines)

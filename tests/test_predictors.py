@@ -1,0 +1,141 @@
+"""Predictors: exactness against the simulator, conditioning on the plan, noise, black boxes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import marl_highway
+from coupling import (
+    ConstantVelocityPredictor,
+    ModelPredictor,
+    PolicyPredictor,
+    PredictorAdapter,
+    as_predictor,
+)
+from marl_highway.world import TRUCK, step_world, world_from_observation
+from policies import CooperativeIDMPolicy, EgoPlan, world_controls
+
+N = 30
+
+
+@pytest.fixture(scope="module")
+def scene():
+    env = marl_highway.parallel_env(num_cars=10)
+    observations, _ = env.reset(seed=7)
+    return env.config, observations["truck"]
+
+
+def simulate(config, observation, truck_inputs):
+    """The simulator itself, from the world the observation describes: the truck driven by
+    ``truck_inputs``, every car by cooperative IDM. Returns the truck's states and the world
+    states over the horizon."""
+    world = world_from_observation(observation, config.road)
+    cars = np.arange(1, world.num_vehicles)
+    truck_states, worlds = [world.state[TRUCK].copy()], [world.state.copy()]
+    for u in truck_inputs:
+        actions = np.zeros((world.num_vehicles, 2))
+        actions[TRUCK] = u
+        actions[cars] = world_controls(world, cars)
+        world = step_world(world, actions, config.dt, detect=False)
+        truck_states.append(world.state[TRUCK].copy())
+        worlds.append(world.state.copy())
+    return np.array(truck_states), np.array(worlds)
+
+
+def lean_right_plan(config, observation):
+    inputs = np.zeros((N, 2))
+    inputs[:6, 0] = -0.03  # steer towards lane 0, then straight
+    inputs[6:12, 0] = 0.03
+    states, _ = simulate(config, observation, inputs)
+    return EgoPlan(states=states, inputs=inputs)
+
+
+def test_model_predictor_without_noise_is_the_simulator(scene):
+    config, observation = scene
+    plan = lean_right_plan(config, observation)
+    prediction = ModelPredictor(config, sigma=0.0)(observation[None], plan)
+    _, worlds = simulate(config, observation, plan.inputs)
+    np.testing.assert_array_equal(prediction.states, worlds[:, prediction.slots, :4])
+    assert prediction.valid.all() and prediction.inputs.shape == (N, 10, 2)
+
+
+def test_the_cars_own_policies_as_predictor_equal_the_model(scene):
+    config, observation = scene
+    plan = lean_right_plan(config, observation)
+    cars = CooperativeIDMPolicy(road=config.road)
+    own = PolicyPredictor(config, {f"car_{i}": cars for i in range(10)})(observation[None], plan)
+    model = ModelPredictor(config, sigma=0.0)(observation[None], plan)
+    np.testing.assert_array_equal(own.states, model.states)
+    np.testing.assert_array_equal(own.inputs, model.inputs)
+
+
+class HoldSpeed:
+    """A user policy without any fast path: keep lane, no acceleration."""
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, observation):
+        return np.zeros(2)
+
+
+def test_policies_without_a_fast_path_are_rolled_on_observations(scene):
+    config, observation = scene
+    plan = lean_right_plan(config, observation)
+    prediction = PolicyPredictor(config, {f"car_{i}": HoldSpeed() for i in range(10)})(
+        observation[None], plan
+    )
+    cruising = ConstantVelocityPredictor(config.dt)(observation[None], plan)
+    np.testing.assert_allclose(prediction.states, cruising.states, atol=1e-9)
+
+
+def test_prediction_is_conditioned_on_the_plan(scene):
+    config, observation = scene
+    predictor = ModelPredictor(config, sigma=0.0)
+    leaning = predictor(observation[None], lean_right_plan(config, observation))
+    straight_states, _ = simulate(config, observation, np.zeros((N, 2)))
+    straight = predictor(observation[None], EgoPlan(straight_states, np.zeros((N, 2))))
+    lane_0 = observation[1:, marl_highway.OBS["p_y"]] < 3.75
+    difference = np.abs(leaning.states[-1, :, 0] - straight.states[-1, :, 0])
+    assert difference[lane_0].max() > 1.0  # some car in the target lane yields
+    assert difference[~lane_0].max() < 1e-9  # the others do not care
+
+
+def test_noise_is_reproducible_from_the_seed(scene):
+    config, observation = scene
+    plan = lean_right_plan(config, observation)
+    first = ModelPredictor(config, sigma=0.5, seed=3)(observation[None], plan)
+    again = ModelPredictor(config, sigma=0.5, seed=3)(observation[None], plan)
+    other = ModelPredictor(config, sigma=0.5, seed=4)(observation[None], plan)
+    clean = ModelPredictor(config, sigma=0.0)(observation[None], plan)
+    np.testing.assert_array_equal(first.states, again.states)
+    assert not np.array_equal(first.states, other.states)
+    noise = first.inputs[..., 1] - clean.inputs[..., 1]
+    assert 0.2 < noise.std() < 0.8
+    assert np.all(np.abs(first.inputs[..., 1]) <= 4.0)
+    predictor = ModelPredictor(config, sigma=0.5, seed=3)
+    predictor(observation[None], plan)
+    predictor.reset(seed=3)
+    np.testing.assert_array_equal(predictor(observation[None], plan).states, first.states)
+
+
+def test_a_positions_only_black_box_is_adapted(scene):
+    config, observation = scene
+    plan = lean_right_plan(config, observation)
+    reference = ConstantVelocityPredictor(config.dt)(observation[None], plan)
+    adapted = as_predictor(lambda history, ego_plan: reference.states[..., :2])
+    assert isinstance(adapted, PredictorAdapter)
+    prediction = adapted(observation[None], plan)
+    np.testing.assert_allclose(prediction.states, reference.states, atol=1e-6)
+    np.testing.assert_array_equal(prediction.slots, reference.slots)
+    with pytest.raises(ValueError, match=r"\(31, 10, 2\)"):
+        as_predictor(lambda history, ego_plan: np.zeros((3, 2)))(observation[None], plan)
+    with pytest.raises(ValueError, match="callable"):
+        as_predictor(42)
+
+
+def test_model_predictor_rejects_a_negative_sigma(scene):
+    config, _ = scene
+    with pytest.raises(ValueError, match="sigma"):
+        ModelPredictor(config, sigma=-0.1)

@@ -1,0 +1,112 @@
+"""PP-DMPC and DC-MPC trucks: diagnostics, black-box predictors, and a paired evaluation."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+import marl_highway
+from coupling import DCMPCPolicy, ModelPredictor, PPDMPCPolicy, make_policies
+from marl_highway.runner import act_all
+
+from .conftest import idm_policies
+
+
+def test_a_black_box_lambda_drives_a_whole_episode():
+    env = marl_highway.parallel_env(num_cars=8)
+    policies = idm_policies(env)
+
+    def hold_speed(history, ego_plan):  # positions only
+        rows = history[-1][1:]
+        rows = rows[rows[:, marl_highway.OBS["present"]] > 0]
+        time = 0.2 * np.arange(ego_plan.horizon + 1)[:, None]
+        x = rows[:, marl_highway.OBS["p_x"]] + rows[:, marl_highway.OBS["v_x"]] * time
+        return np.stack([x, np.broadcast_to(rows[:, marl_highway.OBS["p_y"]], x.shape)], -1)
+
+    policies["truck"] = PPDMPCPolicy(
+        lambda history, plan: hold_speed(history, plan), env.config.road, env.config.truck
+    )
+    result = marl_highway.run_episode(env, policies, seed=2)
+    assert result.outcome == "success"
+    assert result.steps == len(result.diagnostics)
+
+
+def test_pp_dmpc_reports_its_iterations_per_controller():
+    env = marl_highway.parallel_env(num_cars=10)
+    policies = make_policies(env.config, "pp-dmpc", "model", sigma=1.0, seed=0)
+    observations, _ = env.reset(seed=0)
+    for _ in range(5):
+        observations, *_ = env.step(act_all(policies, observations))
+    diagnostics = policies["truck"].diagnostics
+    assert set(diagnostics.extra) == {"nc", "lc", "rc"}
+    for run in diagnostics.extra.values():
+        assert 1 <= run["iterations"] <= 16
+        assert len(run["losses"]) == run["iterations"]
+        assert run["termination"] in {"converged", "loss increased", "p_max reached"}
+        assert all(np.isfinite(run["losses"]))
+
+
+def test_dc_mpc_is_the_planner_with_one_prediction_per_controller():
+    env = marl_highway.parallel_env(num_cars=6)
+    calls = []
+    model = ModelPredictor(env.config, sigma=0.0)
+
+    def counting(history, plan):
+        calls.append(plan)
+        return model(history, plan)
+
+    truck = DCMPCPolicy(counting, env.config.road, env.config.truck)
+    observations, _ = env.reset(seed=1)
+    truck.act(observations["truck"])
+    assert len(calls) == 3  # nc, lc, rc in the middle lane
+    assert truck.diagnostics.extra == {}
+
+
+def test_trucks_pickle_with_their_predictor_state():
+    env = marl_highway.parallel_env(num_cars=6)
+    policies = make_policies(env.config, "pp-dmpc", "model", sigma=0.5, seed=4)
+    observations, _ = env.reset(seed=4)
+    for _ in range(3):
+        observations, *_ = env.step(act_all(policies, observations))
+    truck = policies["truck"]
+    clone = pickle.loads(pickle.dumps(truck))
+    np.testing.assert_array_equal(
+        truck.act(observations["truck"]), clone.act(observations["truck"])
+    )
+
+
+# The first ten scenario seeds, fixed before looking at any result, sigma_a = 0.1 (Table I's
+# smallest noise). The same seeds for both controllers (paired design).
+EVALUATION_SEEDS = tuple(range(10))
+
+
+@pytest.fixture(scope="module")
+def paired_results():
+    results = {}
+    for controller in ("dc-mpc", "pp-dmpc"):
+        for seed in EVALUATION_SEEDS:
+            env = marl_highway.parallel_env(num_cars=10)
+            policies = make_policies(env.config, controller, "model", sigma=0.1, seed=seed)
+            results[controller, seed] = marl_highway.run_episode(env, policies, seed=seed)
+    return results
+
+
+def test_pp_dmpc_costs_less_than_dc_mpc_and_succeeds_at_least_as_often(paired_results):
+    cost = {
+        c: np.mean([paired_results[c, s].total_cost for s in EVALUATION_SEEDS])
+        for c in ("dc-mpc", "pp-dmpc")
+    }
+    success = {
+        c: sum(paired_results[c, s].success for s in EVALUATION_SEEDS)
+        for c in ("dc-mpc", "pp-dmpc")
+    }
+    assert cost["pp-dmpc"] < cost["dc-mpc"], cost
+    assert success["pp-dmpc"] >= success["dc-mpc"], success
+
+
+def test_no_collisions_and_no_solver_crash_in_the_evaluation(paired_results):
+    for (controller, seed), result in paired_results.items():
+        assert result.outcome != "collision", (controller, seed)
+        assert result.steps > 0
