@@ -11,27 +11,17 @@ from collections.abc import Sequence
 import numpy as np
 
 import marl_highway
+from coupling.experiment import TableIEnv, TableIPolicies, format_table, planner_metrics, summarize
 from coupling.registry import CONTROLLERS, PREDICTORS, make_policies
+from marl_highway.evaluation import DETAILS_FILE, evaluate, read_rows, sweep_tasks
 
-
-def planner_metrics(truck_policy, result: marl_highway.EpisodeResult) -> dict:
-    """Solver failures and planner time per control step (ms), for planners that report them."""
-    steps = [d.step_time for d in result.diagnostics if hasattr(d, "step_time")]
-    if not steps:
-        return {}
-    milliseconds = 1000.0 * np.asarray(steps)
-    metrics = {
-        "solver_failures": int(getattr(truck_policy, "solver_failures", 0)),
-        "step_compute_ms_median": float(np.median(milliseconds)),
-        "step_compute_ms_p90": float(np.percentile(milliseconds, 90)),
-    }
-    runs = [run for d in result.diagnostics for run in d.extra.values() if "termination" in run]
-    if runs:
-        metrics["mean_iterations"] = float(np.mean([run["iterations"] for run in runs]))
-        metrics["convergence_rate"] = float(
-            np.mean([run["termination"] == "converged" for run in runs])
-        )
-    return metrics
+RUN_METRICS = (
+    "solver_failures",
+    "step_compute_ms_median",
+    "step_compute_ms_p90",
+    "mean_iterations",
+    "convergence_rate",
+)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -45,7 +35,7 @@ def _run(args: argparse.Namespace) -> int:
     result = marl_highway.run_episode(env, policies, seed=args.seed, record_frames=bool(args.gif))
     summary = result.summary()
     summary["controller"] = args.controller
-    summary.update(planner_metrics(policies[marl_highway.TRUCK_AGENT], result))
+    summary.update({k: v for k, v in planner_metrics(result, policies).items() if k in RUN_METRICS})
     if args.gif:
         marl_highway.save_gif(result.frames, args.gif, fps=env.metadata["render_fps"])
         summary["gif"] = args.gif
@@ -57,6 +47,113 @@ def _run(args: argparse.Namespace) -> int:
             f"({result.steps} steps), truck total cost {result.total_cost:.1f}"
             + (f", GIF written to {args.gif}" if args.gif else "")
         )
+    return 0
+
+
+def _numbers(text: str) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(
+            f"expected numbers separated by commas, got {text!r}"
+        ) from error
+    if not values or any(not np.isfinite(v) or v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected finite numbers >= 0, got {text!r}")
+    return values
+
+
+def _names(text: str) -> list[str]:
+    names = [part.strip() for part in text.split(",") if part.strip()]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(
+            f"unknown controller(s) {unknown or text!r}; allowed: {', '.join(CONTROLLERS)}"
+        )
+    return names
+
+
+def _progress(total: int):
+    """A tqdm bar with an ETA on a terminal; nothing otherwise."""
+    if not sys.stderr.isatty():
+        return None, None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None, None
+    bar = tqdm(total=total, unit="episode", dynamic_ncols=True)
+
+    def update(row: dict) -> None:
+        bar.set_postfix_str(f"{row['controller']} sigma={row['sigma']:g} seed={row['seed']}")
+        bar.update(1)
+
+    return bar, update
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    out = Path(args.out)
+    tasks = sweep_tasks(
+        args.controllers, args.sigmas, range(args.first_seed, args.first_seed + args.scenarios)
+    )
+    env_options = {"num_cars": args.cars, "max_time": args.max_time}
+    done_before = len(read_rows(out))
+    bar, update = _progress(max(len(tasks) - done_before, 0))
+    start = time.perf_counter()
+    rows = evaluate(
+        tasks,
+        TableIEnv(env_options),
+        TableIPolicies(args.predictor),
+        planner_metrics,
+        out_dir=out,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        progress=update,
+    )
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - start
+    details_path = out / DETAILS_FILE
+    details = (
+        [json.loads(line) for line in details_path.read_text().splitlines()]
+        if details_path.exists()
+        else []
+    )
+    wanted = {task.key for task in tasks}
+    rows = [r for r in rows if (r["controller"], repr(float(r["sigma"])), r["seed"]) in wanted]
+    details = [
+        d for d in details if (d["controller"], repr(float(d["sigma"])), d["seed"]) in wanted
+    ]
+    summary = summarize(rows, details)
+    ran = len(rows) - done_before if len(rows) >= done_before else len(rows)
+    timings = {
+        name: float(sum(r[name] or 0.0 for r in rows))
+        for name in ("wall_s", "planner_s", "prediction_s", "simulation_s")
+    }
+    summary["run"] = {
+        "command": " ".join(["marl-highway", *sys.argv[1:]]) if args.record_command else None,
+        "episodes": len(rows),
+        "episodes_run_now": max(ran, 0),
+        "wall_time_s": wall,
+        "episodes_per_minute": 60.0 * max(ran, 0) / wall if wall > 0 else None,
+        "workers": args.workers,
+        "backend": args.backend,
+        "episode_time_s": timings,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    table = format_table(summary)
+    (out / "table.md").write_text(table)
+    if args.figures:
+        from coupling.figures import episode_gif, iterates_figure, loss_figure
+
+        figures = out / "figures"
+        loss_figure(details, figures / "loss_distribution.png")
+        iterates_figure(figures / "dmpc_iterates.png", seed=args.first_seed, sigma=max(args.sigmas))
+        episode_gif(figures / "episode.gif", seed=args.first_seed, sigma=min(args.sigmas))
+    print(table, end="")
+    print(f"{len(rows)} episodes in {out}; this run: {max(ran, 0)} in {wall:.1f} s")
     return 0
 
 
@@ -83,6 +180,33 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gif", default=None, help="write the episode to this GIF file")
     run.add_argument("--json", action="store_true", help="print one JSON object instead")
     run.set_defaults(handler=_run)
+
+    sweep = commands.add_parser(
+        "evaluate", help="run a paired sweep of episodes and write Table I (resumable)"
+    )
+    sweep.add_argument("--scenarios", type=int, default=100, help="scenario seeds (default 100)")
+    sweep.add_argument("--first-seed", type=int, default=0, help="first scenario seed")
+    sweep.add_argument(
+        "--sigmas", type=_numbers, default=[0.1, 0.5, 1.0], help="predictor noise, m/s^2"
+    )
+    sweep.add_argument(
+        "--controllers", type=_names, default=["dc-mpc", "pp-dmpc"], help="comma separated"
+    )
+    sweep.add_argument("--predictor", default="model", choices=PREDICTORS)
+    sweep.add_argument("--cars", type=int, default=10, help="number of cars (default 10)")
+    sweep.add_argument("--max-time", type=float, default=30.0, help="episode length in s")
+    sweep.add_argument("--workers", type=int, default=1, help="parallel episodes (default 1)")
+    sweep.add_argument("--backend", default="local", choices=("local", "ray"))
+    sweep.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
+    sweep.add_argument("--out", default="results", help="output folder (default results/)")
+    sweep.add_argument("--figures", action="store_true", help="also write the figures")
+    sweep.add_argument(
+        "--no-record-command",
+        dest="record_command",
+        action="store_false",
+        help="leave the command line out of summary.json",
+    )
+    sweep.set_defaults(handler=_evaluate)
     return parser
 
 

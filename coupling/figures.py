@@ -1,0 +1,118 @@
+"""Figures of the paper: the loss distribution (Fig. 4), DMPC iterates (Fig. 2), a GIF.
+
+Needs matplotlib (``pip install 'marl-highway[viz]'``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+import marl_highway
+from coupling.registry import make_policies
+from marl_highway.runner import act_all
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as error:
+        raise ValueError("figures need matplotlib: pip install 'marl-highway[viz]'") from error
+    return plt
+
+
+def loss_figure(details: Sequence[dict], path: str | Path) -> Path:
+    """Histograms of ``L`` (bottom) and ``L^{p+1} - L^p`` (top) over every PP-DMPC iterate,
+    one colour per sigma (paper Fig. 4)."""
+    plt = _pyplot()
+    by_sigma: dict[float, dict[str, list]] = {}
+    for record in details:
+        if record.get("controller") != "pp-dmpc":
+            continue
+        group = by_sigma.setdefault(float(record["sigma"]), {"losses": [], "loss_changes": []})
+        group["losses"] += record.get("losses", [])
+        group["loss_changes"] += record.get("loss_changes", [])
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 5.6))
+    for sigma, group in sorted(by_sigma.items()):
+        losses = np.asarray(group["losses"])
+        changes = np.asarray(group["loss_changes"])
+        if losses.size:
+            bottom.hist(losses, bins=60, alpha=0.5, label=f"sigma_a = {sigma:g}", density=True)
+        if changes.size:
+            top.hist(changes, bins=60, alpha=0.5, label=f"sigma_a = {sigma:g}", density=True)
+    top.set_xlabel("L^{p+1} - L^p")
+    bottom.set_xlabel("L")
+    for axes in (top, bottom):
+        axes.set_ylabel("density")
+        axes.legend()
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def iterates_figure(
+    path: str | Path, seed: int = 0, sigma: float = 1.0, num_cars: int = 10
+) -> Path:
+    """The ego plan and an adjacent car's prediction at p = 0, p = 5 and the final iterate of
+    Algorithm 1 for the right-lane-change controller, at the step of one PP-DMPC episode with
+    the most iterations (paper Fig. 2)."""
+    plt = _pyplot()
+    env = marl_highway.parallel_env(num_cars=num_cars)
+    policies = make_policies(env.config, "pp-dmpc", "model", sigma, seed)
+    truck = policies[marl_highway.TRUCK_AGENT]
+    truck.keep_iterates = True
+    observations, _ = env.reset(seed=seed)
+    best = None
+    while env.agents:
+        actions = act_all(policies, observations)
+        result = truck.last_results.get("rc")
+        if result is not None and (best is None or result.iterations > best.iterations):
+            best = result
+        observations, *_ = env.step(actions)
+    if best is None:
+        raise ValueError(f"seed {seed}: the truck never planned a right lane change")
+    lane_width = env.config.road.lane_width
+    first = best.predictions[0]
+    truck_x = best.ego_iterates[0].states[0, 0]
+    in_target = np.flatnonzero(first.states[0, :, 1] < lane_width)
+    if in_target.size == 0:
+        in_target = np.arange(first.num_vehicles)
+    car = in_target[np.argmin(np.abs(first.states[0, in_target, 0] - truck_x))]
+    last = len(best.ego_iterates) - 1
+    shown = sorted({0, min(5, last), last})
+    figure, axes = plt.subplots(len(shown), 1, figsize=(6.4, 2.0 * len(shown)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for axis, p in zip(axes, shown, strict=True):
+        ego = best.ego_iterates[p].states
+        predicted = best.predictions[p].states[:, car]
+        axis.plot(ego[:, 0], ego[:, 1], "o-", color="tab:blue", markersize=2, label="ego plan")
+        axis.plot(predicted[:, 0], predicted[:, 1], "o-", color="tab:purple", markersize=2,
+                  label=f"car slot {int(first.slots[car])}")  # fmt: skip
+        for lane in range(env.config.road.num_lanes + 1):
+            axis.axhline(lane * lane_width, color="grey", linewidth=0.6, linestyle="--")
+        axis.set_ylabel("p_y (m)")
+        axis.set_title(f"p = {p}" + (" (final)" if p == last else ""), fontsize=9)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("p_x (m)")
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def episode_gif(path: str | Path, seed: int = 0, sigma: float = 0.5, num_cars: int = 10) -> Path:
+    """A GIF of one PP-DMPC episode."""
+    env = marl_highway.parallel_env(num_cars=num_cars, render_mode="rgb_array")
+    policies = make_policies(env.config, "pp-dmpc", "model", sigma, seed)
+    result = marl_highway.run_episode(env, policies, seed=seed, record_frames=True)
+    return marl_highway.save_gif(result.frames, path, fps=env.metadata["render_fps"])
