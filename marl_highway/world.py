@@ -169,7 +169,8 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
         alive=alive,
         collided=collided,
         off_road=off_road,
-        time=world.time + dt,
+        # rounded so that simulated time does not drift (0.2 * 19 = 3.8, not 3.8000000000000007)
+        time=round(world.time + dt, 9),
     )
 
 
