@@ -28,7 +28,12 @@ def _pyplot():
 
 def loss_figure(details: Sequence[dict], path: str | Path) -> Path:
     """Histograms of ``L`` (bottom) and ``L^{p+1} - L^p`` (top) over every PP-DMPC iterate,
-    one colour per sigma (paper Fig. 4)."""
+    one colour per sigma (paper Fig. 4).
+
+    The changes shown are those between accepted iterates, which Algorithm 1 makes negative;
+    a run stops at the first rise, so the positive changes are exactly the rejected final
+    iterates, counted in the legend.
+    """
     plt = _pyplot()
     by_sigma: dict[float, dict[str, list]] = {}
     for record in details:
@@ -41,11 +46,13 @@ def loss_figure(details: Sequence[dict], path: str | Path) -> Path:
     for sigma, group in sorted(by_sigma.items()):
         losses = np.asarray(group["losses"])
         changes = np.asarray(group["loss_changes"])
+        accepted = changes[changes <= 0]
         if losses.size:
             bottom.hist(losses, bins=60, alpha=0.5, label=f"sigma_a = {sigma:g}", density=True)
-        if changes.size:
-            top.hist(changes, bins=60, alpha=0.5, label=f"sigma_a = {sigma:g}", density=True)
-    top.set_xlabel("L^{p+1} - L^p")
+        if accepted.size:
+            label = f"sigma_a = {sigma:g} ({changes.size - accepted.size} rises rejected)"
+            top.hist(accepted, bins=60, alpha=0.5, label=label, density=True)
+    top.set_xlabel("L^{p+1} - L^p between accepted iterates")
     bottom.set_xlabel("L")
     for axes in (top, bottom):
         axes.set_ylabel("density")

@@ -36,6 +36,11 @@ Constraints at stages ``k = 1 .. N``:
 
       y~_i = a0/2 (tanh(p_x - p_x,i + a1) + tanh(p_x,i - p_x + a2)) + a3
       beta_i (y~_i - p_y) + d_w - s_i <= 0
+      beta_i (y~_i - p_y - l_1 sin(theta_1)) + d_w - s_i <= 0
+
+  the second row for the tractor's front, which swings into the target lane ahead of the
+  joint (``d_w`` is the half width plus a margin, so a yawed tractor would otherwise cut
+  into a car ahead in the target lane);
 
   ``beta_i = +1`` keeps the truck above ``y~_i`` (vehicle on its right), ``-1`` below it.
   The tanh pair is ~2 while the footprints overlap longitudinally and ~0 outside, so:
@@ -294,6 +299,11 @@ class LaneController:
             else self.config.current_lane_vehicles + self.config.target_lane_vehicles
         )
         self.span = 0.5 * truck.width + self.config.span_margin
+        # lane changes constrain two points of the truck per vehicle: the joint and the
+        # tractor's front, which leads the swing into the target lane
+        self.rows_per_stage = (
+            self.num_constraints if self.maneuver is Maneuver.KEEP else 2 * self.num_constraints
+        )
         a, b = linearised_model(truck, truck.reference_speed, self.config.dt)
         q, r = terminal_weights(self.config.cost)
         self.terminal_matrix = solve_dare(a, b, q, r)
@@ -353,6 +363,7 @@ class LaneController:
         sharp = cfg.window_sharpness
         for k in range(n):
             p_x, p_y, v_x = states[0, k + 1], states[1, k + 1], states[2, k + 1]
+            front_y = p_y + self.truck.l1 * casadi.sin(states[3, k + 1])
             s = slacks[:, k]
             if self.maneuver is Maneuver.KEEP:
                 leader_rear, lane_low, lane_high = (per_stage[c, k] for c in range(3))
@@ -373,6 +384,7 @@ class LaneController:
                 )
                 boundary = 0.5 * a0 * window + a3
                 rows.append(beta * (boundary - p_y) + self.span - s[i])
+                rows.append(beta * (boundary - front_y) + self.span - s[i])
             inequalities.append(casadi.vertcat(*rows))
         return objective, equalities, inequalities
 
@@ -423,7 +435,7 @@ class LaneController:
         variables = casadi.vertcat(casadi.vec(states), casadi.vec(inputs), casadi.vec(slacks))
         problem = {"x": variables, "p": params, "f": objective, "g": casadi.vertcat(*constraints)}
         num_equalities = NX * (n + 1)
-        num_inequalities = m * n
+        num_inequalities = self.rows_per_stage * n
         return {
             "cold": casadi.nlpsol(
                 f"mpc_{self.maneuver.value}_cold", "ipopt", problem, self.ipopt_options(False)
@@ -601,7 +613,7 @@ class LaneController:
                 [
                     solution.lam_g[:NX],
                     shifted(solution.lam_g[NX:e_end], NX, True),
-                    shifted(solution.lam_g[e_end:], m, True),
+                    shifted(solution.lam_g[e_end:], self.rows_per_stage, True),
                 ]
             )
         return Solution(

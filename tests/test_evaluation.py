@@ -140,12 +140,17 @@ def test_table_one_formatter_on_hand_made_rows():
         hand_row("pp-dmpc", 1.0, 0, True, 80.0, 21.5, 2.5, 0.25),
         hand_row("pp-dmpc", 1.0, 1, True, 80.0, 21.5, 2.5, 0.25),
     ]
+
+    def runs(sigma, seed, iterations, converged):
+        record = {"controller": "pp-dmpc", "sigma": sigma, "seed": seed}
+        return {**record, "iterations": iterations, "converged": converged}
+
     details = [
-        {"controller": "pp-dmpc", "sigma": 0.1, "seed": 0, "iterations": [2, 2], "converged": [True, True]},
-        {"controller": "pp-dmpc", "sigma": 0.1, "seed": 1, "iterations": [3, 3], "converged": [True, False]},
-        {"controller": "pp-dmpc", "sigma": 1.0, "seed": 0, "iterations": [2, 3], "converged": [False, True]},
-        {"controller": "pp-dmpc", "sigma": 1.0, "seed": 1, "iterations": [2, 3], "converged": [False, False]},
-    ]  # fmt: skip
+        runs(0.1, 0, [2, 2], [True, True]),
+        runs(0.1, 1, [3, 3], [True, False]),
+        runs(1.0, 0, [2, 3], [False, True]),
+        runs(1.0, 1, [2, 3], [False, False]),
+    ]
     expected = (
         "Results per predictor noise sigma_a = 0.1/1 m/s^2; total cost relative to dc-mpc at "
         "sigma_a = 1.\n"

@@ -93,17 +93,47 @@ def paired_results():
     return results
 
 
-def test_pp_dmpc_costs_less_than_dc_mpc_and_succeeds_at_least_as_often(paired_results):
-    cost = {
-        c: np.mean([paired_results[c, s].total_cost for s in EVALUATION_SEEDS])
-        for c in ("dc-mpc", "pp-dmpc")
-    }
+def mean_cost(results, controller):
+    return np.mean([results[controller, s].total_cost for s in EVALUATION_SEEDS])
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "Not reproduced: with the paper's defaults (w = w_e = 1/11, epsilon = 5) at sigma_a = "
+        "0.1 about 97% of Algorithm 1 runs stop at their first plan, which is DC-MPC's plan, "
+        "so the two controllers' costs differ by chance (seeds 0-9: 341.20 vs 341.05). "
+        "Strict: if a change makes the claim hold, this fails and the marker must go."
+    ),
+)
+def test_pp_dmpc_costs_less_than_dc_mpc_at_small_noise(paired_results):
+    assert mean_cost(paired_results, "pp-dmpc") < mean_cost(paired_results, "dc-mpc")
+
+
+def test_pp_dmpc_succeeds_at_least_as_often_as_dc_mpc(paired_results):
     success = {
         c: sum(paired_results[c, s].success for s in EVALUATION_SEEDS)
         for c in ("dc-mpc", "pp-dmpc")
     }
-    assert cost["pp-dmpc"] < cost["dc-mpc"], cost
     assert success["pp-dmpc"] >= success["dc-mpc"], success
+
+
+def test_pp_dmpc_acts_as_dc_mpc_when_algorithm_1_returns_its_first_plan():
+    env = marl_highway.parallel_env(num_cars=10)
+    observations, _ = env.reset(seed=5)
+    actions = {}
+    for controller in ("dc-mpc", "pp-dmpc"):
+        truck = make_policies(env.config, controller, "model", sigma=0.0)["truck"]
+        actions[controller] = truck.act(observations["truck"])
+        if controller == "pp-dmpc":
+            # the first plan comes back when the first loss is below epsilon, or when the
+            # second loss is above the first
+            for run in truck.diagnostics.extra.values():
+                first = run["iterations"] == 1 or (
+                    run["iterations"] == 2 and run["termination"] == "loss increased"
+                )
+                assert first, truck.diagnostics.extra
+    np.testing.assert_array_equal(actions["pp-dmpc"], actions["dc-mpc"])
 
 
 def test_no_collisions_and_no_solver_crash_in_the_evaluation(paired_results):

@@ -1,0 +1,76 @@
+"""PP-DMPC control-step time beside DC-MPC's, and the predictors' speed, in one run.
+
+    taskset -c 0 python benchmarks/ppdmpc_step.py [--seeds 3] [--sigma 0.5]
+
+Drives the forced-lane-change scenario (10 cars, N = 30) with each truck controller on the
+model predictor and reports the truck's control step (all three controllers, their
+Algorithm 1 iterations and predictions, and the decision manager): median and p90 in ms,
+with the share spent in IPOPT. Then times one prediction of 10 cars over 30 steps for each
+predictor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import marl_highway
+from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor, make_policies
+from policies import EgoPlan
+
+
+def control_steps(controller: str, seeds: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    steps, solves = [], []
+    for seed in range(seeds):
+        env = marl_highway.parallel_env(num_cars=10)
+        policies = make_policies(env.config, controller, "model", sigma, seed)
+        result = marl_highway.run_episode(env, policies, seed=seed)
+        steps += [d.step_time for d in result.diagnostics]
+        solves += [d.solve_time for d in result.diagnostics]
+    return np.array(steps), np.array(solves)
+
+
+def prediction_time(predictor, history: np.ndarray, plan: EgoPlan, repeats: int = 50) -> float:
+    predictor(history, plan)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        predictor(history, plan)
+    return (time.perf_counter() - start) / repeats
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--sigma", type=float, default=0.5)
+    args = parser.parse_args()
+    print(f"{'controller':<10} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}")
+    medians = {}
+    for controller in ("dc-mpc", "pp-dmpc"):
+        steps, solves = control_steps(controller, args.seeds, args.sigma)
+        medians[controller] = np.median(steps)
+        print(
+            f"{controller:<10} {steps.size:>6} {1e3 * np.median(steps):>10.1f} "
+            f"{1e3 * np.percentile(steps, 90):>8.1f} {solves.sum() / steps.sum():>11.0%}"
+        )
+    print(f"ratio pp-dmpc / dc-mpc (median): {medians['pp-dmpc'] / medians['dc-mpc']:.2f}")
+
+    env = marl_highway.parallel_env(num_cars=10)
+    observations, _ = env.reset(seed=0)
+    history = observations["truck"][None]
+    state = env.world.state[0]
+    plan = EgoPlan(np.tile(state, (31, 1)), np.zeros((30, 2)))
+    plan.states[:, 0] += state[2] * 0.2 * np.arange(31)
+    predictors = {
+        "model (sigma 0.5)": ModelPredictor(env.config, sigma=0.5, seed=0),
+        "policy (IDM objects)": PolicyPredictor(env.config),
+        "constant velocity": ConstantVelocityPredictor(env.config.dt),
+    }
+    print(f"\n{'predictor':<22} {'ms per prediction (10 cars, N = 30)':>36}")
+    for name, predictor in predictors.items():
+        print(f"{name:<22} {1e3 * prediction_time(predictor, history, plan):>36.2f}")
+
+
+if __name__ == "__main__":
+    main()
