@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from marl_highway.config import check_integers, check_numbers
 from policies import EgoPlan, Prediction, Solution
 
 CONVERGED = "converged"
@@ -49,21 +50,14 @@ class DMPCConfig:
     """``epsilon`` on the loss."""
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
-            raise ValueError(
-                f"DMPCConfig.max_iterations = {self.max_iterations!r} is not allowed; "
-                "expected an integer >= 0"
-            )
+        check_integers(self, ("max_iterations",), 0)
         for name in ("ego_weight", "prediction_weight"):
             value = getattr(self, name)
             if value is not None and not (0.0 < value <= 1.0):
                 raise ValueError(
                     f"DMPCConfig.{name} = {value!r} is not allowed; expected None or (0, 1]"
                 )
-        if not (np.isfinite(self.tolerance) and self.tolerance > 0):
-            raise ValueError(
-                f"DMPCConfig.tolerance = {self.tolerance!r} is not allowed; expected > 0"
-            )
+        check_numbers(self, ("tolerance",))
 
     def weights(self, num_vehicles: int) -> tuple[float, float]:
         """``(w_e, w)`` for ``num_vehicles`` predicted vehicles."""

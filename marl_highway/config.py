@@ -19,14 +19,25 @@ def _require(condition: bool, owner: str, name: str, value: object, allowed: str
         raise ValueError(f"{owner}.{name} = {value!r} is not allowed; {allowed}")
 
 
-def _finite_positive(owner: str, name: str, value: float) -> None:
-    _require(
-        isinstance(value, (int, float)) and math.isfinite(value) and value > 0,
-        owner,
-        name,
-        value,
-        "expected a finite number > 0",
-    )
+def check_numbers(config: object, names: tuple[str, ...], *, positive: bool = True) -> None:
+    """Check that the fields ``names`` of the dataclass ``config`` are finite numbers, > 0
+    (``positive``) or >= 0; raise ``ValueError`` naming the field, the value and the rule."""
+    owner = type(config).__name__
+    for name in names:
+        value = getattr(config, name)
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = number and math.isfinite(value) and (value > 0 if positive else value >= 0)
+        rule = "> 0" if positive else ">= 0"
+        _require(ok, owner, name, value, f"expected a finite number {rule}")
+
+
+def check_integers(config: object, names: tuple[str, ...], minimum: int) -> None:
+    """Check that the fields ``names`` of ``config`` are integers >= ``minimum``."""
+    owner = type(config).__name__
+    for name in names:
+        value = getattr(config, name)
+        ok = isinstance(value, int) and not isinstance(value, bool) and value >= minimum
+        _require(ok, owner, name, value, f"expected an integer >= {minimum}")
 
 
 def _interval(owner: str, name: str, value: tuple[float, float], lo: float, hi: float) -> None:
@@ -65,8 +76,7 @@ class RoadConfig:
             self.num_lanes,
             "expected an integer from 2 to 6",
         )
-        _finite_positive("RoadConfig", "lane_width", self.lane_width)
-        _finite_positive("RoadConfig", "exit_position", self.exit_position)
+        check_numbers(self, ("lane_width", "exit_position"))
 
     @property
     def width(self) -> float:
@@ -101,10 +111,9 @@ class TruckConfig:
     """``v_ref`` in m/s: the initial and the desired speed of the truck."""
 
     def __post_init__(self) -> None:
-        for name in ("length", "width", "max_steer", "max_accel", "reference_speed"):
-            _finite_positive("TruckConfig", name, getattr(self, name))
+        check_numbers(self, ("length", "width", "max_steer", "max_accel", "reference_speed"))
         if self.tractor_length is not None:
-            _finite_positive("TruckConfig", "tractor_length", self.tractor_length)
+            check_numbers(self, ("tractor_length",))
             _require(
                 self.tractor_length < self.length,
                 "TruckConfig",
@@ -147,8 +156,7 @@ class CarConfig:
     """Acceleration limit in m/s^2 (symmetric, paper Sec. VI-B)."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            _finite_positive("CarConfig", f.name, getattr(self, f.name))
+        check_numbers(self, tuple(f.name for f in fields(self)))
         _require(
             self.max_steer < math.pi / 2,
             "CarConfig",
@@ -277,15 +285,7 @@ class CostWeights:
     """``q_ddelta`` on the change of steering between steps, in 1/rad^2."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            _require(
-                isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
-                "CostWeights",
-                f.name,
-                value,
-                "expected a finite number >= 0",
-            )
+        check_numbers(self, tuple(f.name for f in fields(self)), positive=False)
 
 
 @dataclass(frozen=True)
@@ -298,15 +298,7 @@ class RewardConfig:
     """Added to the truck's reward on the step it completes the lane change."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            _require(
-                isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
-                "RewardConfig",
-                f.name,
-                value,
-                "expected a finite number >= 0",
-            )
+        check_numbers(self, tuple(f.name for f in fields(self)), positive=False)
 
 
 @dataclass(frozen=True)
@@ -336,9 +328,8 @@ class EnvConfig:
     """``None``, ``"rgb_array"`` or ``"human"``."""
 
     def __post_init__(self) -> None:
-        _finite_positive("EnvConfig", "dt", self.dt)
+        check_numbers(self, ("dt", "max_time", "success_tolerance"))
         _require(self.dt <= 1.0, "EnvConfig", "dt", self.dt, "expected at most 1.0 s")
-        _finite_positive("EnvConfig", "max_time", self.max_time)
         _require(
             self.max_time >= self.dt,
             "EnvConfig",
@@ -346,7 +337,6 @@ class EnvConfig:
             self.max_time,
             f"expected at least dt = {self.dt}",
         )
-        _finite_positive("EnvConfig", "success_tolerance", self.success_tolerance)
         _require(
             self.observation_neighbours is None
             or (isinstance(self.observation_neighbours, int) and self.observation_neighbours >= 1),

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from marl_highway.config import RoadConfig
+from marl_highway.config import RoadConfig, check_numbers
 from marl_highway.geometry import vehicle_extents
 from marl_highway.scenario import DriverParams
 from marl_highway.world import OBS, World, observation_table
@@ -59,13 +59,7 @@ class IDMConfig:
     """Gain from heading error (rad) to steering angle (rad)."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            name = f.name
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(
-                    f"IDMConfig.{name} = {value!r} is not allowed; expected a finite number > 0"
-                )
+        check_numbers(self, tuple(f.name for f in fields(self)))
 
 
 def idm_acceleration(

@@ -69,7 +69,13 @@ from typing import Any
 import casadi
 import numpy as np
 
-from marl_highway.config import CostWeights, RoadConfig, TruckConfig
+from marl_highway.config import (
+    CostWeights,
+    RoadConfig,
+    TruckConfig,
+    check_integers,
+    check_numbers,
+)
 from marl_highway.costs import stage_cost
 from marl_highway.dynamics import rk4_step, truck_derivatives, truck_ode
 from policies.prediction import Prediction
@@ -145,7 +151,7 @@ class MPCConfig:
             raise ValueError(
                 f"MPCConfig.horizon = {self.horizon!r} is not allowed; expected an integer 2..200"
             )
-        for name in (
+        positive = (
             "dt",
             "window_sharpness",
             "slack_weight",
@@ -156,35 +162,12 @@ class MPCConfig:
             "tolerance",
             "warm_mu_init",
             "warm_bound_push",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(
-                    f"MPCConfig.{name} = {value!r} is not allowed; expected a finite number > 0"
-                )
-        for name in (
-            "slack_linear_weight",
-            "time_headway",
-            "rear_margin",
-            "lateral_margin",
-            "span_margin",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
-                raise ValueError(
-                    f"MPCConfig.{name} = {value!r} is not allowed; expected a finite number >= 0"
-                )
-        for name in (
-            "current_lane_vehicles",
-            "target_lane_vehicles",
-            "max_iterations",
-            "funnel_steps",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(
-                    f"MPCConfig.{name} = {value!r} is not allowed; expected an integer >= 1"
-                )
+        )
+        check_numbers(self, positive)
+        margins = ("slack_linear_weight", "time_headway", "rear_margin", "lateral_margin")
+        check_numbers(self, (*margins, "span_margin"), positive=False)
+        counts = ("current_lane_vehicles", "target_lane_vehicles", "max_iterations")
+        check_integers(self, (*counts, "funnel_steps"), 1)
 
 
 # -- model ------------------------------------------------------------------------------------

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -11,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from marl_highway.config import RoadConfig, TruckConfig
+from marl_highway.config import RoadConfig, TruckConfig, check_integers, check_numbers
 from marl_highway.world import OBS
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
 from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
@@ -45,16 +44,9 @@ class DecisionConfig:
     """``gamma`` in [0, 1]."""
 
     def __post_init__(self) -> None:
-        for name in ("cost_weight", "switch_weight", "exit_weight", "exit_horizon"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(
-                    f"DecisionConfig.{name} = {value!r} is not allowed; expected a number >= 0"
-                )
-        if not (isinstance(self.memory, int) and self.memory >= 0):
-            raise ValueError(
-                f"DecisionConfig.memory = {self.memory!r} is not allowed; expected an int >= 0"
-            )
+        weights = ("cost_weight", "switch_weight", "exit_weight", "exit_horizon")
+        check_numbers(self, weights, positive=False)
+        check_integers(self, ("memory",), 0)
         if not 0.0 <= self.exit_exponent <= 1.0:
             raise ValueError(
                 f"DecisionConfig.exit_exponent = {self.exit_exponent!r} is not allowed; "
