@@ -100,10 +100,11 @@ def mean_cost(results, controller):
 @pytest.mark.xfail(
     strict=True,
     reason=(
-        "Not reproduced: with the paper's defaults (w = w_e = 1/11, epsilon = 5) at sigma_a = "
-        "0.1 about 97% of Algorithm 1 runs stop at their first plan, which is DC-MPC's plan, "
-        "so the two controllers' costs differ by chance (seeds 0-9: 341.20 vs 341.05). "
-        "Strict: if a change makes the claim hold, this fails and the marker must go."
+        "Not reproduced on these seeds: with the paper's defaults (w = w_e = 1/11, epsilon = "
+        "5) at sigma_a = 0.1 about 98% of Algorithm 1 runs stop at their first plan, which is "
+        "DC-MPC's plan, so per scenario the costs mostly tie (seeds 0-9: PP-DMPC 0.15 higher "
+        "on average; over the 100 seeds of docs/results it is 0.8% lower, carried by a few "
+        "scenarios). Strict: if a change makes the claim hold, this fails and the marker goes."
     ),
 )
 def test_pp_dmpc_costs_less_than_dc_mpc_at_small_noise(paired_results):
