@@ -299,11 +299,6 @@ class LaneController:
         return state
 
     @property
-    def num_variables(self) -> int:
-        n, m = self.config.horizon, self.num_constraints
-        return NX * (n + 1) + NU * n + m * n
-
-    @property
     def num_per_stage_parameters(self) -> int:
         return 3 if self.maneuver is Maneuver.KEEP else 6 * self.num_constraints
 
