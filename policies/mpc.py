@@ -291,6 +291,7 @@ class LaneController:
         q, r = terminal_weights(self.config.cost)
         self.terminal_matrix = solve_dare(a, b, q, r)
         self._solvers: dict[str, Any] | None = None
+        self.variable_bounds = self.bounds()  # the same for every solve
 
     # The solver holds C pointers; rebuild it where it is unpickled.
     def __getstate__(self) -> dict:
@@ -637,7 +638,7 @@ class LaneController:
                 ),
             ]
         )
-        lbx, ubx = self.bounds()
+        lbx, ubx = self.variable_bounds
         solvers = self.solvers
         arguments = {
             "p": parameters,
