@@ -184,3 +184,17 @@ def test_unknown_controller_is_named(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "--controllers", "dc-mpc,warp-drive"])
     assert "warp-drive" in capsys.readouterr().err
+
+
+def test_the_committed_table_one_run_is_reproduced_by_this_code():
+    """One row of docs/results, rerun: if this fails, the code changed the episodes and the
+    committed Table I run (README) is stale; rerun the command in docs/results/summary.json."""
+    from marl_highway.evaluation import run_task
+
+    results = Path(__file__).resolve().parent.parent / "docs" / "results"
+    recorded = {(r["controller"], r["sigma"], r["seed"]): r for r in read_rows(results)}
+    assert len(recorded) == 600
+    task = EpisodeTask("pp-dmpc", 1.0, 37)
+    row, _ = run_task(task, TableIEnv(), TableIPolicies(), planner_metrics)
+    old = recorded[task.controller, task.sigma, task.seed]
+    assert comparable([row]) == comparable([old])
