@@ -13,7 +13,7 @@ import numpy as np
 import marl_highway
 from coupling.experiment import TableIEnv, TableIPolicies, format_table, planner_metrics, summarize
 from coupling.registry import CONTROLLERS, PREDICTORS, make_policies
-from marl_highway.evaluation import DETAILS_FILE, evaluate, read_rows, sweep_tasks
+from marl_highway.evaluation import DETAILS_FILE, evaluate, read_rows, row_key, sweep_tasks
 
 RUN_METRICS = (
     "solver_failures",
@@ -98,8 +98,15 @@ def _evaluate(args: argparse.Namespace) -> int:
         args.controllers, args.sigmas, range(args.first_seed, args.first_seed + args.scenarios)
     )
     env_options = {"num_cars": args.cars, "max_time": args.max_time}
-    done_before = len(read_rows(out))
-    bar, update = _progress(max(len(tasks) - done_before, 0))
+    recorded = {row_key(row) for row in read_rows(out)}
+    bar, update = _progress(sum(task.key not in recorded for task in tasks))
+    finished: list[dict] = []
+
+    def progress(row: dict) -> None:
+        finished.append(row)
+        if update is not None:
+            update(row)
+
     start = time.perf_counter()
     rows = evaluate(
         tasks,
@@ -110,7 +117,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         workers=args.workers,
         backend=args.backend,
         address=args.address,
-        progress=update,
+        progress=progress,
     )
     if bar is not None:
         bar.close()
@@ -122,12 +129,10 @@ def _evaluate(args: argparse.Namespace) -> int:
         else []
     )
     wanted = {task.key for task in tasks}
-    rows = [r for r in rows if (r["controller"], repr(float(r["sigma"])), r["seed"]) in wanted]
-    details = [
-        d for d in details if (d["controller"], repr(float(d["sigma"])), d["seed"]) in wanted
-    ]
+    rows = [r for r in rows if row_key(r) in wanted]
+    details = [d for d in details if row_key(d) in wanted]
     summary = summarize(rows, details)
-    ran = len(rows) - done_before if len(rows) >= done_before else len(rows)
+    ran = len(finished)
     timings = {
         name: float(sum(r[name] or 0.0 for r in rows))
         for name in ("wall_s", "planner_s", "prediction_s", "simulation_s")
@@ -135,9 +140,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     summary["run"] = {
         "command": " ".join(["marl-highway", *sys.argv[1:]]) if args.record_command else None,
         "episodes": len(rows),
-        "episodes_run_now": max(ran, 0),
+        "episodes_run_now": ran,
         "wall_time_s": wall,
-        "episodes_per_minute": 60.0 * max(ran, 0) / wall if wall > 0 else None,
+        "episodes_per_minute": 60.0 * ran / wall if wall > 0 else None,
         "workers": args.workers,
         "backend": args.backend,
         "episode_time_s": timings,
@@ -153,7 +158,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         iterates_figure(figures / "dmpc_iterates.png", seed=args.first_seed, sigma=max(args.sigmas))
         episode_gif(figures / "episode.gif", seed=args.first_seed, sigma=min(args.sigmas))
     print(table, end="")
-    print(f"{len(rows)} episodes in {out}; this run: {max(ran, 0)} in {wall:.1f} s")
+    print(f"{len(rows)} episodes in {out}; this run: {ran} in {wall:.1f} s")
     return 0
 
 

@@ -26,7 +26,6 @@ all Algorithm 1 runs of all episodes.
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -208,7 +207,3 @@ def format_table(summary: dict, order: Sequence[str] = ("dc-mpc", "pp-dmpc")) ->
             cells.append(_joined(values, digits))
         lines.append(f"| {names.get(controller, controller)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
-
-def finite(values: Sequence[float]) -> list[float]:
-    return [v for v in values if v is not None and math.isfinite(v)]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from marl_highway.config import RoadConfig
+from marl_highway.config import CarConfig, RoadConfig, TruckConfig
 from marl_highway.dynamics import rk4_step, vehicle_rows_ode
 from marl_highway.geometry import colliding_vehicles, off_road_vehicles, vehicle_extents
 
@@ -252,8 +252,6 @@ def world_from_observation(
     absent. Steering and acceleration limits come from ``template`` when given, else the
     defaults of the truck and car configs. This is what predictors roll forward.
     """
-    from marl_highway.config import CarConfig, TruckConfig
-
     obs = np.asarray(observation, dtype=np.float64)
     rows = obs[obs[:, OBS["present"]] > 0.5]
     slots = rows[:, OBS["slot"]].astype(np.int64)

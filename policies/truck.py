@@ -104,10 +104,6 @@ class StepDiagnostics:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def default_prediction(history: np.ndarray, ego_plan: EgoPlan, dt: float) -> Prediction:
-    return constant_velocity_prediction(history, ego_plan, dt)
-
-
 class MPCTruckPolicy:
     """The truck on three NMPCs (keep lane, change left, change right) and a decision manager.
 
@@ -163,7 +159,7 @@ class MPCTruckPolicy:
     # -- the pieces a coupled planner overrides -----------------------------------------------
     def prediction_for(self, history: np.ndarray, plan: EgoPlan) -> Prediction:
         if self.predict is None:
-            return default_prediction(history, plan, self.config.dt)
+            return constant_velocity_prediction(history, plan, self.config.dt)
         return self.predict(history, plan)
 
     def plan(
