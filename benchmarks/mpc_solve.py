@@ -22,6 +22,8 @@ import marl_highway
 from marl_highway.runner import act_all
 from policies import CooperativeIDMPolicy, LaneController, Maneuver, MPCTruckPolicy, Solution
 from policies.mpc import NU, NX
+from policies.mpc.formulation import expressions, ipopt_options
+from policies.mpc.parameters import references, variable_bounds
 
 
 class RecordingTruck(MPCTruckPolicy):
@@ -45,8 +47,8 @@ class OptiController:
 
     def __init__(self, controller: LaneController, warm: bool) -> None:
         self.controller = controller
-        cfg = controller.config
-        n, m = cfg.horizon, controller.num_constraints
+        problem = controller.problem
+        n, m = problem.config.horizon, problem.num_constraints
         opti = casadi.Opti()
         self.states = opti.variable(NX, n + 1)
         self.inputs = opti.variable(NU, n)
@@ -54,8 +56,10 @@ class OptiController:
         self.x0 = opti.parameter(NX)
         self.u_prev = opti.parameter(NU)
         self.refs = opti.parameter(2)
-        self.per_stage = opti.parameter(controller.num_per_stage_parameters, n)
-        objective, equalities, inequalities = controller.expressions(
+        self.per_stage = opti.parameter(problem.stage_layout.num_rows, n)
+        objective, equalities, inequalities = expressions(
+            problem,
+            controller.terminal_matrix,
             self.states,
             self.inputs,
             self.slacks,
@@ -70,14 +74,14 @@ class OptiController:
             opti.subject_to(expression == 0)
         for expression in inequalities:
             opti.subject_to(expression <= 0)
-        lbx, ubx = controller.bounds()
+        lbx, ubx = variable_bounds(problem)
         variables = casadi.vertcat(
             casadi.vec(self.states), casadi.vec(self.inputs), casadi.vec(self.slacks)
         )
         finite_low, finite_high = np.isfinite(lbx), np.isfinite(ubx)
         opti.subject_to(variables[np.flatnonzero(finite_low).tolist()] >= lbx[finite_low])
         opti.subject_to(variables[np.flatnonzero(finite_high).tolist()] <= ubx[finite_high])
-        options = controller.ipopt_options(warm)
+        options = ipopt_options(problem, warm)
         options.pop("error_on_fail")
         opti.solver(
             "ipopt",
@@ -92,7 +96,8 @@ class OptiController:
         opti = self.opti
         opti.set_value(self.x0, x0)
         opti.set_value(self.u_prev, u_prev)
-        opti.set_value(self.refs, controller.references(lane, controller.truck.reference_speed))
+        speed = controller.problem.truck.reference_speed
+        opti.set_value(self.refs, references(controller.problem, lane, speed))
         opti.set_value(self.per_stage, controller.stage_parameters(x0, lane, prediction))
         primal = guess.primal if guess is not None else controller.initial_guess(x0)
         opti.set_initial(self.variables, primal)
@@ -119,7 +124,7 @@ def main() -> None:
     truck = RecordingTruck(env.config.road, env.config.truck)
     cars = CooperativeIDMPolicy(road=env.config.road)
     policies = dict.fromkeys(env.possible_agents, cars)
-    policies["truck"] = truck
+    policies[marl_highway.TRUCK_AGENT] = truck
     step_times = []
     for seed in range(args.episodes):
         truck.reset()
@@ -142,7 +147,7 @@ def main() -> None:
         iterations: dict[str, list] = {k: [] for k in results}
         controller = controllers[maneuver]
         for _, x0, u_prev, lane, prediction, guess in problems:
-            speed = controller.truck.reference_speed
+            speed = controller.problem.truck.reference_speed
             for name, start in (("cold", None), ("warm", guess)):
                 solution = controller.solve(x0, u_prev, lane, speed, prediction, start)
                 results[name].append(solution.solve_time)

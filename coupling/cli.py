@@ -10,41 +10,23 @@ from collections.abc import Sequence
 
 import numpy as np
 
-import marl_highway
-from coupling.experiment import TableIEnv, TableIPolicies, format_table, planner_metrics, summarize
-from coupling.registry import CONTROLLERS, PREDICTORS, make_policies
-from marl_highway.evaluation import DETAILS_FILE, evaluate, read_rows, row_key, sweep_tasks
-
-RUN_METRICS = (
-    "solver_failures",
-    "step_compute_ms_median",
-    "step_compute_ms_p90",
-    "mean_iterations",
-    "convergence_rate",
-)
+from coupling.experiment import SweepSettings, SweepTask, TableIEpisode, run_summary
+from coupling.experiment.sweep import pending_tasks, run_sweep
+from coupling.registry import CONTROLLERS, PREDICTORS
 
 
 def _run(args: argparse.Namespace) -> int:
-    env = marl_highway.parallel_env(
-        num_cars=args.cars,
-        num_lanes=args.lanes,
-        max_time=args.max_time,
-        render_mode="rgb_array" if args.gif else None,
+    episode = TableIEpisode(
+        {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time},
+        args.predictor,
     )
-    policies = make_policies(env.config, args.controller, args.predictor, args.sigma, args.seed)
-    result = marl_highway.run_episode(env, policies, seed=args.seed, record_frames=bool(args.gif))
-    summary = result.summary()
-    summary["controller"] = args.controller
-    summary.update({k: v for k, v in planner_metrics(result, policies).items() if k in RUN_METRICS})
-    if args.gif:
-        marl_highway.save_gif(result.frames, args.gif, fps=env.metadata["render_fps"])
-        summary["gif"] = args.gif
+    summary = run_summary(episode, SweepTask(args.controller, args.sigma, args.seed), args.gif)
     if args.json:
         print(json.dumps(summary))
     else:
         print(
-            f"seed {result.seed}: {result.outcome} after {result.time_s:.1f} s "
-            f"({result.steps} steps), truck total cost {result.total_cost:.1f}"
+            f"seed {summary['seed']}: {summary['outcome']} after {summary['time_s']:.1f} s "
+            f"({summary['steps']} steps), truck total cost {summary['total_cost']:.1f}"
             + (f", GIF written to {args.gif}" if args.gif else "")
         )
     return 0
@@ -76,89 +58,49 @@ def _progress(total: int):
     """A tqdm bar with an ETA on a terminal; nothing otherwise."""
     if not sys.stderr.isatty():
         return None, None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None, None
+    from tqdm import tqdm
+
     bar = tqdm(total=total, unit="episode", dynamic_ncols=True)
 
     def update(row: dict) -> None:
-        bar.set_postfix_str(f"{row['controller']} sigma={row['sigma']:g} seed={row['seed']}")
+        bar.set_postfix_str(row["key"])
         bar.update(1)
 
     return bar, update
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    import time
-    from pathlib import Path
-
-    out = Path(args.out)
-    tasks = sweep_tasks(
-        args.controllers, args.sigmas, range(args.first_seed, args.first_seed + args.scenarios)
+    settings = SweepSettings(
+        controllers=tuple(args.controllers),
+        sigmas=tuple(args.sigmas),
+        scenarios=args.scenarios,
+        first_seed=args.first_seed,
+        predictor=args.predictor,
+        num_cars=args.cars,
+        max_time=args.max_time,
     )
-    env_options = {"num_cars": args.cars, "max_time": args.max_time}
-    recorded = {row_key(row) for row in read_rows(out)}
-    bar, update = _progress(sum(task.key not in recorded for task in tasks))
-    finished: list[dict] = []
-
-    def progress(row: dict) -> None:
-        finished.append(row)
-        if update is not None:
-            update(row)
-
-    start = time.perf_counter()
-    rows = evaluate(
-        tasks,
-        TableIEnv(env_options),
-        TableIPolicies(args.predictor),
-        planner_metrics,
-        out_dir=out,
-        workers=args.workers,
-        backend=args.backend,
-        address=args.address,
-        progress=progress,
+    bar, update = _progress(pending_tasks(settings, args.out))
+    command = " ".join(["marl-highway", *sys.argv[1:]]) if args.record_command else None
+    try:
+        summary = run_sweep(
+            settings,
+            args.out,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            figures=args.figures,
+            command=command,
+            progress=update,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    run = summary["run"]
+    print(summary["table"], end="")
+    print(
+        f"{run['episodes']} episodes in {args.out}; this run: {run['episodes_run_now']} in "
+        f"{run['wall_time_s']:.1f} s"
     )
-    if bar is not None:
-        bar.close()
-    wall = time.perf_counter() - start
-    details_path = out / DETAILS_FILE
-    details = (
-        [json.loads(line) for line in details_path.read_text().splitlines()]
-        if details_path.exists()
-        else []
-    )
-    wanted = {task.key for task in tasks}
-    rows = [r for r in rows if row_key(r) in wanted]
-    details = [d for d in details if row_key(d) in wanted]
-    summary = summarize(rows, details)
-    ran = len(finished)
-    timings = {
-        name: float(sum(r[name] or 0.0 for r in rows))
-        for name in ("wall_s", "planner_s", "prediction_s", "simulation_s")
-    }
-    summary["run"] = {
-        "command": " ".join(["marl-highway", *sys.argv[1:]]) if args.record_command else None,
-        "episodes": len(rows),
-        "episodes_run_now": ran,
-        "wall_time_s": wall,
-        "episodes_per_minute": 60.0 * ran / wall if wall > 0 else None,
-        "workers": args.workers,
-        "backend": args.backend,
-        "episode_time_s": timings,
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    table = format_table(summary)
-    (out / "table.md").write_text(table)
-    if args.figures:
-        from coupling.figures import episode_gif, iterates_figure, loss_figure
-
-        figures = out / "figures"
-        loss_figure(details, figures / "loss_distribution.png")
-        iterates_figure(figures / "dmpc_iterates.png", seed=args.first_seed, sigma=max(args.sigmas))
-        episode_gif(figures / "episode.gif", seed=args.first_seed, sigma=min(args.sigmas))
-    print(table, end="")
-    print(f"{len(rows)} episodes in {out}; this run: {ran} in {wall:.1f} s")
     return 0
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from marl_highway.config import check_integers, check_numbers
+from marl_highway.validation import check_integers, check_number, check_numbers
 from policies import EgoPlan, Prediction, Solution
 
 CONVERGED = "converged"
@@ -53,10 +53,8 @@ class DMPCConfig:
         check_integers(self, ("max_iterations",), 0)
         for name in ("ego_weight", "prediction_weight"):
             value = getattr(self, name)
-            if value is not None and not (0.0 < value <= 1.0):
-                raise ValueError(
-                    f"DMPCConfig.{name} = {value!r} is not allowed; expected None or (0, 1]"
-                )
+            if value is not None:
+                check_number("DMPCConfig", name, value, minimum=0, maximum=1, strict=True)
         check_numbers(self, ("tolerance",))
 
     def weights(self, num_vehicles: int) -> tuple[float, float]:

@@ -24,7 +24,16 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from marl_highway.config import EnvConfig
-from marl_highway.world import OBS, TRUCK, World, observe_all, step_world, world_from_observation
+from marl_highway.validation import check_number
+from marl_highway.world import (
+    OBS,
+    TRUCK,
+    World,
+    agent_name,
+    observe_all,
+    step_world,
+    world_from_observation,
+)
 from policies import CooperativeIDMPolicy, EgoPlan, Prediction
 from policies.prediction import (
     constant_velocity_prediction,
@@ -129,7 +138,7 @@ class PolicyPredictor:
         """Stateless apart from subclasses' noise."""
 
     def policy_for(self, slot: int) -> Any:
-        return self.policies.get(f"car_{slot - 1}", self.default_policy)
+        return self.policies.get(agent_name(slot), self.default_policy)
 
     def perturb(self, controls: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """Hook on the cars' controls ``(len(slots), 2)`` at each predicted step."""
@@ -218,8 +227,7 @@ class ModelPredictor(PolicyPredictor):
         seed: int | None = None,
         policies: Mapping[str, Any] | None = None,
     ) -> None:
-        if not (isinstance(sigma, (int, float)) and np.isfinite(sigma) and sigma >= 0):
-            raise ValueError(f"sigma = {sigma!r} is not allowed; expected a number >= 0 (m/s^2)")
+        check_number("ModelPredictor", "sigma", sigma, minimum=0)
         super().__init__(config, policies)
         self.sigma = float(sigma)
         self.rng = np.random.default_rng(seed)

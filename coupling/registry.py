@@ -7,7 +7,8 @@ from typing import Any
 from coupling.predictors import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor
 from coupling.trucks import DCMPCPolicy, PPDMPCPolicy
 from marl_highway.config import EnvConfig
-from marl_highway.env import TRUCK_AGENT, car_agent
+from marl_highway.validation import check_choice
+from marl_highway.world import TRUCK_AGENT, agent_name
 from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
 
 CONTROLLERS = ("pp-dmpc", "dc-mpc", "mpc", "keep-lane")
@@ -20,11 +21,6 @@ PREDICTORS = ("model", "policy", "constant-velocity")
 ``policy``: the cars' own policy objects rolled forward; ``constant-velocity``."""
 
 
-def _check(name: str, allowed: tuple[str, ...], what: str) -> None:
-    if name not in allowed:
-        raise ValueError(f"unknown {what} {name!r}; allowed: {', '.join(allowed)}")
-
-
 def make_predictor(
     name: str,
     config: EnvConfig,
@@ -33,7 +29,7 @@ def make_predictor(
     car_policies: dict[str, Any] | None = None,
 ):
     """The predictor called ``name`` (see ``PREDICTORS``)."""
-    _check(name, PREDICTORS, "predictor")
+    check_choice("", "predictor", name, PREDICTORS)
     if name == "model":
         return ModelPredictor(config, sigma=sigma, seed=seed)
     if name == "policy":
@@ -50,7 +46,7 @@ def make_truck_policy(
     car_policies: dict[str, Any] | None = None,
 ):
     """The truck's policy called ``name`` (see ``CONTROLLERS``) for the env ``config``."""
-    _check(name, CONTROLLERS, "controller")
+    check_choice("", "controller", name, CONTROLLERS)
     if name == "keep-lane":
         return keep_lane_truck_policy(config.road, config.truck.reference_speed)
     if name == "mpc":
@@ -71,6 +67,6 @@ def make_policies(
     """Every agent's policy: all cars on one shared cooperative IDM, the truck on
     ``controller`` (whose ``policy`` predictor, if chosen, rolls that very car policy)."""
     cars = CooperativeIDMPolicy(road=config.road)
-    policies: dict[str, Any] = {car_agent(i): cars for i in range(config.scenario.num_cars)}
+    policies: dict[str, Any] = {agent_name(slot): cars for slot in range(1, config.num_vehicles)}
     policies[TRUCK_AGENT] = make_truck_policy(controller, config, predictor, sigma, seed, policies)
     return policies

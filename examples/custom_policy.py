@@ -42,7 +42,7 @@ env = marl_highway.parallel_env(num_cars=10)
 idm = CooperativeIDMPolicy(road=env.config.road)
 hesitant = Hesitant(env.config.road.lane_width)
 policies = {
-    marl_highway.car_agent(i): hesitant if i % 2 == 0 else idm
+    marl_highway.agent_name(i + 1): hesitant if i % 2 == 0 else idm
     for i in range(env.config.scenario.num_cars)
 }
 policies["truck"] = PPDMPCPolicy(

@@ -16,7 +16,7 @@ from policies import CooperativeIDMPolicy
 SEED = 3
 config = marl_highway.parallel_env(num_cars=10).config
 cars = CooperativeIDMPolicy(road=config.road)
-car_policies = {marl_highway.car_agent(i): cars for i in range(config.scenario.num_cars)}
+car_policies = {marl_highway.agent_name(i + 1): cars for i in range(config.scenario.num_cars)}
 
 
 def drifting_positions(history, ego_plan):

@@ -7,7 +7,6 @@ PettingZoo env and the episode runner. It imports nothing from ``policies`` or `
 from marl_highway.config import (
     CarConfig,
     CostWeights,
-    DriverDistribution,
     EnvConfig,
     RewardConfig,
     RoadConfig,
@@ -16,15 +15,20 @@ from marl_highway.config import (
     make_config,
 )
 from marl_highway.costs import stage_cost
-from marl_highway.env import TRUCK_AGENT, HighwayEnv, car_agent, env, parallel_env
+from marl_highway.drivers import DRIVER, DRIVER_FIELDS, DriverDistribution, DriverParams
+from marl_highway.env import HighwayEnv, env, parallel_env
+from marl_highway.geometry import Footprint
+from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
 from marl_highway.render import render_frame, save_gif
 from marl_highway.runner import EpisodeResult, run_episode
-from marl_highway.scenario import DriverParams, sample_scenario
+from marl_highway.scenario import sample_scenario
 from marl_highway.world import (
     OBS,
     OBSERVATION_FIELDS,
     TRUCK,
+    TRUCK_AGENT,
     World,
+    agent_name,
     observe,
     observe_all,
     step_world,
@@ -34,23 +38,29 @@ from marl_highway.world import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "DRIVER",
+    "DRIVER_FIELDS",
     "OBS",
     "OBSERVATION_FIELDS",
     "TRUCK",
     "TRUCK_AGENT",
+    "BatchPolicy",
     "CarConfig",
     "CostWeights",
     "DriverDistribution",
     "DriverParams",
     "EnvConfig",
     "EpisodeResult",
+    "Footprint",
     "HighwayEnv",
+    "Policy",
+    "ReportingPolicy",
     "RewardConfig",
     "RoadConfig",
     "ScenarioConfig",
     "TruckConfig",
     "World",
-    "car_agent",
+    "agent_name",
     "env",
     "make_config",
     "observe",

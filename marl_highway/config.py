@@ -10,46 +10,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
+import numpy as np
+
+from marl_highway.drivers import DriverDistribution
+from marl_highway.validation import (
+    check_choice,
+    check_integer,
+    check_interval,
+    check_numbers,
+    require,
+)
+
 KMH = 1.0 / 3.6
 """One kilometre per hour in metres per second."""
-
-
-def _require(condition: bool, owner: str, name: str, value: object, allowed: str) -> None:
-    if not condition:
-        raise ValueError(f"{owner}.{name} = {value!r} is not allowed; {allowed}")
-
-
-def check_numbers(config: object, names: tuple[str, ...], *, positive: bool = True) -> None:
-    """Check that the fields ``names`` of the dataclass ``config`` are finite numbers, > 0
-    (``positive``) or >= 0; raise ``ValueError`` naming the field, the value and the rule."""
-    owner = type(config).__name__
-    for name in names:
-        value = getattr(config, name)
-        number = isinstance(value, (int, float)) and not isinstance(value, bool)
-        ok = number and math.isfinite(value) and (value > 0 if positive else value >= 0)
-        rule = "> 0" if positive else ">= 0"
-        _require(ok, owner, name, value, f"expected a finite number {rule}")
-
-
-def check_integers(config: object, names: tuple[str, ...], minimum: int) -> None:
-    """Check that the fields ``names`` of ``config`` are integers >= ``minimum``."""
-    owner = type(config).__name__
-    for name in names:
-        value = getattr(config, name)
-        ok = isinstance(value, int) and not isinstance(value, bool) and value >= minimum
-        _require(ok, owner, name, value, f"expected an integer >= {minimum}")
-
-
-def _interval(owner: str, name: str, value: tuple[float, float], lo: float, hi: float) -> None:
-    ok = (
-        isinstance(value, tuple)
-        and len(value) == 2
-        and all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)
-        and lo <= value[0] <= value[1] <= hi
-    )
-    _require(
-        ok, owner, name, value, f"expected a pair (low, high) with {lo} <= low <= high <= {hi}"
-    )
 
 
 @dataclass(frozen=True)
@@ -69,13 +42,7 @@ class RoadConfig:
     """Longitudinal position of the exit in m (the truck starts at x = 0)."""
 
     def __post_init__(self) -> None:
-        _require(
-            isinstance(self.num_lanes, int) and 2 <= self.num_lanes <= 6,
-            "RoadConfig",
-            "num_lanes",
-            self.num_lanes,
-            "expected an integer from 2 to 6",
-        )
+        check_integer("RoadConfig", "num_lanes", self.num_lanes, 2, 6)
         check_numbers(self, ("lane_width", "exit_position"))
 
     @property
@@ -86,6 +53,12 @@ class RoadConfig:
     def lane_centre(self, lane: int) -> float:
         """Lateral position in m of the centre of ``lane``."""
         return (lane + 0.5) * self.lane_width
+
+    def lane_of(self, p_y: np.ndarray | float) -> np.ndarray:
+        """Lane index (int64, same shape as ``p_y``) containing each lateral position ``p_y``
+        in m, clipped to ``0 .. num_lanes - 1``."""
+        lane = np.floor(np.asarray(p_y, dtype=np.float64) / self.lane_width)
+        return np.clip(lane, 0, self.num_lanes - 1).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -114,14 +87,14 @@ class TruckConfig:
         check_numbers(self, ("length", "width", "max_steer", "max_accel", "reference_speed"))
         if self.tractor_length is not None:
             check_numbers(self, ("tractor_length",))
-            _require(
+            require(
                 self.tractor_length < self.length,
                 "TruckConfig",
                 "tractor_length",
                 self.tractor_length,
                 f"expected less than length = {self.length}",
             )
-        _require(
+        require(
             self.max_steer < math.pi / 2,
             "TruckConfig",
             "max_steer",
@@ -157,43 +130,13 @@ class CarConfig:
 
     def __post_init__(self) -> None:
         check_numbers(self, tuple(f.name for f in fields(self)))
-        _require(
+        require(
             self.max_steer < math.pi / 2,
             "CarConfig",
             "max_steer",
             self.max_steer,
             "expected less than pi/2 rad",
         )
-
-
-@dataclass(frozen=True)
-class DriverDistribution:
-    """Uniform ranges from which each car's driver parameters are drawn at reset.
-
-    The paper writes ``phi = phi_mean + U(phi_min, phi_max)``; that is the uniform law on
-    ``[phi_mean + phi_min, phi_mean + phi_max]``, which is what each pair here gives directly.
-    """
-
-    desired_speed_factor: tuple[float, float] = (0.9, 1.2)
-    """IDM desired speed ``v0`` as a multiple of the truck's reference speed."""
-    time_headway: tuple[float, float] = (0.8, 2.0)
-    """IDM time headway ``T`` in s."""
-    jam_distance: tuple[float, float] = (1.5, 4.0)
-    """IDM jam distance ``s0`` in m."""
-    max_accel: tuple[float, float] = (0.7, 2.0)
-    """IDM maximum acceleration ``a`` in m/s^2."""
-    comfort_decel: tuple[float, float] = (1.5, 3.0)
-    """IDM comfortable deceleration ``b`` in m/s^2."""
-    cooperativeness: tuple[float, float] = (0.0, 1.0)
-    """Cooperativeness ``c`` in [0, 1]: how early a car yields to the truck."""
-
-    def __post_init__(self) -> None:
-        _interval("DriverDistribution", "desired_speed_factor", self.desired_speed_factor, 0.1, 5)
-        _interval("DriverDistribution", "time_headway", self.time_headway, 0.1, 10)
-        _interval("DriverDistribution", "jam_distance", self.jam_distance, 0.0, 50)
-        _interval("DriverDistribution", "max_accel", self.max_accel, 0.05, 10)
-        _interval("DriverDistribution", "comfort_decel", self.comfort_decel, 0.05, 10)
-        _interval("DriverDistribution", "cooperativeness", self.cooperativeness, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -227,32 +170,26 @@ class ScenarioConfig:
     """Lower bound of the cooperativeness of the car the truck can merge in front of."""
 
     def __post_init__(self) -> None:
-        _require(
-            isinstance(self.num_cars, int) and 0 <= self.num_cars <= 400,
-            "ScenarioConfig",
-            "num_cars",
-            self.num_cars,
-            "expected an integer from 0 to 400",
-        )
-        _require(
+        check_integer("ScenarioConfig", "num_cars", self.num_cars, 0, 400)
+        require(
             self.truck_lane is None or (isinstance(self.truck_lane, int) and self.truck_lane >= 0),
             "ScenarioConfig",
             "truck_lane",
             self.truck_lane,
             "expected None or a lane index >= 0",
         )
-        _interval("ScenarioConfig", "platoon_gap", self.platoon_gap, 0.5, 1000)
-        _interval("ScenarioConfig", "own_lane_gap", self.own_lane_gap, 0.5, 1000)
-        _interval("ScenarioConfig", "platoon_offset", self.platoon_offset, -1000, 1000)
-        _interval("ScenarioConfig", "initial_speed_factor", self.initial_speed_factor, 0.0, 5)
-        _require(
+        check_interval("ScenarioConfig", "platoon_gap", self.platoon_gap, 0.5, 1000)
+        check_interval("ScenarioConfig", "own_lane_gap", self.own_lane_gap, 0.5, 1000)
+        check_interval("ScenarioConfig", "platoon_offset", self.platoon_offset, -1000, 1000)
+        check_interval("ScenarioConfig", "initial_speed_factor", self.initial_speed_factor, 0.0, 5)
+        require(
             0.0 <= self.own_lane_share <= 1.0,
             "ScenarioConfig",
             "own_lane_share",
             self.own_lane_share,
             "expected a number in [0, 1]",
         )
-        _require(
+        require(
             0.0 <= self.min_yielder_cooperativeness <= 1.0,
             "ScenarioConfig",
             "min_yielder_cooperativeness",
@@ -329,15 +266,15 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         check_numbers(self, ("dt", "max_time", "success_tolerance"))
-        _require(self.dt <= 1.0, "EnvConfig", "dt", self.dt, "expected at most 1.0 s")
-        _require(
+        require(self.dt <= 1.0, "EnvConfig", "dt", self.dt, "expected at most 1.0 s")
+        require(
             self.max_time >= self.dt,
             "EnvConfig",
             "max_time",
             self.max_time,
             f"expected at least dt = {self.dt}",
         )
-        _require(
+        require(
             self.observation_neighbours is None
             or (isinstance(self.observation_neighbours, int) and self.observation_neighbours >= 1),
             "EnvConfig",
@@ -345,15 +282,9 @@ class EnvConfig:
             self.observation_neighbours,
             "expected None (the whole roster) or an integer >= 1",
         )
-        _require(
-            self.render_mode in (None, "rgb_array", "human"),
-            "EnvConfig",
-            "render_mode",
-            self.render_mode,
-            "expected None, 'rgb_array' or 'human'",
-        )
+        check_choice("EnvConfig", "render_mode", self.render_mode, (None, "rgb_array", "human"))
         lane = self.truck_lane
-        _require(
+        require(
             lane < self.road.num_lanes,
             "ScenarioConfig",
             "truck_lane",

@@ -23,10 +23,6 @@ from typing import Any
 
 import numpy as np
 
-TRUCK_STATE = ("p_x", "p_y", "v_x", "theta_1", "theta_2")
-CAR_STATE = ("p_x", "p_y", "v_x", "theta")
-INPUT = ("delta", "a")
-
 
 def truck_derivatives(
     p_x: Any,

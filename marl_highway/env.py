@@ -10,27 +10,21 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from marl_highway.config import EnvConfig, make_config
-from marl_highway.costs import stage_cost
+from marl_highway.rules import judge_step, step_rewards, step_terminations
 from marl_highway.scenario import sample_scenario
 from marl_highway.world import (
     OBS,
     OBSERVATION_FIELDS,
     TRUCK,
+    TRUCK_AGENT,
     World,
-    clip_actions,
+    agent_name,
     observation_table,
     observe_all,
     step_world,
 )
 
 logger = logging.getLogger(__name__)
-
-TRUCK_AGENT = "truck"
-
-
-def car_agent(index: int) -> str:
-    """Agent id of car ``index`` (roster slot ``index + 1``)."""
-    return f"car_{index}"
 
 
 class HighwayEnv(ParallelEnv):
@@ -103,6 +97,10 @@ class HighwayEnv(ParallelEnv):
     ``outcome`` (``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"`` or
     ``"timeout"``).
 
+    The rules behind rewards, terminations and the outcome are the pure functions of
+    ``marl_highway.rules``. ``applied_controls`` is the ``(V, 2)`` array of the controls the
+    last step applied after clipping (the world clips once, in ``step_world``).
+
     ``state()`` is the full-roster observation table ``(M + 1, F)`` float32 with all driver
     parameters, for centralised critics. ``world`` is the current ``World`` (read it, do not
     change it). Rendering: ``"rgb_array"`` returns uint8 ``(H, W, 3)``, ``"human"`` shows
@@ -123,7 +121,7 @@ class HighwayEnv(ParallelEnv):
         }
         self.render_mode = self.config.render_mode
         num_cars = self.config.scenario.num_cars
-        self.possible_agents = [TRUCK_AGENT] + [car_agent(i) for i in range(num_cars)]
+        self.possible_agents = [agent_name(slot) for slot in range(self.config.num_vehicles)]
         self.agent_slot = {agent: slot for slot, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         rows = 1 + (
@@ -144,7 +142,6 @@ class HighwayEnv(ParallelEnv):
         )
         self._rng: np.random.Generator | None = None
         self._world: World | None = None
-        self._previous_actions = np.zeros((self.config.num_vehicles, 2))
         self._steps = 0
         self._total_cost = 0.0
         self._figure: Any = None
@@ -172,7 +169,6 @@ class HighwayEnv(ParallelEnv):
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         self._world = sample_scenario(self.config, self._rng)
-        self._previous_actions = np.zeros((self.config.num_vehicles, 2))
         self._steps = 0
         self._total_cost = 0.0
         self.agents = list(self.possible_agents)
@@ -189,80 +185,31 @@ class HighwayEnv(ParallelEnv):
         dict[str, bool],
         dict[str, dict],
     ]:
-        world = self.world
+        previous = self.world
         action_array = self._action_array(actions)  # validates before anything changes
-        controls = clip_actions(world, action_array)
-        world = step_world(world, controls, self.config.dt)
+        world = step_world(previous, action_array, self.config.dt)
         self._world = world
         self._steps += 1
-
-        truck_state = world.state[TRUCK]
-        config = self.config
-        road = config.road
-        truck_control, truck_previous = controls[TRUCK], self._previous_actions[TRUCK]
-        cost = float(
-            stage_cost(
-                truck_state[1],
-                truck_state[2],
-                truck_control[0],
-                truck_control[1],
-                truck_previous[0],
-                truck_previous[1],
-                road.lane_centre(0),
-                config.truck.reference_speed,
-                config.cost,
-            )
-        )
-        self._total_cost += cost
-        self._previous_actions = controls
-
-        crashed = world.collided | world.off_road
-        truck_front = truck_state[0] + world.front_length[TRUCK] * np.cos(truck_state[3])
-        success = bool(
-            not crashed[TRUCK]
-            and abs(truck_state[1] - road.lane_centre(0)) <= config.success_tolerance
-            and truck_front <= road.exit_position
-        )
-        missed_exit = bool(not success and not crashed[TRUCK] and truck_front > road.exit_position)
-        episode_over = success or missed_exit or bool(crashed[TRUCK])
-        timeout = self._steps >= config.max_steps and not episode_over
-
-        speed = world.state[:, 2]
-        v0 = np.maximum(world.driver[:, 0], 1e-3)
-        car_rewards = -(((speed - v0) / v0) ** 2) - config.reward.collision_penalty * crashed
-        truck_reward = (
-            -cost
-            - config.reward.collision_penalty * float(crashed[TRUCK])
-            + config.reward.success_bonus * float(success)
-        )
-        rewards = {
-            agent: float(
-                truck_reward if agent == TRUCK_AGENT else car_rewards[self.agent_slot[agent]]
-            )
-            for agent in self.agents
-        }
-        terminations = {
-            agent: bool(episode_over or crashed[self.agent_slot[agent]]) for agent in self.agents
-        }
-        truncations = {agent: bool(timeout) for agent in self.agents}
-        outcome = None
-        if episode_over or timeout:
-            if success:
-                outcome = "success"
-            elif world.collided[TRUCK]:
-                outcome = "collision"
-            elif world.off_road[TRUCK]:
-                outcome = "off_road"
-            elif missed_exit:
-                outcome = "missed_exit"
-            else:
-                outcome = "timeout"
+        judgement = judge_step(world, previous.controls, self._steps, self.config)
+        self._total_cost += judgement.cost
+        reward_array = step_rewards(world, judgement, self.config)
+        terminated = step_terminations(judgement)
+        slots = {agent: self.agent_slot[agent] for agent in self.agents}
+        rewards = {agent: float(reward_array[slot]) for agent, slot in slots.items()}
+        terminations = {agent: bool(terminated[slot]) for agent, slot in slots.items()}
+        truncations = dict.fromkeys(self.agents, bool(judgement.timeout))
         observations = self._observations()
-        infos = self._infos(outcome, cost, success)
+        infos = self._infos(judgement.outcome, judgement.cost, judgement.success)
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    @property
+    def applied_controls(self) -> np.ndarray:
+        """``(V, 2)`` ``[delta, a]`` the last step applied, after clipping to each vehicle's
+        limits (zeros after ``reset``)."""
+        return self.world.controls
 
     # -- helpers ------------------------------------------------------------------------------
     def _check_agent_name(self, agent: str) -> None:

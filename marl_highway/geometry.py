@@ -10,24 +10,40 @@ as a collision.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 
-def part_rectangles(
-    p_x: np.ndarray,
-    p_y: np.ndarray,
-    theta_1: np.ndarray,
-    theta_2: np.ndarray,
-    front_length: np.ndarray,
-    rear_length: np.ndarray,
-    width: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class Footprint(NamedTuple):
+    """The footprints of ``V`` vehicles: two hinged rectangles each (module docstring).
+
+    Every field is an array of one common shape, ``(V,)`` for the world; m and rad.
+    """
+
+    p_x: np.ndarray
+    """Reference point (the truck's joint, a car's centre), m."""
+    p_y: np.ndarray
+    theta_1: np.ndarray
+    """Heading of the front part (the tractor), rad."""
+    theta_2: np.ndarray
+    """Heading of the rear part (the trailer; ``theta_1`` for a car), rad."""
+    front_length: np.ndarray
+    """Length ahead of the reference point, m (the tractor's ``l_1``)."""
+    rear_length: np.ndarray
+    """Length behind it, m (the trailer's ``l_2``)."""
+    width: np.ndarray
+    """m."""
+
+
+def part_rectangles(footprint: Footprint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centres, unit axes and half sizes of the front and rear rectangles.
 
-    All inputs have shape ``(V,)`` (m, rad). Returns, for the ``2V`` rectangles ordered
+    For ``(V,)`` footprints returns, for the ``2V`` rectangles ordered
     ``[front_0, rear_0, front_1, rear_1, ...]``: ``centres (2V, 2)`` in m, ``axes (2V, 2, 2)``
     (row 0 the unit heading, row 1 the unit left normal) and ``half_sizes (2V, 2)`` in m.
     """
+    p_x, p_y, theta_1, theta_2, front_length, rear_length, width = footprint
     heading = np.stack([theta_1, theta_2], axis=1).reshape(-1)
     along = np.stack([0.5 * front_length, -0.5 * rear_length], axis=1).reshape(-1)
     half_length = np.stack([0.5 * front_length, 0.5 * rear_length], axis=1).reshape(-1)
@@ -48,19 +64,14 @@ def rectangle_corners(centres: np.ndarray, axes: np.ndarray, half_sizes: np.ndar
 
 
 def vehicle_extents(
-    p_x: np.ndarray,
-    p_y: np.ndarray,
-    theta_1: np.ndarray,
-    theta_2: np.ndarray,
-    front_length: np.ndarray,
-    rear_length: np.ndarray,
-    width: np.ndarray,
+    footprint: Footprint,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Axis-aligned bounds ``x_min, x_max, y_min, y_max`` in m of each vehicle's footprint.
 
-    Inputs of any common shape ``S`` (m, rad); outputs of shape ``S``. Computed in closed form
-    from the two rectangles, so it is cheap enough for policies to call every step.
+    Fields of any common shape ``S``; outputs of shape ``S``. Computed in closed form from the
+    two rectangles, so it is cheap enough for policies to call every step.
     """
+    p_x, p_y, theta_1, theta_2, front_length, rear_length, width = footprint
     half_w = 0.5 * width
     cos_1, sin_1 = np.cos(theta_1), np.sin(theta_1)
     cos_2, sin_2 = np.cos(theta_2), np.sin(theta_2)
@@ -105,29 +116,24 @@ def rectangles_overlap(
 
 
 def colliding_vehicles(
-    p_x: np.ndarray,
-    p_y: np.ndarray,
-    theta_1: np.ndarray,
-    theta_2: np.ndarray,
-    front_length: np.ndarray,
-    rear_length: np.ndarray,
-    width: np.ndarray,
+    footprint: Footprint,
     active: np.ndarray,
     extents: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Which of the ``V`` vehicles touch another active vehicle. Inputs ``(V,)``; ``(V,)`` bool.
+    """Which of the ``V`` vehicles touch another active vehicle: ``(V,)`` footprints and
+    ``active (V,)`` bool in, ``(V,)`` bool out.
 
     A sweep over the vehicles' axis-aligned bounds (``extents`` from ``vehicle_extents``,
     computed when not given) picks the candidate pairs; the separating-axis test decides
     each pair of their rectangles exactly. In ordinary traffic no bounds overlap and the
     test ends after the sweep.
     """
-    num = p_x.shape[0]
+    num = footprint.p_x.shape[0]
     hit = np.zeros(num, dtype=bool)
     if num < 2:
         return hit
     if extents is None:
-        extents = vehicle_extents(p_x, p_y, theta_1, theta_2, front_length, rear_length, width)
+        extents = vehicle_extents(footprint)
     x_min, x_max, y_min, y_max = extents
     # Inactive vehicles are moved out of the sweep's way.
     x_min = np.where(active, x_min, np.inf)
@@ -147,9 +153,7 @@ def colliding_vehicles(
     first, second = first[overlap_y], second[overlap_y]
     if first.size == 0:
         return hit
-    centres, axes, half = part_rectangles(
-        p_x, p_y, theta_1, theta_2, front_length, rear_length, width
-    )
+    centres, axes, half = part_rectangles(footprint)
     # every front/rear part of one vehicle against every part of the other
     parts_a = (2 * first[:, None] + np.array([0, 0, 1, 1])).ravel()
     parts_b = (2 * second[:, None] + np.array([0, 1, 0, 1])).ravel()

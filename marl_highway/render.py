@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marl_highway.drivers import DRIVER
 from marl_highway.geometry import part_rectangles
 from marl_highway.world import TRUCK, World
 
@@ -26,7 +27,7 @@ def vehicle_colours(world: World) -> np.ndarray:
     The truck is blue (tractor darker than trailer); cars blend from red (cooperativeness 0)
     to green (cooperativeness 1).
     """
-    cooperativeness = np.clip(world.driver[:, 5], 0.0, 1.0)[:, None]
+    cooperativeness = np.clip(world.driver[:, DRIVER["cooperativeness"]], 0.0, 1.0)[:, None]
     cars = (1.0 - cooperativeness) * UNCOOPERATIVE + cooperativeness * COOPERATIVE
     colours = np.repeat(cars, 2, axis=0)
     colours[2 * TRUCK] = TRACTOR
@@ -79,16 +80,7 @@ def render_frame(
     if 0 <= exit_column < width:
         image[:, max(exit_column - 1, 0) : exit_column + 1] = EXIT
 
-    state = world.state
-    centres, axes, half = part_rectangles(
-        state[:, 0],
-        state[:, 1],
-        state[:, 3],
-        state[:, 4],
-        world.front_length,
-        world.rear_length,
-        world.width,
-    )
+    centres, axes, half = part_rectangles(world.footprint())
     colours = vehicle_colours(world)
     alive = np.repeat(world.alive, 2)
     for rect in np.flatnonzero(alive):

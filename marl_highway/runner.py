@@ -8,8 +8,10 @@ from typing import Any
 
 import numpy as np
 
+from marl_highway.drivers import DRIVER
 from marl_highway.env import HighwayEnv
-from marl_highway.world import clip_actions
+from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
+from marl_highway.world import TRUCK_AGENT
 
 
 @dataclass(frozen=True, eq=False)
@@ -28,8 +30,8 @@ class EpisodeResult:
         actions: ``(T, V, 2)`` float64 applied (clipped) actions ``[delta, a]``.
         alive: ``(T + 1, V)`` bool.
         cooperativeness: ``(V,)`` each car's cooperativeness (0 for the truck).
-        diagnostics: per step, whatever the truck's policy reported (its ``diagnostics``
-            attribute after acting), when it has one.
+        diagnostics: per step, what the truck's policy reported after acting, when it is
+            a ``ReportingPolicy``.
         frames: rendered ``(H, W, 3)`` uint8 frames when recorded.
     """
 
@@ -74,16 +76,29 @@ def policy_seed(seed: int | None, index: int) -> int | None:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
-def act_all(policies: Mapping[str, Any], observations: Mapping[str, np.ndarray]) -> dict:
-    """Actions of every agent in ``observations``; a policy that serves several agents and
-    has ``act_batch`` is called once for all of them."""
+def reset_policies(env: HighwayEnv, policies: Mapping[str, Policy], seed: int | None) -> None:
+    """Reset every distinct policy object once, the ``i``-th with ``policy_seed(seed, i)``
+    (in the order of ``env.possible_agents``), as ``run_episode`` does before an episode."""
+    missing = sorted(set(env.possible_agents) - set(policies))
+    if missing:
+        raise ValueError(f"policies is missing agents {missing}; it needs every possible agent")
+    distinct: dict[int, Policy] = {}
+    for agent in env.possible_agents:
+        distinct.setdefault(id(policies[agent]), policies[agent])
+    for index, policy in enumerate(distinct.values()):
+        policy.reset(seed=policy_seed(seed, index))
+
+
+def act_all(policies: Mapping[str, Policy], observations: Mapping[str, np.ndarray]) -> dict:
+    """Actions of every agent in ``observations``; a ``BatchPolicy`` that serves several
+    agents is called once for all of them."""
     groups: dict[int, list[str]] = {}
     for agent in observations:
         groups.setdefault(id(policies[agent]), []).append(agent)
     actions: dict[str, np.ndarray] = {}
     for agents in groups.values():
         policy = policies[agents[0]]
-        if len(agents) > 1 and hasattr(policy, "act_batch"):
+        if len(agents) > 1 and isinstance(policy, BatchPolicy):
             batch = policy.act_batch(np.stack([observations[a] for a in agents]))
             actions.update(zip(agents, np.asarray(batch), strict=True))
         else:
@@ -94,7 +109,7 @@ def act_all(policies: Mapping[str, Any], observations: Mapping[str, np.ndarray])
 
 def run_episode(
     env: HighwayEnv,
-    policies: Mapping[str, Any],
+    policies: Mapping[str, Policy],
     seed: int | None = None,
     *,
     record_frames: bool = False,
@@ -104,34 +119,24 @@ def run_episode(
     Every distinct policy object is reset once with a seed derived from ``seed``. Frames are
     recorded when ``record_frames`` and the env renders ``"rgb_array"``.
     """
-    missing = sorted(set(env.possible_agents) - set(policies))
-    if missing:
-        raise ValueError(f"policies is missing agents {missing}; it needs every possible agent")
-    distinct: dict[int, Any] = {}
-    for agent in env.possible_agents:
-        distinct.setdefault(id(policies[agent]), policies[agent])
-    for index, policy in enumerate(distinct.values()):
-        policy.reset(seed=policy_seed(seed, index))
-
+    reset_policies(env, policies, seed)
     observations, infos = env.reset(seed=seed)
     world = env.world
     states, alive, actions_taken, diagnostics, frames = [world.state], [world.alive], [], [], []
     returns = dict.fromkeys(env.possible_agents, 0.0)
-    truck_policy = policies["truck"]
+    truck_policy = policies[TRUCK_AGENT]
+    reports = isinstance(truck_policy, ReportingPolicy)
     record = record_frames and env.render_mode == "rgb_array"
     if record:
         frames.append(env.render())
     summary: dict[str, Any] = {}
     while env.agents:
         actions = act_all(policies, observations)
-        applied = np.zeros((world.num_vehicles, 2))
-        for agent, action in actions.items():
-            applied[env.agent_slot[agent]] = action
-        if hasattr(truck_policy, "diagnostics"):
+        if reports:
             diagnostics.append(truck_policy.diagnostics)
         observations, rewards, _, _, infos = env.step(actions)
-        actions_taken.append(clip_actions(world, applied))
         world = env.world
+        actions_taken.append(env.applied_controls)
         states.append(world.state)
         alive.append(world.alive)
         for agent, reward in rewards.items():
@@ -152,7 +157,7 @@ def run_episode(
         states=np.stack(states),
         actions=np.stack(actions_taken) if actions_taken else np.zeros((0, world.num_vehicles, 2)),
         alive=np.stack(alive),
-        cooperativeness=world.driver[:, 5].copy(),
+        cooperativeness=world.driver[:, DRIVER["cooperativeness"]].copy(),
         diagnostics=diagnostics,
         frames=frames,
     )

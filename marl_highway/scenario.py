@@ -2,82 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import ClassVar
-
 import numpy as np
 
-from marl_highway.config import DriverDistribution, EnvConfig
+from marl_highway.config import EnvConfig
+from marl_highway.drivers import DRIVER, DRIVER_FIELDS, sample_drivers
 from marl_highway.world import TRUCK, World
 
 
-@dataclass(frozen=True)
-class DriverParams:
-    """One car's driver: IDM parameters and cooperativeness.
-
-    Attributes:
-        desired_speed: ``v0`` in m/s.
-        time_headway: ``T`` in s.
-        jam_distance: ``s0`` in m.
-        max_accel: ``a`` in m/s^2.
-        comfort_decel: ``b`` in m/s^2.
-        cooperativeness: ``c`` in [0, 1]; 1 yields as soon as the truck leans in, 0 only
-            once it crosses the lane marker.
-
-    ``EXPONENT`` is the IDM acceleration exponent ``delta = 4``, the same for every driver.
-    """
-
-    EXPONENT: ClassVar[float] = 4.0
-
-    desired_speed: float
-    time_headway: float
-    jam_distance: float
-    max_accel: float
-    comfort_decel: float
-    cooperativeness: float
-
-    def as_array(self) -> np.ndarray:
-        """``(6,)`` float64 in the column order of ``World.driver``."""
-        return np.array(
-            [
-                self.desired_speed,
-                self.time_headway,
-                self.jam_distance,
-                self.max_accel,
-                self.comfort_decel,
-                self.cooperativeness,
-            ]
-        )
-
-    @classmethod
-    def from_array(cls, values: np.ndarray) -> DriverParams:
-        """Inverse of ``as_array``."""
-        return cls(*(float(v) for v in np.asarray(values, dtype=np.float64)[:6]))
-
-
-def sample_drivers(
-    distribution: DriverDistribution, reference_speed: float, count: int, rng: np.random.Generator
-) -> np.ndarray:
-    """``(count, 6)`` driver parameters drawn uniformly from ``distribution``."""
-    ranges = np.array(
-        [
-            distribution.desired_speed_factor,
-            distribution.time_headway,
-            distribution.jam_distance,
-            distribution.max_accel,
-            distribution.comfort_decel,
-            distribution.cooperativeness,
-        ]
-    )
-    drivers = rng.uniform(ranges[:, 0], ranges[:, 1], size=(count, 6))
-    drivers[:, 0] *= reference_speed
-    return drivers
-
-
-def _platoon_centres(
-    count: int, length: float, gaps: np.ndarray, anchor: float, middle: int
-) -> np.ndarray:
-    """Centres of ``count`` cars in a row with bumper gaps ``gaps (count-1,)``, car ``middle``
+def _platoon_centres(length: float, gaps: np.ndarray, anchor: float, middle: int) -> np.ndarray:
+    """Centres of ``len(gaps) + 1`` cars in a row with bumper gaps ``gaps``, car ``middle``
     centred on ``anchor``; index 0 is the front car."""
     spacing = np.concatenate([[0.0], np.cumsum(length + gaps)])
     return anchor - (spacing - spacing[middle])
@@ -124,9 +57,7 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
         else:
             gaps = rng.uniform(*scen.platoon_gap, size=members.size - 1)
             anchor = truck_middle + rng.uniform(*scen.platoon_offset)
-            centres[members] = _platoon_centres(
-                members.size, car.length, gaps, anchor, members.size // 2
-            )
+            centres[members] = _platoon_centres(car.length, gaps, anchor, members.size // 2)
 
     target_lane = truck_lane - 1
     if target_lane >= 0:
@@ -138,16 +69,17 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
         if candidates.size:
             yielder = candidates[np.argmax(centres[candidates])]
             low = scen.min_yielder_cooperativeness
-            if drivers[yielder, 5] < low:
-                drivers[yielder, 5] = rng.uniform(low, 1.0)
+            cooperativeness = DRIVER["cooperativeness"]
+            if drivers[yielder, cooperativeness] < low:
+                drivers[yielder, cooperativeness] = rng.uniform(low, 1.0)
 
     state = np.zeros((num, 5))
     state[TRUCK] = [0.0, road.lane_centre(truck_lane), v_ref, 0.0, 0.0]
     state[1:, 0] = centres
     state[1:, 1] = (car_lanes + 0.5) * road.lane_width
     state[1:, 2] = speeds
-    driver_table = np.zeros((num, 6))
-    driver_table[TRUCK, 0] = v_ref
+    driver_table = np.zeros((num, len(DRIVER_FIELDS)))
+    driver_table[TRUCK, DRIVER["desired_speed"]] = v_ref
     driver_table[1:] = drivers
 
     def per_vehicle(truck_value: float, car_value: float) -> np.ndarray:
@@ -168,4 +100,5 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
         alive=np.ones(num, dtype=bool),
         collided=np.zeros(num, dtype=bool),
         off_road=np.zeros(num, dtype=bool),
+        controls=np.zeros((num, 2)),
     )

@@ -8,27 +8,31 @@ pure functions: they never modify their inputs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from marl_highway.config import CarConfig, RoadConfig, TruckConfig
+from marl_highway.drivers import DRIVER_FIELDS
 from marl_highway.dynamics import rk4_step, vehicle_rows_ode
-from marl_highway.geometry import colliding_vehicles, off_road_vehicles, vehicle_extents
+from marl_highway.geometry import (
+    Footprint,
+    colliding_vehicles,
+    off_road_vehicles,
+    vehicle_extents,
+)
 
 TRUCK = 0
 """Roster slot of the truck."""
 
-DRIVER_FIELDS = (
-    "desired_speed",
-    "time_headway",
-    "jam_distance",
-    "max_accel",
-    "comfort_decel",
-    "cooperativeness",
-)
-"""Columns of ``World.driver``: IDM ``v0`` (m/s), ``T`` (s), ``s0`` (m), ``a`` (m/s^2),
-``b`` (m/s^2) and the cooperativeness ``c`` in [0, 1]."""
+TRUCK_AGENT = "truck"
+"""Agent id of the truck."""
+
+
+def agent_name(slot: int) -> str:
+    """Agent id of roster ``slot``: ``"truck"`` for slot 0, ``"car_{slot - 1}"`` after it."""
+    return TRUCK_AGENT if slot == TRUCK else f"car_{slot - 1}"
+
 
 OBSERVATION_FIELDS = (
     "present",
@@ -69,6 +73,8 @@ class World:
         driver: ``(V, 6)`` driver parameters, columns ``DRIVER_FIELDS`` (the truck's row
             holds its reference speed and zeros).
         alive: ``(V,)`` bool, on the road.
+        controls: ``(V, 2)`` ``[delta, a]`` applied (clipped) on the step that led here;
+            zeros in an initial world.
         collided: ``(V,)`` bool, collided on the last step.
         off_road: ``(V,)`` bool, left the road on the last step.
         time: simulated time in s.
@@ -86,6 +92,7 @@ class World:
     alive: np.ndarray
     collided: np.ndarray
     off_road: np.ndarray
+    controls: np.ndarray
     time: float = 0.0
 
     @property
@@ -93,30 +100,20 @@ class World:
         """Roster size ``V``."""
         return self.state.shape[0]
 
-    def extents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Axis-aligned footprint bounds ``x_min, x_max, y_min, y_max``, each ``(V,)`` m."""
-        s = self.state
-        return vehicle_extents(
+    def footprint(self, state: np.ndarray | None = None) -> Footprint:
+        """Every vehicle's ``(V,)`` footprint, at ``state (V, 5)`` (default: the world's)."""
+        s = self.state if state is None else state
+        return Footprint(
             s[:, 0], s[:, 1], s[:, 3], s[:, 4], self.front_length, self.rear_length, self.width
         )
 
+    def extents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Axis-aligned footprint bounds ``x_min, x_max, y_min, y_max``, each ``(V,)`` m."""
+        return vehicle_extents(self.footprint())
+
     def lanes(self) -> np.ndarray:
         """Lane index ``(V,)`` int of each reference point, clipped to the road."""
-        return lane_index(self.state[:, 1], self.road)
-
-    def copy(self) -> World:
-        """A deep copy (the arrays are copied)."""
-        arrays = {
-            f.name: getattr(self, f.name).copy()
-            for f in fields(self)
-            if isinstance(getattr(self, f.name), np.ndarray)
-        }
-        return replace(self, **arrays)
-
-
-def lane_index(p_y: np.ndarray, road: RoadConfig) -> np.ndarray:
-    """Lane (int) containing each lateral position ``p_y`` in m, clipped to ``0 .. L-1``."""
-    return np.clip(np.floor(p_y / road.lane_width), 0, road.num_lanes - 1).astype(np.int64)
+        return self.road.lane_of(self.state[:, 1])
 
 
 def clip_actions(world: World, actions: np.ndarray) -> np.ndarray:
@@ -130,8 +127,9 @@ def clip_actions(world: World, actions: np.ndarray) -> np.ndarray:
 def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = True) -> World:
     """Advance the world by ``dt`` s under ``actions (V, 2)`` ``[delta (rad), a (m/s^2)]``.
 
-    Actions are clipped to each vehicle's limits and held over the step (RK4). Speeds stay
-    non-negative. Vehicles that are not alive do not move. With ``detect`` (the default),
+    Actions are clipped to each vehicle's limits (the one place where that happens; the
+    clipped controls are the new world's ``controls``) and held over the step (RK4). Speeds
+    stay non-negative. Vehicles that are not alive do not move. With ``detect`` (the default),
     vehicles that now touch another vehicle or have a corner off the road are flagged in
     ``collided`` / ``off_road`` and leave the road; predictors rolling the world forward may
     pass ``detect=False`` to skip that.
@@ -149,15 +147,9 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
     np.maximum(rows[2], 0.0, out=rows[2])
     new_state = np.where(alive[:, None], rows.T, world.state)
     if detect:
-        x_min, x_max, y_min, y_max = vehicle_extents(
-            rows[0], rows[1], rows[3], rows[4], world.front_length, world.rear_length, world.width
-        )
-        collided = colliding_vehicles(
-            *(rows[0], rows[1], rows[3], rows[4]),
-            *(world.front_length, world.rear_length, world.width),
-            alive,
-            extents=(x_min, x_max, y_min, y_max),
-        )
+        footprint = world.footprint(rows.T)
+        x_min, x_max, y_min, y_max = vehicle_extents(footprint)
+        collided = colliding_vehicles(footprint, alive, extents=(x_min, x_max, y_min, y_max))
         off_road = alive & off_road_vehicles(y_min, y_max, world.road.width)
         alive = alive & ~collided & ~off_road
     else:
@@ -169,6 +161,7 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
         alive=alive,
         collided=collided,
         off_road=off_road,
+        controls=controls,
         # rounded so that simulated time does not drift (0.2 * 19 = 3.8, not 3.8000000000000007)
         time=round(world.time + dt, 9),
     )
@@ -291,4 +284,5 @@ def world_from_observation(
         alive=alive,
         collided=np.zeros(num, dtype=bool),
         off_road=np.zeros(num, dtype=bool),
+        controls=np.zeros((num, 2)),
     )

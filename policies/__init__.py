@@ -4,8 +4,8 @@ and the truck's NMPC (three controllers and a decision manager).
 Imports ``marl_highway``, never ``coupling``.
 """
 
-from marl_highway.scenario import DriverParams
-from policies.base import Policy
+from marl_highway.drivers import DriverParams
+from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
 from policies.idm import (
     CooperativeIDMPolicy,
     IDMConfig,
@@ -18,6 +18,7 @@ from policies.prediction import EgoPlan, Prediction, constant_velocity_predictio
 from policies.truck import DecisionConfig, MPCTruckPolicy, StepDiagnostics, decide
 
 __all__ = [
+    "BatchPolicy",
     "CooperativeIDMPolicy",
     "DecisionConfig",
     "DriverParams",
@@ -29,6 +30,7 @@ __all__ = [
     "Maneuver",
     "Policy",
     "Prediction",
+    "ReportingPolicy",
     "Solution",
     "StepDiagnostics",
     "constant_velocity_prediction",

@@ -33,9 +33,10 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from marl_highway.config import RoadConfig, check_numbers
-from marl_highway.geometry import vehicle_extents
-from marl_highway.scenario import DriverParams
+from marl_highway.config import RoadConfig
+from marl_highway.drivers import DRIVER, DRIVER_FIELDS, DriverParams
+from marl_highway.geometry import Footprint, vehicle_extents
+from marl_highway.validation import check_numbers
 from marl_highway.world import OBS, World, observation_table
 
 
@@ -69,8 +70,12 @@ def idm_acceleration(
     has_leader: np.ndarray,
     driver: np.ndarray,
 ) -> np.ndarray:
-    """IDM acceleration (m/s^2) for ``B`` vehicles; ``driver (B, 6)`` in ``World.driver`` order."""
-    v0, headway, s0, a_max, b = (driver[:, k] for k in range(5))
+    """IDM acceleration (m/s^2) for ``B`` vehicles; ``driver (B, 6)`` in ``DRIVER_FIELDS``
+    order."""
+    v0, headway, s0, a_max, b = (
+        driver[:, DRIVER[name]]
+        for name in ("desired_speed", "time_headway", "jam_distance", "max_accel", "comfort_decel")
+    )
     free = 1.0 - (speed / np.maximum(v0, 1e-3)) ** DriverParams.EXPONENT
     desired_gap = s0 + np.maximum(
         0.0, speed * headway + speed * (speed - leader_speed) / (2.0 * np.sqrt(a_max * b))
@@ -106,13 +111,15 @@ def cooperative_idm_controls(
     speed_all = scene[OBS["v_x"]]
     theta_1, theta_2 = scene[OBS["theta_1"]], scene[OBS["theta_2"]]
     x_min, x_max, y_min, y_max = vehicle_extents(
-        p_x,
-        p_y,
-        theta_1,
-        theta_2,
-        scene[OBS["front_length"]],
-        scene[OBS["rear_length"]],
-        scene[OBS["width"]],
+        Footprint(
+            p_x,
+            p_y,
+            theta_1,
+            theta_2,
+            scene[OBS["front_length"]],
+            scene[OBS["rear_length"]],
+            scene[OBS["width"]],
+        )
     )
 
     def pick(values: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -122,13 +129,10 @@ def cooperative_idm_controls(
     def own(values: np.ndarray) -> np.ndarray:
         return pick(values, self_index)
 
-    def lane_of(y: np.ndarray) -> np.ndarray:
-        return np.minimum(np.maximum(np.floor(y / road.lane_width), 0), road.num_lanes - 1)
-
     speed = own(speed_all)
     own_front = own(x_max)
     own_middle = 0.5 * (own(x_min) + own_front)
-    lane = lane_of(own(p_y))
+    lane = road.lane_of(own(p_y))
     lane_low = lane * road.lane_width
     lane_high = lane_low + road.lane_width
 
@@ -153,7 +157,7 @@ def cooperative_idm_controls(
         def truck(values: np.ndarray) -> np.ndarray:
             return pick(values, truck_row)
 
-        truck_lane = lane_of(truck(p_y))
+        truck_lane = road.lane_of(truck(p_y))
         from_left = truck_lane == lane + 1
         from_right = truck_lane == lane - 1
         edge_distance = np.where(
@@ -163,7 +167,7 @@ def cooperative_idm_controls(
         towards = np.where(from_left, -1.0, 1.0)  # +y is left: a truck on the left leans to -y
         offset = towards * (truck(p_y) - (truck_lane + 0.5) * road.lane_width)
         leans = (offset > config.lean_offset) | (towards * truck(theta_1) > config.lean_heading)
-        cooperativeness = driver[:, 5]
+        cooperativeness = driver[:, DRIVER["cooperativeness"]]
         yields = (
             has_truck
             & (from_left | from_right)
@@ -213,7 +217,7 @@ class CooperativeIDMPolicy:
         if self.driver is None:
             driver = scene[:, 0, OBS["desired_speed"] :]
         else:
-            driver = np.broadcast_to(self.driver.as_array(), (scene.shape[0], 6))
+            driver = np.broadcast_to(self.driver.as_array(), (scene.shape[0], len(DRIVER_FIELDS)))
         self_index = np.zeros(scene.shape[0], dtype=np.int64)
         return cooperative_idm_controls(
             scene, self_index, driver, self.road, self.config, self.cooperative
@@ -230,7 +234,7 @@ class CooperativeIDMPolicy:
         if driver is None and self.driver is None:
             driver = world.driver[slots]
         elif driver is None:
-            driver = np.broadcast_to(self.driver.as_array(), (slots.size, 6))
+            driver = np.broadcast_to(self.driver.as_array(), (slots.size, len(DRIVER_FIELDS)))
         table = observation_table(world)[None]
         return cooperative_idm_controls(
             table, slots, driver, self.road, self.config, self.cooperative

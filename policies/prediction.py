@@ -12,9 +12,6 @@ import numpy as np
 
 from marl_highway.world import OBS
 
-VEHICLE_STATE = ("p_x", "p_y", "v_x", "theta")
-"""Columns of ``Prediction.states``."""
-
 
 @dataclass(frozen=True, eq=False)
 class EgoPlan:

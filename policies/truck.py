@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from marl_highway.config import RoadConfig, TruckConfig, check_integers, check_numbers
+from marl_highway.config import RoadConfig, TruckConfig
+from marl_highway.validation import check_integer, check_integers, check_number, check_numbers
 from marl_highway.world import OBS
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
 from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
@@ -47,11 +48,7 @@ class DecisionConfig:
         weights = ("cost_weight", "switch_weight", "exit_weight", "exit_horizon")
         check_numbers(self, weights, positive=False)
         check_integers(self, ("memory",), 0)
-        if not 0.0 <= self.exit_exponent <= 1.0:
-            raise ValueError(
-                f"DecisionConfig.exit_exponent = {self.exit_exponent!r} is not allowed; "
-                "expected a number in [0, 1]"
-            )
+        check_number("DecisionConfig", "exit_exponent", self.exit_exponent, minimum=0, maximum=1)
 
 
 def exit_cost(distance_to_exit: float, config: DecisionConfig) -> float:
@@ -135,10 +132,7 @@ class MPCTruckPolicy:
         self.config = MPCConfig() if config is None else config
         self.decision = DecisionConfig() if decision is None else decision
         self.predict = predict
-        if not (isinstance(history_length, int) and history_length >= 1):
-            raise ValueError(
-                f"history_length = {history_length!r} is not allowed; expected an int >= 1"
-            )
+        check_integer(type(self).__name__, "history_length", history_length, 1)
         self.history_length = history_length
         self.controllers = {
             m: LaneController(m, self.road, self.truck, self.config) for m in Maneuver
@@ -198,7 +192,7 @@ class MPCTruckPolicy:
         history = np.stack(self.history)
         own = observation[0].astype(np.float64)
         x0 = own[OBS["p_x"] : OBS["theta_2"] + 1]
-        lane = int(np.clip(np.floor(x0[1] / self.road.lane_width), 0, self.road.num_lanes - 1))
+        lane = int(self.road.lane_of(x0[1]))
         maneuvers = [Maneuver.KEEP]
         if lane < self.road.num_lanes - 1:
             maneuvers.append(Maneuver.LEFT)
@@ -260,10 +254,3 @@ class MPCTruckPolicy:
             extra=extras,
         )
         return action
-
-    @property
-    def chosen_plan(self) -> Solution | None:
-        """The plan of the last decision."""
-        if self.last_decision is None:
-            return None
-        return self.solutions.get(self.last_decision)

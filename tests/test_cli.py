@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -60,3 +61,21 @@ def test_mpc_controller_json(capsys):
     assert main(["run", "--controller", "mpc", "--cars", "4", "--max-time", "1", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert "step_compute_ms_p90" in summary and "mean_iterations" not in summary
+
+
+def test_table_md_and_summary_from_the_command_line(tmp_path):
+    out = tmp_path / "sweep"
+    argv = ["evaluate", "--scenarios", "1", "--sigmas", "0.5", "--controllers", "dc-mpc",
+            "--cars", "4", "--max-time", "2", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert (out / "table.md").read_text().startswith("Results per predictor noise")
+    assert Path(out / "summary.json").exists()
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, "--controllers", "warp-drive"])
+    assert exit_info.value.code == 2
+
+
+def test_unknown_controller_is_named(capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--controllers", "dc-mpc,warp-drive"])
+    assert "warp-drive" in capsys.readouterr().err

@@ -11,8 +11,7 @@ import pytest
 import marl_highway
 from marl_highway.config import EnvConfig
 from marl_highway.runner import act_all
-
-from .conftest import idm_policies
+from tests.helpers import idm_policies
 
 
 def action_sequence(env, seed, steps):
@@ -67,7 +66,7 @@ def test_policy_driven_episodes_repeat_across_processes():
 
     code = (
         "import marl_highway, json, sys\n"
-        "from tests.conftest import idm_policies\n"
+        "from tests.helpers import idm_policies\n"
         "env = marl_highway.parallel_env(num_cars=10)\n"
         "r = marl_highway.run_episode(env, idm_policies(env), seed=11)\n"
         "sys.stdout.write(r.states.tobytes().hex()[:20000] + str(r.total_cost))\n"

@@ -8,6 +8,7 @@ import numpy as np
 
 from marl_highway.config import CarConfig, TruckConfig
 from marl_highway.geometry import (
+    Footprint,
     colliding_vehicles,
     off_road_vehicles,
     part_rectangles,
@@ -20,9 +21,9 @@ CAR = CarConfig()
 
 
 def vehicles(rows):
-    """Arrays for ``colliding_vehicles`` from rows (x, y, theta_1, theta_2, front, rear, width)."""
+    """A ``Footprint`` from rows (x, y, theta_1, theta_2, front, rear, width)."""
     table = np.array(rows, dtype=float)
-    return [table[:, k] for k in range(7)]
+    return Footprint(*(table[:, k] for k in range(7)))
 
 
 def car(x, y, theta=0.0):
@@ -35,7 +36,7 @@ def truck(x, y, theta_1=0.0, theta_2=0.0):
 
 def collide(*rows):
     arrays = vehicles(rows)
-    return colliding_vehicles(*arrays, np.ones(len(rows), dtype=bool))
+    return colliding_vehicles(arrays, np.ones(len(rows), dtype=bool))
 
 
 # -- slow reference: convex polygons intersect iff an edge crosses or one contains a vertex --
@@ -66,7 +67,7 @@ def polygons_intersect(a, b):
 
 def reference_collisions(rows):
     arrays = vehicles(rows)
-    corners = rectangle_corners(*part_rectangles(*arrays)).tolist()
+    corners = rectangle_corners(*part_rectangles(arrays)).tolist()
     hit = np.zeros(len(rows), dtype=bool)
     for i, j in itertools.combinations(range(len(rows)), 2):
         parts_i, parts_j = corners[2 * i : 2 * i + 2], corners[2 * j : 2 * j + 2]
@@ -76,14 +77,14 @@ def reference_collisions(rows):
 
 
 def test_car_footprint_is_one_rectangle_centred_on_the_reference_point():
-    corners = rectangle_corners(*part_rectangles(*vehicles([car(10.0, 2.0)])))
+    corners = rectangle_corners(*part_rectangles(vehicles([car(10.0, 2.0)])))
     xs, ys = corners[..., 0], corners[..., 1]
     np.testing.assert_allclose([xs.min(), xs.max()], [10.0 - CAR.length / 2, 10.0 + CAR.length / 2])
     np.testing.assert_allclose([ys.min(), ys.max()], [2.0 - CAR.width / 2, 2.0 + CAR.width / 2])
 
 
 def test_truck_tractor_ahead_of_the_joint_and_trailer_behind():
-    x_min, x_max, y_min, y_max = vehicle_extents(*vehicles([truck(0.0, 5.0)])[:7])
+    x_min, x_max, y_min, y_max = vehicle_extents(vehicles([truck(0.0, 5.0)]))
     np.testing.assert_allclose([x_min[0], x_max[0]], [-TRUCK.l2, TRUCK.l1])
     np.testing.assert_allclose([y_min[0], y_max[0]], [5.0 - TRUCK.width / 2, 5.0 + TRUCK.width / 2])
 
@@ -92,8 +93,8 @@ def test_extents_equal_the_corner_bounds_for_any_angles():
     rng = np.random.default_rng(0)
     rows = [truck(*rng.uniform([-5, 0, -0.6, -0.6], [5, 10, 0.6, 0.6])) for _ in range(50)]
     arrays = vehicles(rows)
-    corners = rectangle_corners(*part_rectangles(*arrays)).reshape(50, 8, 2)
-    x_min, x_max, y_min, y_max = vehicle_extents(*arrays)
+    corners = rectangle_corners(*part_rectangles(arrays)).reshape(50, 8, 2)
+    x_min, x_max, y_min, y_max = vehicle_extents(arrays)
     np.testing.assert_allclose(x_min, corners[..., 0].min(axis=1), atol=1e-12)
     np.testing.assert_allclose(x_max, corners[..., 0].max(axis=1), atol=1e-12)
     np.testing.assert_allclose(y_min, corners[..., 1].min(axis=1), atol=1e-12)
@@ -112,7 +113,7 @@ def test_rotated_cars_use_the_exact_shape_not_the_bounding_box():
     a = car(0.0, 0.0, np.pi / 4)
     b = car(3.2, -3.2, np.pi / 4)
     assert not collide(a, b).any()
-    x_min, x_max, y_min, y_max = vehicle_extents(*vehicles([a, b]))
+    x_min, x_max, y_min, y_max = vehicle_extents(vehicles([a, b]))
     assert x_max[0] > x_min[1] and y_min[0] < y_max[1]  # the boxes do overlap
 
 
@@ -125,7 +126,7 @@ def test_jack_knifed_trailer_hits_a_car_the_tractor_clears():
     assert collide(jack_knifed, car_beside).all()
     # the tractor alone would not touch it
     arrays = vehicles([jack_knifed, car_beside])
-    corners = rectangle_corners(*part_rectangles(*arrays)).tolist()
+    corners = rectangle_corners(*part_rectangles(arrays)).tolist()
     assert not polygons_intersect(corners[0], corners[2])
     assert polygons_intersect(corners[1], corners[2])
 
@@ -136,7 +137,7 @@ def test_tractor_and_trailer_of_one_truck_never_collide_with_each_other():
 
 def test_inactive_vehicles_are_ignored():
     arrays = vehicles([car(0.0, 0.0), car(1.0, 0.0), car(30.0, 0.0)])
-    hit = colliding_vehicles(*arrays, np.array([True, False, True]))
+    hit = colliding_vehicles(arrays, np.array([True, False, True]))
     assert not hit.any()
 
 
@@ -161,6 +162,6 @@ def test_vectorised_test_matches_the_slow_reference_on_random_boxes():
 def test_off_road_is_any_corner_beyond_the_outer_edges():
     road_width = 11.25
     rows = [car(0.0, 0.95), car(0.0, 0.94), car(0.0, road_width - 0.95), truck(0.0, 5.0, 0.3, 0.3)]
-    _, _, y_min, y_max = vehicle_extents(*vehicles(rows))
+    _, _, y_min, y_max = vehicle_extents(vehicles(rows))
     off = off_road_vehicles(y_min, y_max, road_width)
     assert off.tolist() == [False, True, False, False]

@@ -10,12 +10,11 @@ import pytest
 
 import marl_highway
 from marl_highway.config import EnvConfig, ScenarioConfig
-from marl_highway.geometry import vehicle_extents
+from marl_highway.geometry import Footprint, vehicle_extents
 from marl_highway.scenario import sample_scenario
 from marl_highway.world import OBS, observe, observe_all
 from policies import CooperativeIDMPolicy, DriverParams, IDMConfig, world_controls
-
-from .conftest import idm_policies
+from tests.helpers import idm_policies
 
 LANE = 3.75
 
@@ -53,13 +52,15 @@ def truck_y_at_edge_distance(edge_distance: float, heading: float = -0.03) -> fl
     between lanes 0 and 1, with the tractor and trailer at ``heading`` (towards lane 0)."""
     truck = marl_highway.TruckConfig()
     _, _, y_min, _ = vehicle_extents(
-        np.array(0.0),
-        np.array(0.0),
-        np.array(heading),
-        np.array(heading),
-        np.array(truck.l1),
-        np.array(truck.l2),
-        np.array(truck.width),
+        Footprint(
+            np.array(0.0),
+            np.array(0.0),
+            np.array(heading),
+            np.array(heading),
+            np.array(truck.l1),
+            np.array(truck.l2),
+            np.array(truck.width),
+        )
     )
     return LANE + edge_distance - float(y_min)
 

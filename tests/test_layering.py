@@ -16,12 +16,17 @@ import pytest
     ],
 )
 def test_imports_point_one_way(package, forbidden):
+    # every module of the package, not only what its __init__ pulls in
     code = (
-        f"import sys, {package}\n"
+        f"import importlib, pkgutil, sys, {package}\n"
+        f"names = [m.name for m in pkgutil.walk_packages({package}.__path__, '{package}.')]\n"
+        "for name in names:\n"
+        "    importlib.import_module(name)\n"
         f"bad = [m for m in {forbidden!r} if m in sys.modules]\n"
-        "print(','.join(bad))\n"
+        "print(len(names), ','.join(bad))\n"
     )
     output = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
-    ).stdout.strip()
-    assert output == "", f"{package} imports {output}"
+    ).stdout.split()
+    assert int(output[0]) >= 5, "found too few modules"
+    assert output[1:] == [], f"{package} imports {output[1:]}"

@@ -20,8 +20,7 @@ from policies import (
     decide,
 )
 from policies.mpc import linearised_model, riccati_residual, solve_dare, terminal_weights
-
-from .conftest import idm_policies
+from tests.helpers import idm_policies
 
 ROAD = RoadConfig()
 TRUCK = TruckConfig()

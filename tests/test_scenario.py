@@ -23,17 +23,7 @@ def scenario(seed: int, num_cars: int = 10, num_lanes: int = 3):
 def test_nothing_overlaps_or_leaves_the_road_at_the_start(num_lanes, num_cars):
     for seed in range(20):
         config, world = scenario(seed, num_cars, num_lanes)
-        s = world.state
-        hit = colliding_vehicles(
-            s[:, 0],
-            s[:, 1],
-            s[:, 3],
-            s[:, 4],
-            world.front_length,
-            world.rear_length,
-            world.width,
-            world.alive,
-        )
+        hit = colliding_vehicles(world.footprint(), world.alive)
         assert not hit.any(), seed
         _, _, y_min, y_max = world.extents()
         assert (y_min >= 0).all() and (y_max <= config.road.width).all()

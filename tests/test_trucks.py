@@ -10,8 +10,7 @@ import pytest
 import marl_highway
 from coupling import DCMPCPolicy, ModelPredictor, PPDMPCPolicy, make_policies
 from marl_highway.runner import act_all
-
-from .conftest import idm_policies
+from tests.helpers import idm_policies
 
 
 def test_a_black_box_lambda_drives_a_whole_episode():

@@ -1,32 +1,40 @@
 """Figures of the paper: the loss distribution (Fig. 4), DMPC iterates (Fig. 2), a GIF.
 
-Needs matplotlib (``pip install 'marl-highway[viz]'``).
+Needs matplotlib (``pip install 'marl-highway[viz]'``). Figures are ``matplotlib.figure.Figure``
+objects drawn off screen, so the process's pyplot state and backend are left alone.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import marl_highway
+from coupling.experiment.episodes import SweepTask, TableIEpisode
 from coupling.registry import make_policies
-from marl_highway.runner import act_all
+from marl_highway.runner import act_all, reset_policies
 
 
-def _pyplot():
+def _figure(**options: Any):
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure
     except ImportError as error:
         raise ValueError("figures need matplotlib: pip install 'marl-highway[viz]'") from error
-    return plt
+    return Figure(**options)
 
 
-def loss_figure(details: Sequence[dict], path: str | Path) -> Path:
+def _save(figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    return path
+
+
+def loss_figure(rows: Sequence[dict], path: str | Path) -> Path:
     """Histograms of ``L`` (bottom) and ``L^{p+1} - L^p`` (top) over every PP-DMPC iterate,
     one colour per sigma (paper Fig. 4).
 
@@ -34,15 +42,15 @@ def loss_figure(details: Sequence[dict], path: str | Path) -> Path:
     a run stops at the first rise, so the positive changes are exactly the rejected final
     iterates, counted in the legend.
     """
-    plt = _pyplot()
     by_sigma: dict[float, dict[str, list]] = {}
-    for record in details:
-        if record.get("controller") != "pp-dmpc":
+    for row in rows:
+        if row.get("controller") != "pp-dmpc":
             continue
-        group = by_sigma.setdefault(float(record["sigma"]), {"losses": [], "loss_changes": []})
-        group["losses"] += record.get("losses", [])
-        group["loss_changes"] += record.get("loss_changes", [])
-    figure, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 5.6))
+        group = by_sigma.setdefault(float(row["sigma"]), {"losses": [], "loss_changes": []})
+        group["losses"] += row.get("losses") or []
+        group["loss_changes"] += row.get("loss_changes") or []
+    figure = _figure(figsize=(6.4, 5.6))
+    top, bottom = figure.subplots(2, 1)
     for sigma, group in sorted(by_sigma.items()):
         losses = np.asarray(group["losses"])
         changes = np.asarray(group["loss_changes"])
@@ -57,26 +65,19 @@ def loss_figure(details: Sequence[dict], path: str | Path) -> Path:
     for axes in (top, bottom):
         axes.set_ylabel("density")
         axes.legend()
-    figure.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
-def iterates_figure(
-    path: str | Path, seed: int = 0, sigma: float = 1.0, num_cars: int = 10
-) -> Path:
+def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -> Path:
     """The ego plan and an adjacent car's prediction at p = 0, p = 5 and the final iterate of
-    Algorithm 1 for the right-lane-change controller, at the step of one PP-DMPC episode with
-    the most iterations (paper Fig. 2)."""
-    plt = _pyplot()
-    env = marl_highway.parallel_env(num_cars=num_cars)
-    policies = make_policies(env.config, "pp-dmpc", "model", sigma, seed)
+    Algorithm 1 for the right-lane-change controller, at the step of the sweep's episode
+    ``task`` (a PP-DMPC one) with the most iterations (paper Fig. 2)."""
+    env = episode.make_env()
+    policies = make_policies(env.config, task.controller, episode.predictor, task.sigma, task.seed)
     truck = policies[marl_highway.TRUCK_AGENT]
     truck.keep_iterates = True
-    observations, _ = env.reset(seed=seed)
+    reset_policies(env, policies, task.seed)  # as in the sweep's episode of this task
+    observations, _ = env.reset(seed=task.seed)
     best = None
     while env.agents:
         actions = act_all(policies, observations)
@@ -85,7 +86,7 @@ def iterates_figure(
             best = result
         observations, *_ = env.step(actions)
     if best is None:
-        raise ValueError(f"seed {seed}: the truck never planned a right lane change")
+        raise ValueError(f"seed {task.seed}: the truck never planned a right lane change")
     lane_width = env.config.road.lane_width
     first = best.predictions[0]
     truck_x = best.ego_iterates[0].states[0, 0]
@@ -95,8 +96,8 @@ def iterates_figure(
     car = in_target[np.argmin(np.abs(first.states[0, in_target, 0] - truck_x))]
     last = len(best.ego_iterates) - 1
     shown = sorted({0, min(5, last), last})
-    figure, axes = plt.subplots(len(shown), 1, figsize=(6.4, 2.0 * len(shown)), sharex=True)
-    axes = np.atleast_1d(axes)
+    figure = _figure(figsize=(6.4, 2.0 * len(shown)))
+    axes = np.atleast_1d(figure.subplots(len(shown), 1, sharex=True))
     for axis, p in zip(axes, shown, strict=True):
         ego = best.ego_iterates[p].states
         predicted = best.predictions[p].states[:, car]
@@ -109,17 +110,10 @@ def iterates_figure(
         axis.set_title(f"p = {p}" + (" (final)" if p == last else ""), fontsize=9)
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("p_x (m)")
-    figure.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
-def episode_gif(path: str | Path, seed: int = 0, sigma: float = 0.5, num_cars: int = 10) -> Path:
-    """A GIF of one PP-DMPC episode."""
-    env = marl_highway.parallel_env(num_cars=num_cars, render_mode="rgb_array")
-    policies = make_policies(env.config, "pp-dmpc", "model", sigma, seed)
-    result = marl_highway.run_episode(env, policies, seed=seed, record_frames=True)
+def episode_gif(path: str | Path, episode: TableIEpisode, task: SweepTask) -> Path:
+    """A GIF of the sweep's episode ``task``."""
+    result, _, env = episode.play(task, record_frames=True)
     return marl_highway.save_gif(result.frames, path, fps=env.metadata["render_fps"])

@@ -1,0 +1,200 @@
+"""Table I from the rows of a sweep: the aggregates, the Markdown table and the CSV export.
+
+The aggregates are defined in ``docs/metrics.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coupling.experiment.episodes import ROW_FIELDS, SweepTask
+
+EPISODES_FILE = "episodes.csv"
+
+
+def task_rows(tasks: Sequence[SweepTask], rows: Sequence[dict]) -> list[dict]:
+    """The harness's rows of ``tasks`` (in the same order) as complete sweep rows: every
+    ``ROW_FIELDS`` column, and an error row (``outcome = "error"``) named by its task."""
+    complete = []
+    for task, row in zip(tasks, rows, strict=True):
+        full = dict.fromkeys(ROW_FIELDS)
+        full.update(row)
+        full.update(controller=task.controller, sigma=task.sigma, seed=task.seed)
+        if row.get("error") is not None:
+            full["outcome"] = "error"
+        complete.append(full)
+    return complete
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def _parse(name: str, text: str) -> Any:
+    if text == "":
+        return None
+    if name in ("success", "collision"):
+        return text == "true"
+    if name in ("seed", "steps", "solver_failures"):
+        return int(text)
+    if name in ("controller", "outcome", "error"):
+        return text
+    return float(text)
+
+
+def write_episodes_csv(rows: Sequence[dict], path: str | Path) -> Path:
+    """One line per row with the scalar ``ROW_FIELDS``, sorted by (controller, sigma, seed)."""
+    path = Path(path)
+    ordered = sorted(rows, key=lambda r: (r["controller"], r["sigma"], r["seed"]))
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(ROW_FIELDS)
+        for row in ordered:
+            writer.writerow([_cell(row.get(name)) for name in ROW_FIELDS])
+    return path
+
+
+def read_episodes_csv(path: str | Path) -> list[dict]:
+    """The typed rows of an ``episodes.csv``."""
+    with Path(path).open(newline="") as handle:
+        return [
+            {name: _parse(name, record.get(name, "") or "") for name in ROW_FIELDS}
+            for record in csv.DictReader(handle)
+        ]
+
+
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
+    """Table I aggregates per controller and sigma (``docs/metrics.md``).
+
+    Rows that carry the per-run lists ``iterations`` and ``converged`` make the iteration
+    statistics exact over all Algorithm 1 runs; without them they average the per-episode
+    means.
+    """
+    valid = [r for r in rows if r["outcome"] != "error"]
+    sigmas = sorted({r["sigma"] for r in valid})
+    controllers = sorted({r["controller"] for r in valid})
+    runs: dict[tuple[str, float], dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for row in valid:
+        group = runs[row["controller"], float(row["sigma"])]
+        group["iterations"] += row.get("iterations") or []
+        group["converged"] += row.get("converged") or []
+    reference_cost = None
+    if reference in controllers and sigmas:
+        costs = [
+            r["total_cost"]
+            for r in valid
+            if (r["controller"], r["sigma"]) == (reference, sigmas[-1])
+        ]
+        reference_cost = _mean(costs)
+    summary: dict[str, Any] = {
+        "sigmas": sigmas,
+        "controllers": controllers,
+        "reference": {"controller": reference, "sigma": sigmas[-1] if sigmas else None},
+        "errors": sum(1 for r in rows if r["outcome"] == "error"),
+        "results": {},
+    }
+    for controller in controllers:
+        per_sigma = {}
+        for sigma in sigmas:
+            group = [r for r in valid if (r["controller"], r["sigma"]) == (controller, sigma)]
+            if not group:
+                continue
+            cost = _mean([r["total_cost"] for r in group])
+            iterations = runs[controller, sigma]["iterations"]
+            converged = runs[controller, sigma]["converged"]
+            episode_iterations = [
+                r["mean_iterations"] for r in group if r["mean_iterations"] is not None
+            ]
+            episode_convergence = [
+                r["convergence_rate"] for r in group if r["convergence_rate"] is not None
+            ]
+            per_sigma[repr(sigma)] = {
+                "episodes": len(group),
+                "success_pct": 100.0 * np.mean([r["success"] for r in group]),
+                "collision_pct": 100.0 * np.mean([r["collision"] for r in group]),
+                "time_s": _mean([r["completion_time_s"] for r in group if r["success"]]),
+                "total_cost": cost,
+                "total_cost_pct": (
+                    100.0 * cost / reference_cost if reference_cost and cost is not None else None
+                ),
+                "mean_iterations": _mean(iterations) if iterations else _mean(episode_iterations),
+                "convergence_pct": (
+                    100.0 * float(np.mean(converged))
+                    if converged
+                    else (100.0 * _mean(episode_convergence) if episode_convergence else None)
+                ),
+                "step_compute_ms_median": _mean(
+                    [
+                        r["step_compute_ms_median"]
+                        for r in group
+                        if r["step_compute_ms_median"] is not None
+                    ]
+                ),
+                "solver_failures": int(sum(r["solver_failures"] or 0 for r in group)),
+            }
+        summary["results"][controller] = per_sigma
+    return summary
+
+
+def _joined(values: list[Any], digits: int) -> str:
+    if all(v is None for v in values):
+        return "---"
+    return "/".join("---" if v is None else f"{v:.{digits}f}" for v in values)
+
+
+TABLE_COLUMNS = (
+    ("Success (%)", "success_pct", 0),
+    ("Collision (%)", "collision_pct", 0),
+    ("Time (s)", "time_s", 1),
+    ("Total Cost (%)", "total_cost_pct", 1),
+    ("Avg. Nr. of Iterations (p)", "mean_iterations", 2),
+    ("Convergence Rate (%)", "convergence_pct", 1),
+)
+
+CONTROLLER_NAMES = {
+    "dc-mpc": "DC-MPC",
+    "pp-dmpc": "PP-DMPC",
+    "mpc": "MPC",
+    "keep-lane": "Keep lane",
+}
+
+
+def format_table(summary: dict, order: Sequence[str] = ("dc-mpc", "pp-dmpc")) -> str:
+    """Table I as Markdown: one row per controller, each cell ``a/b/c`` over the sigmas."""
+    sigmas = summary["sigmas"]
+    controllers = [c for c in order if c in summary["results"]]
+    controllers += [c for c in summary["controllers"] if c not in controllers]
+    header = "| Controller | " + " | ".join(title for title, _, _ in TABLE_COLUMNS) + " |"
+    lines = [
+        f"Results per predictor noise sigma_a = {'/'.join(f'{s:g}' for s in sigmas)} m/s^2; "
+        f"total cost relative to {summary['reference']['controller']} at sigma_a = "
+        f"{summary['reference']['sigma']:g}.",
+        "",
+        header,
+        "|" + "---|" * (len(TABLE_COLUMNS) + 1),
+    ]
+    for controller in controllers:
+        cells = []
+        for _, key, digits in TABLE_COLUMNS:
+            values = [summary["results"][controller].get(repr(s), {}).get(key) for s in sigmas]
+            cells.append(_joined(values, digits))
+        name = CONTROLLER_NAMES.get(controller, controller)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,94 @@
+"""The truck's nonlinear MPCs (paper Sec. IV): keep lane, change left, change right.
+
+Files: ``config`` (names, tuning, the shared layouts), ``formulation`` (the NLP in CasADi,
+the only CasADi code), ``parameters`` (a prediction turned into per-stage parameters),
+``warmstart`` (cold guess and ``shift``), ``terminal`` (the LQR terminal cost) and
+``controller`` (``LaneController``, which ties them).
+
+One CasADi NLP per controller ``j in {nc, lc, rc}``, built once from SX expressions and
+solved with IPOPT (``nlpsol``); parameterised by the initial state, the references, the
+previous input and the predicted trajectories of the surrounding vehicles.
+
+Decision vector (stage-major, so that warm starts shift stage by stage)::
+
+    w = [x_0 .. x_N (5 each), u_0 .. u_{N-1} (2 each), s_1 .. s_N (M each)]
+
+with ``x = [p_x, p_y, v_x, theta_1, theta_2]``, ``u = [delta, a]`` and ``s >= 0`` the slacks of
+the ``M`` collision constraints of each stage (the paper's ``-lambda``).
+
+Objective (eq. 13)::
+
+    sum_{k<N} stage_cost(x_k, u_k, u_{k-1}) + ||x_N - x_r||_P^2 + sum_k (q_s ||s_k||^2 + q_l 1's_k)
+
+``stage_cost`` is ``marl_highway.stage_cost``: ``Q = diag(0, q_y, q_v, 0, 0)``,
+``R = diag(q_a, q_delta)`` and the comfort term ``R_d`` on ``u_k - u_{k-1}`` (``u_{-1}`` the
+previous applied input). ``P`` solves the discrete algebraic Riccati equation of the RK4 model
+linearised at the reference. The linear slack weight ``q_l`` makes the penalty exact: slacks
+stay zero whenever the constraints can be met.
+
+Constraints at stages ``k = 1 .. N``:
+
+* ``nc`` (keep lane): ``p_x - p_leader_rear + l_1 + d_s + T_s v_x - s_0 <= 0`` against the
+  predicted rear of the leader in the current lane (the paper's eq. with the leader's rear,
+  since its reference point is its centre), and ``band_low - p_y - s_1 <= 0``,
+  ``p_y - band_high - s_2 <= 0``: the truck's maximum lateral span ``d_w`` inside the
+  current lane, ``[lane_low + d_w, lane_high - d_w]``. Just after a lane change the truck is
+  not yet inside its new lane's band, so the band starts at the truck and narrows to the
+  lane over ``funnel_steps`` stages (``lane_band``).
+* ``lc``/``rc`` (change lane): for each vehicle ``i`` in ``M_v^j`` (up to ``current_lane_vehicles``
+  ahead in the current lane and ``target_lane_vehicles`` nearest in the target lane) the
+  tanh-smoothed lateral boundary::
+
+      y~_i = a0/2 (tanh(p_x - p_x,i + a1) + tanh(p_x,i - p_x + a2)) + a3
+      beta_i (y~_i - p_y) + d_w - s_i <= 0
+      beta_i (y~_i - p_y - l_1 sin(theta_1)) + d_w - s_i <= 0
+
+  the second row for the tractor's front, which swings into the target lane ahead of the
+  joint (``d_w`` is the half width plus a margin, so a yawed tractor would otherwise cut
+  into a car ahead in the target lane);
+
+  ``beta_i = +1`` keeps the truck above ``y~_i`` (vehicle on its right), ``-1`` below it.
+  The tanh pair is ~2 while the footprints overlap longitudinally and ~0 outside, so:
+  ``a1 = l_1 + rear_i + d_s + T_s v_x0`` (truck front to vehicle rear, with the keep-lane
+  headway margin) and ``a2 = l_2 + front_i + d_rear`` (vehicle front to trailer rear);
+  ``a3`` is the harmless bound outside the window (the road bound beyond which ``p_y`` cannot
+  go anyway) and ``a0 + a3`` the vehicle's near edge plus ``d_y``: ``y_i + w_i/2 + d_y`` for
+  ``beta = +1``, ``y_i - w_i/2 - d_y`` for ``beta = -1``. Vehicles in the current lane get
+  the sign that asks the truck to be in the target lane while it overlaps them; target-lane
+  vehicles the sign that keeps it in its own. Our ``d_w`` stands outside ``beta`` (the paper
+  writes it inside), so that it widens the gap for either sign. Invalid predictions get
+  ``a0 = 0``.
+* Everywhere: ``p_y`` within the road's edges shrunk by ``d_w``; ``0 <= v_x <= max_speed``;
+  ``|theta_1|, |theta_2| <= max_heading``; steering and
+  acceleration limits.
+"""
+
+from policies.mpc.config import (
+    NU,
+    NX,
+    DecisionLayout,
+    LaneProblem,
+    Maneuver,
+    MPCConfig,
+    StageLayout,
+)
+from policies.mpc.controller import LaneController
+from policies.mpc.formulation import linearised_model
+from policies.mpc.terminal import riccati_residual, solve_dare, terminal_weights
+from policies.mpc.warmstart import Solution
+
+__all__ = [
+    "NU",
+    "NX",
+    "DecisionLayout",
+    "LaneController",
+    "LaneProblem",
+    "MPCConfig",
+    "Maneuver",
+    "Solution",
+    "StageLayout",
+    "linearised_model",
+    "riccati_residual",
+    "solve_dare",
+    "terminal_weights",
+]

@@ -1,0 +1,215 @@
+"""The controllers' names and tuning, and the layouts both halves of the MPC share.
+
+``StageLayout`` names the per-stage parameters that the numpy side (``parameters``) writes and
+the CasADi side (``formulation``) reads; ``DecisionLayout`` names the blocks of the decision
+vector that the solver, the warm start and the unpacking share.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from marl_highway.config import CostWeights, RoadConfig, TruckConfig
+from marl_highway.validation import check_integer, check_integers, check_numbers
+
+NX, NU = 5, 2
+"""Sizes of the truck's state ``[p_x, p_y, v_x, theta_1, theta_2]`` and input ``[delta, a]``."""
+
+
+class Maneuver(str, Enum):
+    """The three controllers."""
+
+    KEEP = "nc"
+    LEFT = "lc"
+    RIGHT = "rc"
+
+    @property
+    def lane_offset(self) -> int:
+        return {"nc": 0, "lc": 1, "rc": -1}[self.value]
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Tuning of the truck's MPCs. SI units; see ``policies.mpc`` for the symbols."""
+
+    horizon: int = 30
+    """``N``, steps of the horizon."""
+    dt: float = 0.2
+    """Step of the horizon in s (the env's ``dt``)."""
+    cost: CostWeights = field(default_factory=CostWeights)
+    """``Q``, ``R`` and ``R_d`` (shared with the env's reward)."""
+    slack_weight: float = 1e4
+    """``q_s`` on squared slacks."""
+    slack_linear_weight: float = 1e3
+    """``q_l`` on the slacks themselves (exact penalty)."""
+    distance_margin: float = 2.0
+    """``d_s`` in m, longitudinal margin ahead of the tractor."""
+    time_headway: float = 0.5
+    """``T_s`` in s, speed-dependent part of the longitudinal margin ahead."""
+    rear_margin: float = 2.0
+    """``d_rear`` in m between the trailer's rear and a vehicle behind it in the target lane."""
+    lateral_margin: float = 0.3
+    """``d_y`` in m kept laterally from a vehicle alongside."""
+    funnel_steps: int = 15
+    """Stages over which ``nc``'s lane band narrows from the truck's position to the lane."""
+    window_sharpness: float = 0.3
+    """1/m, slope of the tanh window edges: gentler than the paper's 1/m, so that the solver
+    feels the way out of a window a few metres before it reaches the edge."""
+    span_margin: float = 0.1
+    """Added to the truck's half width to make ``d_w``, its maximum lateral span, in m."""
+    max_speed: float = 20.0
+    """m/s."""
+    max_heading: float = 0.35
+    """rad, bound on ``theta_1`` and ``theta_2``."""
+    current_lane_vehicles: int = 2
+    """Vehicles ahead in the current lane constrained by ``lc``/``rc``."""
+    target_lane_vehicles: int = 4
+    """Nearest vehicles in the target lane constrained by ``lc``/``rc``."""
+    consider_range: float = 80.0
+    """m; vehicles farther than this from the truck are not constrained."""
+    max_iterations: int = 150
+    """IPOPT ``max_iter``."""
+    tolerance: float = 1e-4
+    """IPOPT ``tol`` (a plan is re-solved 0.2 s later: more digits buy nothing)."""
+    warm_mu_init: float = 1e-4
+    """IPOPT ``mu_init`` when warm started."""
+    warm_bound_push: float = 1e-6
+    """IPOPT warm-start bound pushes and fractions."""
+
+    def __post_init__(self) -> None:
+        check_integer("MPCConfig", "horizon", self.horizon, 2, 200)
+        positive = (
+            "dt",
+            "window_sharpness",
+            "slack_weight",
+            "distance_margin",
+            "max_speed",
+            "max_heading",
+            "consider_range",
+            "tolerance",
+            "warm_mu_init",
+            "warm_bound_push",
+        )
+        check_numbers(self, positive)
+        margins = ("slack_linear_weight", "time_headway", "rear_margin", "lateral_margin")
+        check_numbers(self, (*margins, "span_margin"), positive=False)
+        counts = ("current_lane_vehicles", "target_lane_vehicles", "max_iterations")
+        check_integers(self, (*counts, "funnel_steps"), 1)
+
+
+KEEP_LANE_PARAMETERS = ("leader_rear", "band_low", "band_high")
+"""Per-stage parameters of ``nc``: the predicted rear of the leader (m) and the lane band."""
+
+LANE_CHANGE_PARAMETERS = ("p_x", "a0", "a1", "a2", "a3", "beta")
+"""Per-stage parameters of one constrained vehicle of ``lc``/``rc``: its predicted ``p_x``
+and the window's ``alpha_0 .. alpha_3`` and ``beta`` (``policies.mpc``)."""
+
+
+@dataclass(frozen=True)
+class StageLayout:
+    """Rows of the ``(P, N)`` per-stage parameter matrix of one controller.
+
+    ``nc`` has the three rows of ``KEEP_LANE_PARAMETERS``; ``lc``/``rc`` have one block of
+    ``LANE_CHANGE_PARAMETERS`` per constrained vehicle, vehicle-major.
+    """
+
+    maneuver: Maneuver
+    num_vehicles: int
+    """Constrained vehicles of a lane change (unused for ``nc``)."""
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return KEEP_LANE_PARAMETERS if self.maneuver is Maneuver.KEEP else LANE_CHANGE_PARAMETERS
+
+    @property
+    def num_rows(self) -> int:
+        """``P``."""
+        if self.maneuver is Maneuver.KEEP:
+            return len(KEEP_LANE_PARAMETERS)
+        return len(LANE_CHANGE_PARAMETERS) * self.num_vehicles
+
+    def row(self, name: str, vehicle: int = 0) -> int:
+        """Row of parameter ``name`` (of the ``vehicle``-th constrained vehicle)."""
+        return len(self.fields) * vehicle + self.fields.index(name)
+
+    def rows(self, name: str) -> slice:
+        """Rows of parameter ``name`` for every constrained vehicle."""
+        return slice(self.row(name), self.num_rows, len(self.fields))
+
+
+@dataclass(frozen=True)
+class DecisionLayout:
+    """The decision vector, stage-major so that warm starts shift stage by stage::
+
+    w = [x_0 .. x_N (5 each), u_0 .. u_{N-1} (2 each), s_1 .. s_N (M each)]
+    """
+
+    horizon: int
+    num_slacks: int
+    """``M``, slacks per stage."""
+
+    @property
+    def states_end(self) -> int:
+        return NX * (self.horizon + 1)
+
+    @property
+    def inputs_end(self) -> int:
+        return self.states_end + NU * self.horizon
+
+    @property
+    def size(self) -> int:
+        return self.inputs_end + self.num_slacks * self.horizon
+
+    def unpack(self, primal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``states (N + 1, 5)``, ``inputs (N, 2)``, ``slacks (N, M)`` of a primal vector."""
+        states = primal[: self.states_end].reshape(self.horizon + 1, NX)
+        inputs = primal[self.states_end : self.inputs_end].reshape(self.horizon, NU)
+        slacks = primal[self.inputs_end :].reshape(self.horizon, self.num_slacks)
+        return states, inputs, slacks
+
+    @staticmethod
+    def pack(states: np.ndarray, inputs: np.ndarray, slacks: np.ndarray) -> np.ndarray:
+        """The primal vector of the three blocks."""
+        return np.concatenate([states.ravel(), inputs.ravel(), slacks.ravel()])
+
+
+@dataclass(frozen=True)
+class LaneProblem:
+    """The fixed shape of one controller's NLP: maneuver, road, truck and tuning, and the
+    sizes derived from them."""
+
+    maneuver: Maneuver
+    road: RoadConfig
+    truck: TruckConfig
+    config: MPCConfig
+
+    @property
+    def num_constraints(self) -> int:
+        """``M``: slacked collision constraints (and slacks) per stage."""
+        if self.maneuver is Maneuver.KEEP:
+            return len(KEEP_LANE_PARAMETERS)
+        return self.config.current_lane_vehicles + self.config.target_lane_vehicles
+
+    @property
+    def rows_per_stage(self) -> int:
+        """Inequality rows per stage: lane changes constrain two points of the truck per
+        vehicle, the joint and the tractor's front, which leads the swing into the target
+        lane."""
+        factor = 1 if self.maneuver is Maneuver.KEEP else 2
+        return factor * self.num_constraints
+
+    @property
+    def span(self) -> float:
+        """``d_w`` in m: the truck's half width plus ``span_margin``."""
+        return 0.5 * self.truck.width + self.config.span_margin
+
+    @property
+    def stage_layout(self) -> StageLayout:
+        return StageLayout(self.maneuver, self.num_constraints)
+
+    @property
+    def decision_layout(self) -> DecisionLayout:
+        return DecisionLayout(self.config.horizon, self.num_constraints)

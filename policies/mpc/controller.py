@@ -1,0 +1,173 @@
+"""One controller: its NLP built once (``formulation``), fed with parameters
+(``parameters``), warm started (``warmstart``) and solved without ever raising."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+
+from marl_highway.config import RoadConfig, TruckConfig
+from policies.mpc.config import LaneProblem, Maneuver, MPCConfig
+from policies.mpc.formulation import build_solvers, linearised_model
+from policies.mpc.parameters import references, stage_parameters, variable_bounds
+from policies.mpc.terminal import solve_dare, terminal_weights
+from policies.mpc.warmstart import Solution, initial_guess, shift
+from policies.prediction import Prediction
+
+logger = logging.getLogger(__name__)
+
+SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
+
+
+class LaneController:
+    """The NLP of one maneuver, built once and solved many times.
+
+    Picklable: the CasADi solver is rebuilt on first use after unpickling.
+    """
+
+    def __init__(
+        self,
+        maneuver: Maneuver,
+        road: RoadConfig,
+        truck: TruckConfig,
+        config: MPCConfig | None = None,
+    ) -> None:
+        self.problem = LaneProblem(
+            Maneuver(maneuver), road, truck, MPCConfig() if config is None else config
+        )
+        a, b = linearised_model(truck, truck.reference_speed, self.problem.config.dt)
+        q, r = terminal_weights(self.problem.config.cost)
+        self.terminal_matrix = solve_dare(a, b, q, r)
+        self.variable_bounds = variable_bounds(self.problem)  # the same for every solve
+        self._solvers: dict[str, Any] | None = None
+
+    @property
+    def maneuver(self) -> Maneuver:
+        return self.problem.maneuver
+
+    @property
+    def config(self) -> MPCConfig:
+        return self.problem.config
+
+    # The solver holds C pointers; rebuild it where it is unpickled.
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_solvers"] = None
+        return state
+
+    @property
+    def solvers(self) -> dict[str, Any]:
+        if self._solvers is None:
+            self._solvers = build_solvers(self.problem, self.terminal_matrix)
+        return self._solvers
+
+    def stage_parameters(self, x0: np.ndarray, lane: int, prediction: Prediction) -> np.ndarray:
+        """``(P, N)`` per-stage parameters of ``prediction`` (``parameters.stage_parameters``)."""
+        return stage_parameters(self.problem, x0, lane, prediction)
+
+    def unpack(self, primal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``states (N + 1, 5)``, ``inputs (N, 2)``, ``slacks (N, M)`` of a primal vector."""
+        return self.problem.decision_layout.unpack(primal)
+
+    def initial_guess(self, x0: np.ndarray) -> np.ndarray:
+        """The cold-start primal vector (``warmstart.initial_guess``)."""
+        return initial_guess(self.problem, x0)
+
+    def shift(self, solution: Solution, x0: np.ndarray | None = None) -> Solution:
+        """``solution`` shifted one step on (``warmstart.shift``)."""
+        return shift(self.problem, solution, x0)
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        previous_input: np.ndarray,
+        lane: int,
+        speed_reference: float,
+        prediction: Prediction,
+        guess: Solution | None = None,
+    ) -> Solution:
+        """Solve the NLP for one prediction; never raises on a failed solve.
+
+        ``guess`` (e.g. ``shift`` of the last solution) warm starts primal and dual
+        variables; without it the solve starts cold from ``initial_guess``. A failed solve
+        returns ``success=False`` and ``cost=inf`` with IPOPT's iterate, for the caller to
+        fall back on.
+        """
+        x0 = np.asarray(x0, dtype=np.float64)
+        if not np.all(np.isfinite(prediction.states[prediction.valid])):
+            guess_primal = guess.primal if guess is not None else self.initial_guess(x0)
+            return self._failure(guess_primal, "non-finite prediction", 0, 0.0)
+        parameters = np.concatenate(
+            [
+                x0,
+                np.asarray(previous_input, dtype=np.float64),
+                references(self.problem, lane, speed_reference),
+                self.stage_parameters(x0, lane, prediction).ravel(order="F"),
+            ]
+        )
+        lbx, ubx = self.variable_bounds
+        solvers = self.solvers
+        arguments = {
+            "p": parameters,
+            "lbx": lbx,
+            "ubx": ubx,
+            "lbg": solvers["lbg"],
+            "ubg": solvers["ubg"],
+        }
+        if guess is not None and guess.lam_x is not None:
+            solver = solvers["warm"]
+            arguments.update(x0=guess.primal, lam_x0=guess.lam_x, lam_g0=guess.lam_g)
+        else:
+            solver = solvers["cold"]
+            arguments["x0"] = guess.primal if guess is not None else self.initial_guess(x0)
+        start = time.perf_counter()
+        if not np.all(np.isfinite(parameters)):
+            return self._failure(arguments["x0"], "non-finite parameters", 0, 0.0)
+        try:
+            result = solver(**arguments)
+        except RuntimeError as error:  # CasADi raises on evaluation errors
+            logger.debug("solver %s raised %s", self.maneuver.value, error)
+            return self._failure(arguments["x0"], f"error: {error}", 0, time.perf_counter() - start)
+        elapsed = time.perf_counter() - start
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        iterations = int(stats.get("iter_count", 0))
+        primal = np.array(result["x"]).ravel()
+        cost = float(result["f"])
+        finite = np.all(np.isfinite(primal)) and np.isfinite(cost)
+        if status not in SUCCESS_STATUSES or not finite:
+            return self._failure(primal if finite else arguments["x0"], status, iterations, elapsed)
+        states, inputs, slacks = self.unpack(primal)
+        return Solution(
+            states=states,
+            inputs=inputs,
+            slacks=np.maximum(slacks, 0.0),
+            cost=cost,
+            status=status,
+            iterations=iterations,
+            success=True,
+            solve_time=elapsed,
+            primal=primal,
+            lam_x=np.array(result["lam_x"]).ravel(),
+            lam_g=np.array(result["lam_g"]).ravel(),
+        )
+
+    def _failure(
+        self, primal: np.ndarray, status: str, iterations: int, elapsed: float
+    ) -> Solution:
+        primal = np.asarray(primal, dtype=np.float64)
+        states, inputs, slacks = self.unpack(primal)
+        return Solution(
+            states=states,
+            inputs=inputs,
+            slacks=slacks,
+            cost=np.inf,
+            status=status,
+            iterations=iterations,
+            success=False,
+            solve_time=elapsed,
+            primal=primal,
+        )

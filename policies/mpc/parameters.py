@@ -1,0 +1,114 @@
+"""The numpy side of the NLP: a prediction turned into per-stage parameters (``StageLayout``)
+and the variable bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from policies.mpc.config import NX, LaneProblem, Maneuver
+from policies.prediction import Prediction
+
+NO_LEADER_DISTANCE = 1e4
+"""m ahead of the truck where ``nc`` puts a leader when there is none (never binds)."""
+
+
+def stage_parameters(
+    problem: LaneProblem, x0: np.ndarray, lane: int, prediction: Prediction
+) -> np.ndarray:
+    """``(P, N)`` per-stage parameters from the prediction (see ``policies.mpc``)."""
+    cfg, road, truck = problem.config, problem.road, problem.truck
+    n = cfg.horizon
+    states, valid = prediction.states[1 : n + 1], prediction.valid[1 : n + 1]
+    lanes = road.lane_of(prediction.states[0, :, 1])
+    near = np.abs(prediction.states[0, :, 0] - x0[0]) <= cfg.consider_range
+    near &= prediction.valid[0]
+    vehicle_front = prediction.states[0, :, 0] + prediction.front_length
+    if problem.maneuver is Maneuver.KEEP:
+        ahead = near & (lanes == lane) & (prediction.states[0, :, 0] > x0[0])
+        rear = states[:, :, 0] - prediction.rear_length[None, :]
+        rear = np.where(valid & ahead[None, :], rear, np.inf)
+        leader_rear = rear.min(axis=1) if rear.shape[1] else np.full(n, np.inf)
+        far = x0[0] + NO_LEADER_DISTANCE
+        leader_rear = np.where(np.isfinite(leader_rear), leader_rear, far)
+        return np.vstack([leader_rear, *lane_band(problem, x0[1], lane)])
+
+    layout = problem.stage_layout
+    target = lane + problem.maneuver.lane_offset
+    low, high = 0.0, road.width  # outside the window: the road's edges, never binding
+    current = np.flatnonzero(near & (lanes == lane) & (vehicle_front > x0[0] - truck.l2))
+    current = current[np.argsort(prediction.states[0, current, 0])][: cfg.current_lane_vehicles]
+    in_target = np.flatnonzero(near & (lanes == target))
+    truck_middle = x0[0] + 0.5 * (truck.l1 - truck.l2)
+    distance = np.abs(prediction.states[0, in_target, 0] - truck_middle)
+    in_target = in_target[np.argsort(distance, kind="stable")][: cfg.target_lane_vehicles]
+    # Constraint rows in roster order, so that a vehicle keeps its row (and the warm
+    # start its multipliers) from one step to the next.
+    current = current[np.argsort(prediction.slots[current], kind="stable")]
+    in_target = in_target[np.argsort(prediction.slots[in_target], kind="stable")]
+    # Current-lane vehicles: the truck must be on the target side of them while overlapping.
+    to_right = problem.maneuver is Maneuver.RIGHT
+    chosen = [(i, -1.0 if to_right else 1.0) for i in current]
+    chosen += [(i, 1.0 if to_right else -1.0) for i in in_target]
+    params = np.zeros((layout.num_rows, n))
+    params[layout.rows("p_x")] = x0[0] - NO_LEADER_DISTANCE  # unused slots: far behind, a0 = 0
+    params[layout.rows("a3")] = low - problem.span
+    params[layout.rows("beta")] = 1.0
+    front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
+    for slot, (i, beta) in enumerate(chosen):
+        y_i = states[:, i, 1]
+        half_w = 0.5 * prediction.width[i]
+        if beta > 0:
+            a3 = low - problem.span
+            edge = y_i + half_w + cfg.lateral_margin
+        else:
+            a3 = high + problem.span
+            edge = y_i - half_w - cfg.lateral_margin
+        values = {
+            "p_x": states[:, i, 0],
+            "a0": np.where(valid[:, i], edge - a3, 0.0),
+            "a1": truck.l1 + prediction.rear_length[i] + front_margin,
+            "a2": truck.l2 + prediction.front_length[i] + cfg.rear_margin,
+            "a3": a3,
+            "beta": beta,
+        }
+        for name, value in values.items():
+            params[layout.row(name, slot)] = value
+    return params
+
+
+def lane_band(problem: LaneProblem, p_y: float, lane: int) -> tuple[np.ndarray, np.ndarray]:
+    """``nc``'s lateral band ``(N,)`` low and high for ``p_y`` at stages 1..N: the lane
+    shrunk by ``d_w``, widened at first to take in a truck that is still outside it (just
+    after a lane change) and narrowing linearly to the lane over ``funnel_steps``."""
+    width = problem.road.lane_width
+    low = lane * width + problem.span
+    high = (lane + 1) * width - problem.span
+    cfg = problem.config
+    fraction = np.minimum(np.arange(1, cfg.horizon + 1) / cfg.funnel_steps, 1.0)
+    band_low = np.where(p_y < low, p_y + (low - p_y) * fraction, low)
+    band_high = np.where(p_y > high, p_y + (high - p_y) * fraction, high)
+    return band_low, band_high
+
+
+def variable_bounds(problem: LaneProblem) -> tuple[np.ndarray, np.ndarray]:
+    """Variable bounds ``lbx, ubx``: the road's edges (lane limits are soft constraints,
+    so a plan can start anywhere on the road), speed, heading, inputs, slacks >= 0."""
+    cfg, truck = problem.config, problem.truck
+    n, m = cfg.horizon, problem.num_constraints
+    state_low = np.array([-np.inf, problem.span, 0.0, -cfg.max_heading, -cfg.max_heading])
+    state_high = np.array(
+        [np.inf, problem.road.width - problem.span, cfg.max_speed, cfg.max_heading, cfg.max_heading]
+    )
+    x_low = np.tile(state_low, n + 1)
+    x_high = np.tile(state_high, n + 1)
+    x_low[:NX], x_high[:NX] = -np.inf, np.inf  # the initial state is fixed by x0 alone
+    u_limit = np.array([truck.max_steer, truck.max_accel])
+    lbx = np.concatenate([x_low, np.tile(-u_limit, n), np.zeros(m * n)])
+    ubx = np.concatenate([x_high, np.tile(u_limit, n), np.full(m * n, np.inf)])
+    return lbx, ubx
+
+
+def references(problem: LaneProblem, lane: int, speed_reference: float) -> np.ndarray:
+    """``[y_ref, v_ref]``: the target lane's centre (m) and the speed reference (m/s)."""
+    target = lane + problem.maneuver.lane_offset
+    return np.array([problem.road.lane_centre(target), speed_reference])

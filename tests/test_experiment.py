@@ -1,0 +1,130 @@
+"""The Table I experiment: paired episodes, identical rows across processes, error rows,
+the table, and the committed run reproduced by the code."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coupling.experiment import (
+    TIMING_FIELDS,
+    SweepTask,
+    TableIEpisode,
+    format_table,
+    read_episodes_csv,
+    summarize,
+    sweep_tasks,
+    task_rows,
+)
+from marl_highway.evaluation import evaluate, run_task
+
+SMALL = sweep_tasks(["dc-mpc", "pp-dmpc"], [0.1, 1.0], range(3))
+FAST_EPISODE = TableIEpisode({"num_cars": 6, "max_time": 3.0})
+
+
+def comparable(rows):
+    return [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in rows]
+
+
+@pytest.fixture(scope="module")
+def one_worker():
+    return task_rows(SMALL, evaluate(SMALL, FAST_EPISODE))
+
+
+def test_small_sweep_has_every_paired_episode(one_worker):
+    rows = one_worker
+    assert len(rows) == 12
+    assert [(r["controller"], r["sigma"], r["seed"]) for r in rows] == [
+        (t.controller, t.sigma, t.seed) for t in SMALL
+    ]
+    assert all(r["outcome"] in {"success", "timeout", "collision", "missed_exit"} for r in rows)
+    pp = [r for r in rows if r["controller"] == "pp-dmpc"]
+    assert all(r["mean_iterations"] >= 1 for r in pp)
+    assert all(len(r["iterations"]) == len(r["converged"]) > 0 for r in pp)
+    assert all(r["mean_iterations"] is None for r in rows if r["controller"] == "dc-mpc")
+
+
+def test_two_worker_processes_give_identical_rows(one_worker, tmp_path):
+    parallel = task_rows(SMALL, evaluate(SMALL, FAST_EPISODE, out_dir=tmp_path, workers=2))
+    assert comparable(parallel) == comparable(one_worker)
+
+
+class ExplodingEpisode(TableIEpisode):
+    """Raises for seed 1, else the small episode."""
+
+    def __call__(self, task: SweepTask):
+        if task.seed == 1:
+            raise RuntimeError("scenario generator exploded")
+        return super().__call__(task)
+
+
+def test_a_raising_episode_gives_an_error_row_and_the_rest_completes():
+    tasks = sweep_tasks(["dc-mpc"], [0.1], range(3))
+    rows = task_rows(tasks, evaluate(tasks, ExplodingEpisode(FAST_EPISODE.env_options)))
+    by_seed = {r["seed"]: r for r in rows}
+    assert by_seed[1]["outcome"] == "error"
+    assert "RuntimeError: scenario generator exploded" in by_seed[1]["error"]
+    assert by_seed[0]["outcome"] != "error" and by_seed[2]["outcome"] != "error"
+    assert summarize(rows)["errors"] == 1
+
+
+def hand_row(controller, sigma, seed, success, cost, time_s=20.0, iterations=None, conv=None):
+    return {
+        "controller": controller, "sigma": sigma, "seed": seed,
+        "outcome": "success" if success else "collision", "success": success,
+        "collision": not success, "completion_time_s": time_s if success else None,
+        "time_s": time_s, "steps": 100, "total_cost": cost, "mean_iterations": iterations,
+        "convergence_rate": conv, "solver_failures": 0, "step_compute_ms_median": 10.0,
+        "step_compute_ms_p90": 12.0, "wall_s": 1.0, "planner_s": 0.5, "prediction_s": 0.3,
+        "simulation_s": 0.2, "error": None,
+    }  # fmt: skip
+
+
+def test_table_one_formatter_on_hand_made_rows():
+    rows = [
+        hand_row("dc-mpc", 0.1, 0, True, 90.0, 22.0),
+        hand_row("dc-mpc", 0.1, 1, True, 110.0, 22.2),
+        hand_row("dc-mpc", 1.0, 0, True, 100.0, 21.0),
+        hand_row("dc-mpc", 1.0, 1, False, 300.0),
+        hand_row("pp-dmpc", 0.1, 0, True, 60.0, 21.0, 2.0, 1.0),
+        hand_row("pp-dmpc", 0.1, 1, True, 72.0, 21.2, 3.0, 0.5),
+        hand_row("pp-dmpc", 1.0, 0, True, 80.0, 21.5, 2.5, 0.25),
+        hand_row("pp-dmpc", 1.0, 1, True, 80.0, 21.5, 2.5, 0.25),
+    ]
+
+    runs = {
+        (0.1, 0): ([2, 2], [True, True]),
+        (0.1, 1): ([3, 3], [True, False]),
+        (1.0, 0): ([2, 3], [False, True]),
+        (1.0, 1): ([2, 3], [False, False]),
+    }
+    for row in rows:
+        if row["controller"] == "pp-dmpc":
+            row["iterations"], row["converged"] = runs[row["sigma"], row["seed"]]
+    expected = (
+        "Results per predictor noise sigma_a = 0.1/1 m/s^2; total cost relative to dc-mpc at "
+        "sigma_a = 1.\n"
+        "\n"
+        "| Controller | Success (%) | Collision (%) | Time (s) | Total Cost (%) "
+        "| Avg. Nr. of Iterations (p) | Convergence Rate (%) |\n"
+        "|---|---|---|---|---|---|---|\n"
+        "| DC-MPC | 100/50 | 0/50 | 22.1/21.0 | 50.0/100.0 | --- | --- |\n"
+        "| PP-DMPC | 100/100 | 0/0 | 21.1/21.5 | 33.0/40.0 | 2.50/2.50 | 75.0/25.0 |\n"
+    )
+    assert format_table(summarize(rows)) == expected
+
+
+def test_the_committed_table_one_run_is_reproduced_by_this_code():
+    """One row of docs/results, rerun: if this fails, the code changed the episodes and the
+    committed Table I run (README) is stale; rerun the command in docs/results/summary.json."""
+    results = Path(__file__).resolve().parent.parent / "docs" / "results"
+    recorded = {
+        (r["controller"], r["sigma"], r["seed"]): r
+        for r in read_episodes_csv(results / "episodes.csv")
+    }
+    assert len(recorded) == 600
+    task = SweepTask("pp-dmpc", 1.0, 37)
+    row = task_rows([task], [run_task(task, TableIEpisode())])[0]
+    old = recorded[task.controller, task.sigma, task.seed]
+    assert comparable([{k: row[k] for k in old}]) == comparable([old])
