@@ -121,7 +121,7 @@ def main() -> None:
     args = parser.parse_args()
 
     env = marl_highway.parallel_env(num_cars=10)
-    truck = RecordingTruck(env.config.road, env.config.truck)
+    truck = RecordingTruck(env.config)
     cars = CooperativeIDMPolicy(road=env.config.road)
     policies = dict.fromkeys(env.possible_agents, cars)
     policies[marl_highway.TRUCK_AGENT] = truck

@@ -25,7 +25,7 @@ def control_steps(controller: str, seeds: int, sigma: float) -> tuple[np.ndarray
     steps, solves = [], []
     for seed in range(seeds):
         env = marl_highway.parallel_env(num_cars=10)
-        policies = make_policies(env.config, controller, "model", sigma, seed)
+        policies = make_policies(env.config, controller, "model", sigma)
         result = marl_highway.run_episode(env, policies, seed=seed)
         steps += [d.step_time for d in result.diagnostics]
         solves += [d.solve_time for d in result.diagnostics]
@@ -63,7 +63,7 @@ def main() -> None:
     plan = EgoPlan(np.tile(state, (31, 1)), np.zeros((30, 2)))
     plan.states[:, 0] += state[2] * 0.2 * np.arange(31)
     predictors = {
-        "model (sigma 0.5)": ModelPredictor(env.config, sigma=0.5, seed=0),
+        "model (sigma 0.5)": ModelPredictor(env.config, sigma=0.5),
         "policy (IDM objects)": PolicyPredictor(env.config),
         "constant velocity": ConstantVelocityPredictor(env.config.dt),
     }

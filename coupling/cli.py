@@ -101,6 +101,13 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"{run['episodes']} episodes in {args.out}; this run: {run['episodes_run_now']} in "
         f"{run['wall_time_s']:.1f} s"
     )
+    if summary["errors"]:
+        print(
+            f"marl-highway: error: {summary['errors']} episode(s) raised (see above and "
+            f"{args.out}/summary.json)",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -137,7 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--sigmas", type=_numbers, default=[0.1, 0.5, 1.0], help="predictor noise, m/s^2"
     )
     sweep.add_argument(
-        "--controllers", type=_names, default=["dc-mpc", "pp-dmpc"], help="comma separated"
+        "--controllers",
+        type=_names,
+        default=["dc-mpc", "dc-mpc-previous-plan", "pp-dmpc"],
+        help="comma separated",
     )
     sweep.add_argument("--predictor", default="model", choices=PREDICTORS)
     sweep.add_argument("--cars", type=int, default=10, help="number of cars (default 10)")

@@ -50,9 +50,11 @@ class Predictor(Protocol):
 
 
 class ConstantVelocityPredictor:
-    """Every vehicle keeps its observed speed and heading; the ego plan is ignored."""
+    """Every vehicle keeps its observed speed and heading; the ego plan is ignored. ``dt``
+    in s is the env's step (``EnvConfig.dt``)."""
 
-    def __init__(self, dt: float = 0.2) -> None:
+    def __init__(self, dt: float) -> None:
+        check_number("ConstantVelocityPredictor", "dt", dt, minimum=0, strict=True)
         self.dt = dt
 
     def reset(self, seed: int | None = None) -> None:
@@ -74,10 +76,11 @@ def _states_from_positions(positions: np.ndarray, dt: float) -> np.ndarray:
 
 class PredictorAdapter:
     """Makes a black box a ``Predictor``: it may return a ``Prediction``, positions
-    ``(N + 1, M, 2)`` (speeds and headings are then differentiated from them) or states
-    ``(N + 1, M, 4)``, for the ``M`` vehicles present in the newest observation."""
+    ``(N + 1, M, 2)`` (speeds and headings are then differentiated from them over the env's
+    step ``dt`` s) or states ``(N + 1, M, 4)``, for the ``M`` vehicles present in the newest
+    observation."""
 
-    def __init__(self, function: Callable[[np.ndarray, EgoPlan], Any], dt: float = 0.2) -> None:
+    def __init__(self, function: Callable[[np.ndarray, EgoPlan], Any], dt: float) -> None:
         self.function = function
         self.dt = dt
 
@@ -103,7 +106,7 @@ class PredictorAdapter:
         return prediction_from_rows(rows, states)
 
 
-def as_predictor(predictor: Any, dt: float = 0.2) -> PredictorAdapter | Any:
+def as_predictor(predictor: Any, dt: float) -> PredictorAdapter | Any:
     """``predictor`` ready for the planners: known predictors as they are, anything else
     callable wrapped in ``PredictorAdapter``."""
     if isinstance(predictor, (PolicyPredictor, ConstantVelocityPredictor, PredictorAdapter)):
@@ -178,7 +181,7 @@ class PolicyPredictor:
     def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
         observation = np.asarray(history)[-1]
         rows = surrounding_rows(observation)
-        world = world_from_observation(observation, self.config.road)
+        world = world_from_observation(observation, self.config)
         slots = rows[:, OBS["slot"]].astype(np.int64)
         horizon = ego_plan.horizon
         states = np.empty((horizon + 1, slots.size, 4))
@@ -216,21 +219,23 @@ class ModelPredictor(PolicyPredictor):
     plan, with ``N(0, sigma)`` added to each car's acceleration at every predicted step and
     the result kept within the cars' limits (+-4 m/s^2).
 
-    ``sigma`` in m/s^2; the noise comes from its own generator, seeded by ``seed`` and again
-    by ``reset(seed)``. ``policies`` as in ``PolicyPredictor`` (default: cooperative IDM).
+    ``sigma`` in m/s^2. The noise comes from its own generator, which has one seed path:
+    ``reset(seed)`` (``run_episode`` calls it with a seed derived from the episode's, through
+    the truck policy's ``reset``); until the first reset it is seeded with 0, so a predictor
+    used without a reset still gives the same numbers on every run. ``policies`` as in
+    ``PolicyPredictor`` (default: cooperative IDM).
     """
 
     def __init__(
         self,
         config: EnvConfig,
         sigma: float = 0.1,
-        seed: int | None = None,
         policies: Mapping[str, Any] | None = None,
     ) -> None:
         check_number("ModelPredictor", "sigma", sigma, minimum=0)
         super().__init__(config, policies)
         self.sigma = float(sigma)
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(0)
 
     def reset(self, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(seed)

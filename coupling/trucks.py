@@ -1,4 +1,8 @@
-"""The PP-DMPC truck (Algorithm 1 around each controller) and the decoupled DC-MPC baseline."""
+"""The PP-DMPC truck (Algorithm 1 around each controller) and the decoupled DC-MPC baseline.
+
+Both use the same planner (``policies.MPCTruckPolicy``) and the same predictor; they differ
+only in how the prediction and the plan meet (paper Sec. VI-B).
+"""
 
 from __future__ import annotations
 
@@ -8,30 +12,40 @@ import numpy as np
 
 from coupling.dmpc import DMPCConfig, predict_and_plan
 from coupling.predictors import as_predictor
-from marl_highway.config import RoadConfig, TruckConfig
-from policies import DecisionConfig, LaneController, MPCConfig, MPCTruckPolicy, Solution
+from marl_highway.config import EnvConfig
+from marl_highway.validation import check_choice
+from policies import (
+    DecisionConfig,
+    LaneController,
+    MPCConfig,
+    MPCTruckPolicy,
+    Prediction,
+    Solution,
+    keep_lane_plan,
+)
+
+CONDITIONINGS = ("keep-lane", "previous-plan")
+"""What DC-MPC conditions its prediction on: ``keep-lane``, a constant-velocity keep-lane
+extrapolation of the measured truck state (the default, decoupled as in the paper), or
+``previous-plan``, each controller's shifted previous plan (Algorithm 1 stopped after its
+first plan)."""
 
 
-class DCMPCPolicy(MPCTruckPolicy):
-    """DC-MPC, the paper's decoupled baseline: each controller plans once per step against
-    ``predictor``'s prediction conditioned on its shifted previous plan.
-
-    ``predictor`` is any ``coupling.Predictor`` (or a black box ``as_predictor`` accepts);
-    the rest as ``policies.MPCTruckPolicy``. ``reset(seed)`` reseeds the predictor.
-    """
+class PredictingTruckPolicy(MPCTruckPolicy):
+    """The MPC truck with a predictor (``coupling.Predictor`` or a black box that
+    ``as_predictor`` accepts); ``reset(seed)`` reseeds the predictor. The rest as
+    ``policies.MPCTruckPolicy``: ``env`` is the env's ``EnvConfig``."""
 
     def __init__(
         self,
         predictor: Any,
-        road: RoadConfig | None = None,
-        truck: TruckConfig | None = None,
+        env: EnvConfig,
         config: MPCConfig | None = None,
         decision: DecisionConfig | None = None,
         history_length: int = 10,
     ) -> None:
-        mpc = MPCConfig() if config is None else config
-        self.predictor = as_predictor(predictor, mpc.dt)
-        super().__init__(road, truck, mpc, decision, self.predictor, history_length)
+        self.predictor = as_predictor(predictor, env.dt)
+        super().__init__(env, config, decision, self.predictor, history_length)
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -40,7 +54,48 @@ class DCMPCPolicy(MPCTruckPolicy):
             reset(seed=seed)
 
 
-class PPDMPCPolicy(DCMPCPolicy):
+class DCMPCPolicy(PredictingTruckPolicy):
+    """DC-MPC, the paper's decoupled baseline: the prediction is made before, and
+    independently of, the plan. Each step, ``predictor`` predicts once, conditioned on an
+    ego trajectory the planner did not produce (``conditioning``, see ``CONDITIONINGS``),
+    and every controller plans once against that prediction."""
+
+    def __init__(
+        self,
+        predictor: Any,
+        env: EnvConfig,
+        config: MPCConfig | None = None,
+        decision: DecisionConfig | None = None,
+        history_length: int = 10,
+        conditioning: str = "keep-lane",
+    ) -> None:
+        check_choice(type(self).__name__, "conditioning", conditioning, CONDITIONINGS)
+        self.conditioning = conditioning
+        self.step_prediction: Prediction | None = None
+        super().__init__(predictor, env, config, decision, history_length)
+
+    def begin_step(self, history: np.ndarray, x0: np.ndarray) -> None:
+        if self.conditioning == "keep-lane":
+            ego = keep_lane_plan(x0, self.config.horizon, self.env.dt)
+            self.step_prediction = self.prediction_for(history, ego)
+
+    def plan(
+        self,
+        controller: LaneController,
+        x0: np.ndarray,
+        lane: int,
+        history: np.ndarray,
+        guess: Solution | None,
+    ) -> tuple[Solution, dict[str, Any]]:
+        if self.conditioning == "previous-plan":
+            return super().plan(controller, x0, lane, history, guess)
+        solution = controller.solve(
+            x0, self.previous_input, lane, self.truck.reference_speed, self.step_prediction, guess
+        )
+        return solution, {}
+
+
+class PPDMPCPolicy(PredictingTruckPolicy):
     """PP-DMPC: every controller runs Algorithm 1 (``coupling.dmpc``) between its planner and
     ``predictor`` before the decision manager picks among them.
 
@@ -54,8 +109,7 @@ class PPDMPCPolicy(DCMPCPolicy):
     def __init__(
         self,
         predictor: Any,
-        road: RoadConfig | None = None,
-        truck: TruckConfig | None = None,
+        env: EnvConfig,
         config: MPCConfig | None = None,
         decision: DecisionConfig | None = None,
         dmpc: DMPCConfig | None = None,
@@ -65,7 +119,7 @@ class PPDMPCPolicy(DCMPCPolicy):
         self.dmpc = DMPCConfig() if dmpc is None else dmpc
         self.keep_iterates = keep_iterates
         self.last_results: dict[str, Any] = {}
-        super().__init__(predictor, road, truck, config, decision, history_length)
+        super().__init__(predictor, env, config, decision, history_length)
 
     def plan(
         self,

@@ -45,9 +45,7 @@ policies = {
     marl_highway.agent_name(i + 1): hesitant if i % 2 == 0 else idm
     for i in range(env.config.scenario.num_cars)
 }
-policies["truck"] = PPDMPCPolicy(
-    PolicyPredictor(env.config, policies), env.config.road, env.config.truck
-)
+policies["truck"] = PPDMPCPolicy(PolicyPredictor(env.config, policies), env.config)
 result = marl_highway.run_episode(env, policies, seed=1)
 print(
     f"outcome: {result.outcome} after {result.time_s:.1f} s, cost {result.total_cost:.1f}, "

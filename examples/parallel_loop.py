@@ -14,16 +14,16 @@ from policies import CooperativeIDMPolicy
 
 env = marl_highway.parallel_env(num_cars=10, num_lanes=3)
 cars = CooperativeIDMPolicy(road=env.config.road)
-truck = PPDMPCPolicy(
-    ModelPredictor(env.config, sigma=0.1, seed=0), env.config.road, env.config.truck
-)
+truck = PPDMPCPolicy(ModelPredictor(env.config, sigma=0.1), env.config)
 
+truck.reset(seed=0)  # every policy is reset per episode (this also seeds the predictor)
 observations, infos = env.reset(seed=0)
 total_reward = dict.fromkeys(env.possible_agents, 0.0)
 while env.agents:
+    # only the agents still in the episode act (a car that crashed is gone)
     actions = {
-        agent: truck.act(obs) if agent == "truck" else cars.act(obs)
-        for agent, obs in observations.items()
+        agent: truck.act(observations[agent]) if agent == "truck" else cars.act(observations[agent])
+        for agent in env.agents
     }
     observations, rewards, terminations, truncations, infos = env.step(actions)
     for agent, reward in rewards.items():

@@ -23,7 +23,7 @@ def drifting_positions(history, ego_plan):
     """A black box: everyone keeps their speed, and drifts 5 % slower over the horizon."""
     last = history[-1]
     rows = last[1:][last[1:, marl_highway.OBS["present"]] > 0]
-    time = 0.2 * np.arange(ego_plan.horizon + 1)[:, None]
+    time = config.dt * np.arange(ego_plan.horizon + 1)[:, None]
     x = rows[:, marl_highway.OBS["p_x"]] + 0.95 * rows[:, marl_highway.OBS["v_x"]] * time
     y = np.broadcast_to(rows[:, marl_highway.OBS["p_y"]], x.shape)
     return np.stack([x, y], axis=-1)  # (N + 1, M, 2): positions only
@@ -40,7 +40,7 @@ print(f"{'predictor':<20} {'outcome':<12} {'time s':>7} {'cost':>8} {'iters':>6}
 for name, predictor in predictors.items():
     env = marl_highway.parallel_env(num_cars=10)
     policies = dict(car_policies)
-    policies["truck"] = PPDMPCPolicy(predictor, config.road, config.truck)
+    policies["truck"] = PPDMPCPolicy(predictor, config)
     result = marl_highway.run_episode(env, policies, seed=SEED)
     runs = [r for d in result.diagnostics for r in d.extra.values()]
     iterations = np.mean([r["iterations"] for r in runs])

@@ -17,6 +17,7 @@ from marl_highway.validation import (
     check_choice,
     check_integer,
     check_interval,
+    check_number,
     check_numbers,
     require,
 )
@@ -76,8 +77,8 @@ class TruckConfig:
     """Width in m."""
     tractor_length: float | None = None
     """``l_1`` in m; ``None`` means ``length / 3``."""
-    max_steer: float = 0.5
-    """Steering limit in rad (symmetric)."""
+    max_steer: float = math.pi / 180.0
+    """Steering limit in rad (symmetric; 1 degree, the predecessor simulator's)."""
     max_accel: float = 4.0
     """Acceleration limit in m/s^2 (symmetric, paper Sec. VI-B)."""
     reference_speed: float = 30.0 * KMH
@@ -141,33 +142,38 @@ class CarConfig:
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """The forced-lane-change scenario of the paper (Sec. VI-B).
+    """The blocking forced-lane-change scenario of the paper (Sec. VI-B); see
+    ``marl_highway.scenario.sample_scenario`` for the sampler and its feasibility rule.
 
-    The truck starts in ``truck_lane`` at ``x = 0`` at its reference speed. The cars are
-    spread over the lanes around it; in lanes other than the truck's, consecutive cars are
-    ``platoon_gap`` apart bumper to bumper (less than the truck's length, so the truck has to
-    make a car yield). In the truck's own lane cars keep ``own_lane_gap`` to the truck and to
-    each other. The car in the right-hand target lane closest behind the truck's front gets a
-    cooperativeness of at least ``min_yielder_cooperativeness``, so that a lane change is
-    feasible when the truck handles it well.
+    The truck starts in ``truck_lane`` at ``x = 0`` at its reference speed. A share of the
+    cars forms a platoon in the target lane (the lane right of the truck, towards the exit),
+    a share sits in the truck's own lane, the rest forms platoons in the other lanes. In the
+    platoons, consecutive cars are ``platoon_gap`` apart bumper to bumper, less than the
+    truck's length, so the truck cannot change lanes at t = 0: it must make a car yield.
     """
 
     num_cars: int = 10
-    """Number of cars, 0 to 400."""
+    """``M``, number of cars, 0 to 400 (the paper does not give M)."""
     truck_lane: int | None = None
     """Initial lane of the truck; ``None`` means the middle lane ``num_lanes // 2``."""
-    platoon_gap: tuple[float, float] = (7.0, 14.0)
-    """Bumper-to-bumper gap in m between cars in lanes other than the truck's."""
+    target_lane_share: float = 0.5
+    """Share of the cars in the target lane's platoon (rounded)."""
+    own_lane_share: float = 0.2
+    """Share of the cars in the truck's own lane (rounded), alternately ahead and behind."""
+    platoon_gap: tuple[float, float] = (6.0, 12.0)
+    """Bumper-to-bumper gap in m between cars of a platoon; below the truck's length."""
     own_lane_gap: tuple[float, float] = (15.0, 30.0)
     """Bumper-to-bumper gap in m between vehicles in the truck's lane."""
-    platoon_offset: tuple[float, float] = (-12.0, 12.0)
+    platoon_offset: tuple[float, float] = (-8.0, 8.0)
     """Offset in m of each platoon's middle car from the truck's middle."""
     initial_speed_factor: tuple[float, float] = (0.95, 1.05)
     """Initial car speed as a multiple of the truck's reference speed."""
-    own_lane_share: float = 0.15
-    """Expected share of the cars placed in the truck's own lane."""
-    min_yielder_cooperativeness: float = 0.5
-    """Lower bound of the cooperativeness of the car the truck can merge in front of."""
+    reach: float = 30.0
+    """m: target-lane cars whose middle is this close to the truck's middle are within reach
+    of the truck (the feasibility rule)."""
+    feasible_cooperativeness: float = 0.6
+    """At least one car within reach, other than the one beside the truck, has at least this
+    cooperativeness (the feasibility rule)."""
 
     def __post_init__(self) -> None:
         check_integer("ScenarioConfig", "num_cars", self.num_cars, 0, 400)
@@ -182,39 +188,39 @@ class ScenarioConfig:
         check_interval("ScenarioConfig", "own_lane_gap", self.own_lane_gap, 0.5, 1000)
         check_interval("ScenarioConfig", "platoon_offset", self.platoon_offset, -1000, 1000)
         check_interval("ScenarioConfig", "initial_speed_factor", self.initial_speed_factor, 0.0, 5)
+        for name in ("target_lane_share", "own_lane_share", "feasible_cooperativeness"):
+            check_number("ScenarioConfig", name, getattr(self, name), minimum=0, maximum=1)
         require(
-            0.0 <= self.own_lane_share <= 1.0,
+            self.target_lane_share + self.own_lane_share <= 1.0,
             "ScenarioConfig",
             "own_lane_share",
             self.own_lane_share,
-            "expected a number in [0, 1]",
+            f"expected at most 1 - target_lane_share = {1.0 - self.target_lane_share:g}",
         )
-        require(
-            0.0 <= self.min_yielder_cooperativeness <= 1.0,
-            "ScenarioConfig",
-            "min_yielder_cooperativeness",
-            self.min_yielder_cooperativeness,
-            "expected a number in [0, 1]",
-        )
+        check_number("ScenarioConfig", "reach", self.reach, minimum=0)
 
 
 @dataclass(frozen=True)
 class CostWeights:
     """Weights of the paper's stage cost (eq. 13) for the truck.
 
-    ``Q = diag(0, lateral, speed, 0, 0)``, ``R = diag(accel, steer)`` and
-    ``R_d = diag(accel_rate, steer_rate)`` (in the paper's notation ``q_y, q_v, q_a,
-    q_delta, q_da, q_ddelta``). The same weights serve the env's reward, the closed-loop total
-    cost of the evaluation and the MPC objective.
+    ``Q = diag(0, lateral, speed, heading, heading)`` on ``(p_x, p_y, v_x, theta_1,
+    theta_2)``, ``R = diag(steer, accel)`` and ``R_d = diag(steer_rate, accel_rate)`` (in the
+    paper's notation ``q_y, q_v, q_delta, q_a, q_ddelta, q_da``). The same weights serve the
+    env's reward, the closed-loop total cost of the evaluation and the MPC objective. The
+    defaults are the predecessor simulator's ``Q = [0, 40, 300, 5, 5]`` and ``R = [5, 5]``
+    (``docs/parameters.md``).
     """
 
-    lateral: float = 1.0
+    lateral: float = 40.0
     """``q_y`` in 1/m^2."""
-    speed: float = 1.0
+    speed: float = 300.0
     """``q_v`` in s^2/m^2."""
-    accel: float = 1.0
+    heading: float = 5.0
+    """On ``theta_1`` and ``theta_2``, in 1/rad^2 (the paper's Q has 0 there)."""
+    accel: float = 5.0
     """``q_a`` in s^4/m^2."""
-    steer: float = 20.0
+    steer: float = 5.0
     """``q_delta`` in 1/rad^2."""
     accel_rate: float = 2.0
     """``q_da`` on the change of acceleration between steps, in s^4/m^2."""
@@ -283,6 +289,13 @@ class EnvConfig:
             "expected None (the whole roster) or an integer >= 1",
         )
         check_choice("EnvConfig", "render_mode", self.render_mode, (None, "rgb_array", "human"))
+        require(
+            self.scenario.platoon_gap[1] < self.truck.length,
+            "ScenarioConfig",
+            "platoon_gap",
+            self.scenario.platoon_gap,
+            f"expected gaps below the truck's length {self.truck.length:g} m (blocking traffic)",
+        )
         lane = self.truck_lane
         require(
             lane < self.road.num_lanes,

@@ -13,6 +13,8 @@ from marl_highway.config import CostWeights
 def stage_cost(
     p_y: Any,
     v_x: Any,
+    theta_1: Any,
+    theta_2: Any,
     delta: Any,
     accel: Any,
     previous_delta: Any,
@@ -23,7 +25,7 @@ def stage_cost(
 ) -> Any:
     """``||x - x_r||_Q^2 + ||u||_R^2 + ||u - u_prev||_{R_d}^2`` for one step.
 
-    With ``Q = diag(0, q_y, q_v, 0, 0)``, ``R = diag(q_a, q_delta)`` and
+    With ``Q = diag(0, q_y, q_v, q_theta, q_theta)``, ``R = diag(q_a, q_delta)`` and
     ``R_d = diag(q_da, q_ddelta)``; ``x_r = [0, lateral_reference, speed_reference, 0, 0]``
     and ``u_r = 0``. Positions in m, speeds in m/s, steering in rad, accelerations in m/s^2.
     """
@@ -34,6 +36,7 @@ def stage_cost(
     return (
         weights.lateral * lateral_error * lateral_error
         + weights.speed * speed_error * speed_error
+        + weights.heading * (theta_1 * theta_1 + theta_2 * theta_2)
         + weights.accel * accel * accel
         + weights.steer * delta * delta
         + weights.accel_rate * accel_change * accel_change

@@ -60,8 +60,9 @@ class DriverDistribution:
     One pair per ``DRIVER_FIELDS`` column, in that order.
     """
 
-    desired_speed_factor: tuple[float, float] = (0.9, 1.2)
-    """IDM desired speed ``v0`` as a multiple of the truck's reference speed."""
+    desired_speed_factor: tuple[float, float] = (0.95, 1.1)
+    """IDM desired speed ``v0`` as a multiple of the truck's reference speed (near it, so
+    that the platoons stay around the truck)."""
     time_headway: tuple[float, float] = (0.8, 2.0)
     """IDM time headway ``T`` in s."""
     jam_distance: tuple[float, float] = (1.5, 4.0)

@@ -48,6 +48,8 @@ def truck_stage_cost(world: World, previous_controls: np.ndarray, config: EnvCon
         stage_cost(
             state[1],
             state[2],
+            state[3],
+            state[4],
             control[0],
             control[1],
             previous[0],

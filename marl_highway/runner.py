@@ -131,7 +131,8 @@ def run_episode(
         frames.append(env.render())
     summary: dict[str, Any] = {}
     while env.agents:
-        actions = act_all(policies, observations)
+        # only the agents still in the episode act: a car that crashed has left the road
+        actions = act_all(policies, {agent: observations[agent] for agent in env.agents})
         if reports:
             diagnostics.append(truck_policy.diagnostics)
         observations, rewards, _, _, infos = env.step(actions)

@@ -16,16 +16,48 @@ def _platoon_centres(length: float, gaps: np.ndarray, anchor: float, middle: int
     return anchor - (spacing - spacing[middle])
 
 
+def lane_counts(config: EnvConfig) -> np.ndarray:
+    """Cars per lane ``(L,)`` int: ``target_lane_share`` of them in the target lane (right of
+    the truck; its left when the truck starts in lane 0), ``own_lane_share`` in the truck's,
+    the rest spread as evenly as possible over the other lanes (nearest first)."""
+    road, scen = config.road, config.scenario
+    truck_lane = config.truck_lane
+    target = truck_lane - 1 if truck_lane > 0 else truck_lane + 1
+    counts = np.zeros(road.num_lanes, dtype=np.int64)
+    counts[target] = round(scen.target_lane_share * scen.num_cars)
+    counts[truck_lane] = min(
+        round(scen.own_lane_share * scen.num_cars), scen.num_cars - counts[target]
+    )
+    rest = scen.num_cars - counts[target] - counts[truck_lane]
+    others = [lane for lane in range(road.num_lanes) if lane not in (target, truck_lane)]
+    others.sort(key=lambda lane: (abs(lane - truck_lane), lane))
+    if not others:  # two lanes: the rest joins the target platoon
+        counts[target] += rest
+        return counts
+    for index in range(rest):
+        counts[others[index % len(others)]] += 1
+    return counts
+
+
 def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
-    """Sample the initial ``World`` of one episode; every random number comes from ``rng``.
+    """Sample the initial ``World`` of one blocking episode; every random number comes from
+    ``rng``.
 
     The truck starts in ``config.truck_lane`` at ``x = 0`` with its reference speed and zero
-    angles. Each car is put in a lane at random, the truck's own lane with probability
-    ``scenario.own_lane_share`` and the others equally; cars in the truck's lane alternate
-    ahead of and behind it with ``own_lane_gap`` gaps, cars in other lanes form a platoon
-    centred near the truck with ``platoon_gap`` gaps (smaller than the truck, so it must make
-    a car yield). Cars start centred in their lanes, heading straight, at
-    ``initial_speed_factor`` times the reference speed. Nothing overlaps at t = 0.
+    angles. ``lane_counts`` says how many cars go in each lane. Cars in the truck's lane
+    alternate ahead of and behind it with ``own_lane_gap`` gaps; cars in any other lane form
+    a platoon around the truck with ``platoon_gap`` bumper gaps (shorter than the truck, so
+    that it cannot change lanes at t = 0), its middle car ``platoon_offset`` from the
+    truck's middle. Cars start centred in their lanes, heading straight, at
+    ``initial_speed_factor`` times the reference speed; drivers are drawn from
+    ``config.drivers`` (cooperativeness ``c ~ U(0, 1)`` by default). Nothing overlaps at
+    t = 0.
+
+    Feasibility rule: among the target-lane cars within ``reach`` of the truck's middle,
+    leaving out the one nearest the truck's middle (the car beside it), at least one has
+    ``c >= feasible_cooperativeness``; when none has, one of them, drawn at random, gets
+    ``c ~ U(feasible_cooperativeness, 1)``. So a lane change is possible if the truck lines
+    up with that car and gauges it, but it is not by construction the car beside the truck.
     """
     road, truck, car, scen = config.road, config.truck, config.car, config.scenario
     num_cars = scen.num_cars
@@ -33,9 +65,8 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
     v_ref = truck.reference_speed
     truck_lane = config.truck_lane
 
-    lane_weights = np.full(road.num_lanes, (1.0 - scen.own_lane_share) / (road.num_lanes - 1))
-    lane_weights[truck_lane] = scen.own_lane_share
-    car_lanes = rng.choice(road.num_lanes, size=num_cars, p=lane_weights)
+    counts = lane_counts(config)
+    car_lanes = np.repeat(np.arange(road.num_lanes), counts)
     drivers = sample_drivers(config.drivers, v_ref, num_cars, rng)
     speeds = v_ref * rng.uniform(*scen.initial_speed_factor, size=num_cars)
 
@@ -59,19 +90,17 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
             anchor = truck_middle + rng.uniform(*scen.platoon_offset)
             centres[members] = _platoon_centres(car.length, gaps, anchor, members.size // 2)
 
-    target_lane = truck_lane - 1
-    if target_lane >= 0:
-        # The car the truck would merge in front of: the nearest one in the target lane whose
-        # front is behind the truck's front. Make sure that driver can be persuaded to yield.
-        in_target = np.flatnonzero(car_lanes == target_lane)
-        car_fronts = centres[in_target] + 0.5 * car.length
-        candidates = in_target[car_fronts < truck_front]
-        if candidates.size:
-            yielder = candidates[np.argmax(centres[candidates])]
-            low = scen.min_yielder_cooperativeness
-            cooperativeness = DRIVER["cooperativeness"]
-            if drivers[yielder, cooperativeness] < low:
-                drivers[yielder, cooperativeness] = rng.uniform(low, 1.0)
+    target_lane = truck_lane - 1 if truck_lane > 0 else truck_lane + 1
+    in_target = np.flatnonzero(car_lanes == target_lane)
+    distance = np.abs(centres[in_target] - truck_middle)
+    within = in_target[distance <= scen.reach]
+    if within.size > 1:
+        beside = in_target[np.argmin(distance)]
+        candidates = within[within != beside]
+        cooperativeness = DRIVER["cooperativeness"]
+        if not np.any(drivers[candidates, cooperativeness] >= scen.feasible_cooperativeness):
+            chosen = candidates[rng.integers(candidates.size)]
+            drivers[chosen, cooperativeness] = rng.uniform(scen.feasible_cooperativeness, 1.0)
 
     state = np.zeros((num, 5))
     state[TRUCK] = [0.0, road.lane_centre(truck_lane), v_ref, 0.0, 0.0]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from marl_highway.config import CarConfig, RoadConfig, TruckConfig
+from marl_highway.config import EnvConfig, RoadConfig
 from marl_highway.drivers import DRIVER_FIELDS
 from marl_highway.dynamics import rk4_step, vehicle_rows_ode
 from marl_highway.geometry import (
@@ -236,21 +236,18 @@ def observe(
     return observe_all(world, neighbours, truck_observes_drivers, observers=np.array([index]))[0]
 
 
-def world_from_observation(
-    observation: np.ndarray, road: RoadConfig, template: World | None = None
-) -> World:
+def world_from_observation(observation: np.ndarray, config: EnvConfig) -> World:
     """Rebuild a ``World`` from one observation ``(K + 1, F)`` (e.g. the truck's).
 
     The roster is the observed vehicles placed at their ``slot``; slots nobody observes are
-    absent. Steering and acceleration limits come from ``template`` when given, else the
-    defaults of the truck and car configs. This is what predictors roll forward.
+    absent. Steering and acceleration limits come from ``config`` (the env's), like
+    everything else a predictor needs that an observation does not carry. This is what
+    predictors roll forward.
     """
     obs = np.asarray(observation, dtype=np.float64)
     rows = obs[obs[:, OBS["present"]] > 0.5]
     slots = rows[:, OBS["slot"]].astype(np.int64)
-    num = int(slots.max()) + 1 if slots.size else 1
-    if template is not None:
-        num = max(num, template.num_vehicles)
+    num = max(int(slots.max()) + 1 if slots.size else 1, config.num_vehicles)
 
     def column(name: str) -> np.ndarray:
         values = np.zeros(num)
@@ -261,18 +258,13 @@ def world_from_observation(
     driver = np.stack([column(n) for n in DRIVER_FIELDS], axis=1)
     alive = np.zeros(num, dtype=bool)
     alive[slots] = True
-    if template is not None:
-        max_steer = template.max_steer[:num].copy()
-        max_accel = template.max_accel[:num].copy()
-    else:
-        truck, car = TruckConfig(), CarConfig()
-        max_steer = np.full(num, car.max_steer)
-        max_accel = np.full(num, car.max_accel)
-        max_steer[TRUCK], max_accel[TRUCK] = truck.max_steer, truck.max_accel
+    max_steer = np.full(num, config.car.max_steer)
+    max_accel = np.full(num, config.car.max_accel)
+    max_steer[TRUCK], max_accel[TRUCK] = config.truck.max_steer, config.truck.max_accel
     # Absent slots keep a harmless positive geometry so the models stay finite.
     lengths = {n: np.where(alive, column(n), 1.0) for n in ("front_length", "rear_length")}
     return World(
-        road=road,
+        road=config.road,
         state=state,
         front_length=lengths["front_length"],
         rear_length=lengths["rear_length"],

@@ -14,7 +14,12 @@ from policies.idm import (
     world_controls,
 )
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
-from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
+from policies.prediction import (
+    EgoPlan,
+    Prediction,
+    constant_velocity_prediction,
+    keep_lane_plan,
+)
 from policies.truck import DecisionConfig, MPCTruckPolicy, StepDiagnostics, decide
 
 __all__ = [
@@ -36,6 +41,7 @@ __all__ = [
     "constant_velocity_prediction",
     "cooperative_idm_controls",
     "decide",
+    "keep_lane_plan",
     "keep_lane_truck_policy",
     "world_controls",
 ]

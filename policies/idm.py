@@ -6,19 +6,31 @@ Longitudinal (Treiber's IDM, exponent ``delta = 4``)::
 
 with ``s`` the bumper-to-bumper gap to the leader and ``dv = v - v_leader``; without a leader
 the interaction term is dropped. The leader is the nearest vehicle ahead (by footprint
-middle) whose lateral extent overlaps this vehicle's lane; the truck counts as soon as any part
-of it overlaps. Gaps use the true footprints, so behind the truck the gap ends at the
-trailer's rear.
+middle) in this car's lane. A car is in a lane when its footprint overlaps it laterally. The
+truck is in a lane, for the cars of that lane, once its joint (its reference point) is in
+it, or when it overlaps the lane and is entirely ahead of the car (its rear ahead of the
+car's front: plain car following). So a truck that only leans over the marker beside a car
+is not that car's leader; gaps use the true footprints (behind the truck the gap ends at the
+trailer's rear).
 
-Yielding: when the truck is in an adjacent lane, leans towards this car's lane (its joint is
-more than ``lean_offset`` off its lane centre towards this lane, or its tractor heads towards
-this lane by more than ``lean_heading``), and its front is ahead of this car's front, the
-car's intention is
-``iota = clip(1 - e / reaction_distance, 0, 1)`` with ``e`` the distance from that edge to the
-boundary (``e <= 0`` once the truck crosses). If ``iota > 0`` and ``iota >= 1 - c`` the truck
-also becomes a virtual leader (gap = truck rear minus car front, floored at ``min_gap``) and
-the car takes the smaller of the two IDM accelerations. So ``c = 1`` yields as soon as the
-truck leans in and ``c = 0`` only once it crosses the line.
+Yielding (the cooperative part, after Brito et al. 2022 and Bouton et al. 2019): when the
+truck is in an adjacent lane and its front is ahead of this car's front, its intention to
+enter this car's lane is ::
+
+    iota = clip((e_start - e) / band, 0, 1)
+
+with ``e`` the distance in m from the truck's near edge to the marker between the two lanes
+(positive while outside, negative once the edge is over it), ``e_start = reaction_start``
+and ``band = reaction_band``: 0 while the truck drives centred in its lane (its edge is
+``(lane_width - width) / 2`` from the marker, more than ``e_start``), growing with its lean.
+The car yields, taking the truck as a virtual leader (gap = truck rear minus car front,
+floored at ``min_gap``) and the smaller of the two IDM accelerations, only when ::
+
+    iota > 1 - c
+
+So ``c = 1`` yields as soon as the truck's edge enters the band, and ``c = 0`` never yields
+to a lean: it reacts to the truck only once the truck is in its lane (above), by plain IDM.
+The intention is monotone in the lean.
 
 Lateral: the reference point is steered to its lane centre with a heading set-point
 ``theta_ref = -atan(lateral_gain * e_y / max(v, 1))`` and ``delta = heading_gain *
@@ -44,12 +56,12 @@ from marl_highway.world import OBS, World, observation_table
 class IDMConfig:
     """Tuning of the cooperative IDM that is not a per-driver parameter."""
 
-    reaction_distance: float = 1.0
-    """``d_react`` in m: how far from the lane boundary the truck's edge is first noticed."""
-    lean_offset: float = 0.1
-    """m off its lane centre towards a car's lane from which the truck counts as leaning in."""
-    lean_heading: float = 0.02
-    """rad of tractor heading towards a car's lane from which the truck counts as leaning in."""
+    reaction_start: float = 0.5
+    """``e_start`` in m: distance from the truck's near edge to the marker at which the
+    intention starts to grow (just inside the edge of a truck centred in a 3.75 m lane)."""
+    reaction_band: float = 1.5
+    """``band`` in m over which the intention grows from 0 to 1 (it is 1/3 with the edge on
+    the marker)."""
     min_gap: float = 0.1
     """Floor in m on the gap to a virtual leader that is already alongside."""
     accel_limit: float = 4.0
@@ -78,10 +90,18 @@ def idm_acceleration(
     )
     free = 1.0 - (speed / np.maximum(v0, 1e-3)) ** DriverParams.EXPONENT
     desired_gap = s0 + np.maximum(
-        0.0, speed * headway + speed * (speed - leader_speed) / (2.0 * np.sqrt(a_max * b))
+        0.0,
+        speed * headway
+        + speed * (speed - leader_speed) / (2.0 * np.sqrt(np.maximum(a_max * b, 1e-9))),
     )
     interaction = np.where(has_leader, (desired_gap / np.maximum(gap, 1e-3)) ** 2, 0.0)
     return a_max * (free - interaction)
+
+
+def truck_intention(edge_distance: np.ndarray, config: IDMConfig) -> np.ndarray:
+    """The truck's intention ``iota`` in [0, 1] (same shape as ``edge_distance``) to enter a
+    lane whose marker its near edge is ``edge_distance`` m from (module docstring)."""
+    return np.clip((config.reaction_start - edge_distance) / config.reaction_band, 0.0, 1.0)
 
 
 def cooperative_idm_controls(
@@ -139,6 +159,10 @@ def cooperative_idm_controls(
     is_self = np.arange(num_rows)[None, :] == self_index[:, None]
     others = present & ~is_self  # broadcasts to (B, V)
     in_lane = others & (y_max > lane_low[:, None]) & (y_min < lane_high[:, None])
+    is_truck = present & (scene[OBS["is_truck"]] > 0.5) & ~is_self
+    # the truck leads a car once its joint is in the car's lane, or when entirely ahead of it
+    truck_leads = (road.lane_of(p_y) == lane[:, None]) | (x_min > own_front[:, None])
+    in_lane &= ~is_truck | truck_leads
     ahead = in_lane & (0.5 * (x_min + x_max) > own_middle[:, None])
     gaps = np.where(ahead, x_min - own_front[:, None], np.inf)
     leader = np.argmin(gaps, axis=1)
@@ -150,7 +174,6 @@ def cooperative_idm_controls(
     )
 
     if cooperative:
-        is_truck = present & (scene[OBS["is_truck"]] > 0.5) & ~is_self
         truck_row = np.argmax(is_truck, axis=1)
         has_truck = is_truck[rows, truck_row]
 
@@ -163,18 +186,13 @@ def cooperative_idm_controls(
         edge_distance = np.where(
             from_left, truck(y_min) - lane_high, lane_low - truck(y_max)
         )  # e of the module docstring; <= 0 once the truck crosses the line
-        intention = np.clip(1.0 - edge_distance / config.reaction_distance, 0.0, 1.0)
-        towards = np.where(from_left, -1.0, 1.0)  # +y is left: a truck on the left leans to -y
-        offset = towards * (truck(p_y) - (truck_lane + 0.5) * road.lane_width)
-        leans = (offset > config.lean_offset) | (towards * truck(theta_1) > config.lean_heading)
+        intention = truck_intention(edge_distance, config)
         cooperativeness = driver[:, DRIVER["cooperativeness"]]
         yields = (
             has_truck
             & (from_left | from_right)
-            & leans
             & (truck(x_max) > own_front)
-            & (intention > 0.0)
-            & (intention >= 1.0 - cooperativeness)
+            & (intention > 1.0 - cooperativeness)
         )
         if yields.any():
             virtual_gap = np.maximum(truck(x_min) - own_front, config.min_gap)

@@ -83,9 +83,20 @@ def prediction_from_rows(rows: np.ndarray, states: np.ndarray, inputs=None) -> P
     )
 
 
-def constant_velocity_prediction(
-    history: np.ndarray, ego_plan: EgoPlan, dt: float = 0.2
-) -> Prediction:
+def keep_lane_plan(x0: np.ndarray, horizon: int, dt: float) -> EgoPlan:
+    """The constant-velocity, keep-lane extrapolation of the measured truck state ``x0 (5)``:
+    ``p_x`` advances at ``v_x``, ``p_y`` and ``v_x`` stay, the angles are zero, the inputs
+    zero; ``horizon`` steps of ``dt`` s. What DC-MPC conditions its prediction on (an ego
+    trajectory the planner did not produce)."""
+    x0 = np.asarray(x0, dtype=np.float64)
+    states = np.zeros((horizon + 1, 5))
+    states[:, 0] = x0[0] + x0[2] * dt * np.arange(horizon + 1)
+    states[:, 1] = x0[1]
+    states[:, 2] = x0[2]
+    return EgoPlan(states=states, inputs=np.zeros((horizon, 2)))
+
+
+def constant_velocity_prediction(history: np.ndarray, ego_plan: EgoPlan, dt: float) -> Prediction:
     """Every observed vehicle keeps its speed and heading; the ego plan is ignored.
 
     ``history (H, K + 1, F)`` holds the truck's last ``H`` observations, the current one last;

@@ -5,12 +5,12 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from marl_highway.config import RoadConfig, TruckConfig
+from marl_highway.config import EnvConfig
 from marl_highway.validation import check_integer, check_integers, check_number, check_numbers
 from marl_highway.world import OBS
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
@@ -26,22 +26,28 @@ class DecisionConfig:
     """Weights of the decision manager (paper eq. decision-manager).
 
     ``J = q_e f_e^j + q_c f_c^j + q_s f_s^j``: ``f_e^j`` the controller's optimal cost,
-    ``f_c^j`` the number of the last ``memory`` decisions whose target lane differs from
-    ``j``'s, ``f_s^j = (1 - (d / d_max)^gamma) [j != j*]`` with ``d`` the distance to the exit
-    and ``j*`` the controller that leads towards the exit lane (``rc``; ``nc`` once in it).
+    ``f_c^j = sum_i rho^i [H(i) != j]`` over the last ``memory`` decisions ``H(i)`` (newest
+    ``i = 0``) whose target lane differs from ``j``'s, with forgetting factor ``rho``,
+    ``f_s^j = (1 - (d / d_max)^gamma) [j != j*]`` with ``d`` the distance to the exit and
+    ``j*`` the controller that leads towards the exit lane (``rc``; ``nc`` once in it).
+    Sources of the defaults: ``docs/parameters.md``.
     """
 
     cost_weight: float = 1.0
     """``q_e``."""
-    switch_weight: float = 10.0
+    switch_weight: float = 50.0
     """``q_c`` per previous decision with another target lane."""
-    memory: int = 5
+    memory: int = 10
     """``m``, previous decisions remembered."""
-    exit_weight: float = 2000.0
-    """``q_s``."""
-    exit_horizon: float = 300.0
+    forgetting: float = 0.9
+    """``rho`` in [0, 1], weight of a decision ``i`` steps old is ``rho^i``."""
+    exit_weight: float = 30000.0
+    """``q_s``: of the order of a blocked lane change's optimal cost, so that far from the
+    exit the truck already prefers ``rc``, whose constraints let it only lean towards the
+    marker (gauge) until the prediction shows a gap."""
+    exit_horizon: float = 2000.0
     """``d_max`` in m (larger than the initial distance to the exit)."""
-    exit_exponent: float = 0.5
+    exit_exponent: float = 0.4
     """``gamma`` in [0, 1]."""
 
     def __post_init__(self) -> None:
@@ -49,6 +55,7 @@ class DecisionConfig:
         check_numbers(self, weights, positive=False)
         check_integers(self, ("memory",), 0)
         check_number("DecisionConfig", "exit_exponent", self.exit_exponent, minimum=0, maximum=1)
+        check_number("DecisionConfig", "forgetting", self.forgetting, minimum=0, maximum=1)
 
 
 def exit_cost(distance_to_exit: float, config: DecisionConfig) -> float:
@@ -75,7 +82,11 @@ def decide(
     totals: dict[Maneuver, float] = {}
     for maneuver, cost in costs.items():
         target = lane + maneuver.lane_offset
-        switches = sum(1 for previous in remembered if previous != target)
+        switches = sum(
+            config.forgetting**age
+            for age, previous in enumerate(reversed(remembered))
+            if previous != target
+        )
         totals[maneuver] = (
             config.cost_weight * cost
             + config.switch_weight * switches
@@ -120,23 +131,26 @@ class MPCTruckPolicy:
 
     def __init__(
         self,
-        road: RoadConfig | None = None,
-        truck: TruckConfig | None = None,
+        env: EnvConfig,
         config: MPCConfig | None = None,
         decision: DecisionConfig | None = None,
         predict: PredictFunction | None = None,
         history_length: int = 10,
     ) -> None:
-        self.road = RoadConfig() if road is None else road
-        self.truck = TruckConfig() if truck is None else truck
+        if not isinstance(env, EnvConfig):
+            raise ValueError(
+                f"{type(self).__name__}.env = {env!r} is not allowed; expected the env's "
+                "EnvConfig (env.config), from which the planner takes dt, limits and costs"
+            )
+        self.env = env
+        self.road = env.road
+        self.truck = env.truck
         self.config = MPCConfig() if config is None else config
         self.decision = DecisionConfig() if decision is None else decision
         self.predict = predict
         check_integer(type(self).__name__, "history_length", history_length, 1)
         self.history_length = history_length
-        self.controllers = {
-            m: LaneController(m, self.road, self.truck, self.config) for m in Maneuver
-        }
+        self.controllers = {m: LaneController(m, env, self.config) for m in Maneuver}
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -147,13 +161,18 @@ class MPCTruckPolicy:
         self.decisions: list[int] = []
         self.previous_input = np.zeros(2)
         self.last_decision: Maneuver | None = None
+        self.lane: int | None = None
         self.solver_failures = 0
         self.diagnostics: StepDiagnostics | None = None
 
     # -- the pieces a coupled planner overrides -----------------------------------------------
+    def begin_step(self, history: np.ndarray, x0: np.ndarray) -> None:
+        """Called once per control step before the controllers plan (a hook for work that
+        all controllers share, such as one decoupled prediction)."""
+
     def prediction_for(self, history: np.ndarray, plan: EgoPlan) -> Prediction:
         if self.predict is None:
-            return constant_velocity_prediction(history, plan, self.config.dt)
+            return constant_velocity_prediction(history, plan, self.env.dt)
         return self.predict(history, plan)
 
     def plan(
@@ -199,6 +218,7 @@ class MPCTruckPolicy:
         if lane > 0:
             maneuvers.append(Maneuver.RIGHT)
 
+        self.begin_step(history, x0)
         solutions: dict[Maneuver, Solution] = {}
         extras: dict[str, Any] = {}
         failures = 0
@@ -207,6 +227,10 @@ class MPCTruckPolicy:
             controller = self.controllers[maneuver]
             previous = self.solutions.get(maneuver)
             guess = controller.shift(previous, x0) if previous is not None else None
+            if guess is not None and lane != self.lane:
+                # a new lane is a new problem (other references and constraints): the shifted
+                # plan is still a good primal guess, its multipliers are not
+                guess = replace(guess, lam_x=None, lam_g=None)
             solution, extra = self.plan(controller, x0, lane, history, guess)
             solve_time += extra.get("solve_time", solution.solve_time)
             if extra:
@@ -239,6 +263,7 @@ class MPCTruckPolicy:
         self.solutions = {m: s for m, s in solutions.items() if s.lam_x is not None}
         self.decisions.append(lane + chosen.lane_offset)
         self.last_decision = chosen
+        self.lane = lane
         self.previous_input = action
         self.diagnostics = StepDiagnostics(
             decision=chosen.value,

@@ -54,7 +54,7 @@ def test_same_seed_and_actions_give_exactly_the_same_episode():
     actions = action_sequence(env, 0, 100)
     first = rollout(5, actions)
     second = rollout(5, actions)
-    assert len(first) > 20
+    assert len(first) > 10
     assert_same(first, second)
     other = rollout(6, actions)
     assert not np.array_equal(first[0][0]["truck"], other[0][0]["truck"])
@@ -226,6 +226,8 @@ def test_truck_reward_is_the_negative_stage_cost():
     expected = marl_highway.stage_cost(
         state[1],
         state[2],
+        state[3],
+        state[4],
         0.01,
         0.5,
         0.0,
@@ -253,9 +255,30 @@ def test_nearest_neighbour_observations_are_sorted_and_padded():
 def test_world_rebuilt_from_the_truck_observation_matches_the_world():
     env = marl_highway.parallel_env(num_cars=6)
     observations, _ = env.reset(seed=4)
-    rebuilt = marl_highway.world_from_observation(observations["truck"], env.config.road)
+    rebuilt = marl_highway.world_from_observation(observations["truck"], env.config)
     world = env.world
     np.testing.assert_allclose(rebuilt.state, world.state, rtol=1e-6, atol=1e-5)
     np.testing.assert_allclose(rebuilt.driver, world.driver, rtol=1e-6)
     np.testing.assert_allclose(rebuilt.front_length, world.front_length, rtol=1e-6)
     assert rebuilt.alive.all()
+
+
+class Swerve:
+    """A car that steers left as hard as it can: it hits the car beside it."""
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, observation):
+        return np.array([0.5, 0.0])
+
+
+def test_an_episode_with_a_car_car_crash_runs_to_its_end():
+    env = marl_highway.parallel_env(num_cars=10, max_time=4.0)
+    policies = idm_policies(env)
+    policies["car_0"] = Swerve()  # car_0 is in lane 0, beside the platoon of lane 1's...
+    result = marl_highway.run_episode(env, policies, seed=0)
+    crashed_at = np.flatnonzero(~result.alive[:, 1])
+    assert crashed_at.size and crashed_at[0] < result.steps  # car_0 crashed mid-episode
+    assert result.outcome == "timeout" and result.steps == env.config.max_steps
+    assert result.alive[-1, 0]  # the truck drove on

@@ -3,6 +3,7 @@ the table, and the committed run reproduced by the code."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -119,12 +120,33 @@ def test_the_committed_table_one_run_is_reproduced_by_this_code():
     """One row of docs/results, rerun: if this fails, the code changed the episodes and the
     committed Table I run (README) is stale; rerun the command in docs/results/summary.json."""
     results = Path(__file__).resolve().parent.parent / "docs" / "results"
+    summary = json.loads((results / "summary.json").read_text())
     recorded = {
         (r["controller"], r["sigma"], r["seed"]): r
         for r in read_episodes_csv(results / "episodes.csv")
     }
-    assert len(recorded) == 600
-    task = SweepTask("pp-dmpc", 1.0, 37)
+    assert len(recorded) == summary["run"]["episodes"] and summary["errors"] == 0
+    task = SweepTask("pp-dmpc", 1.0, 1)
     row = task_rows([task], [run_task(task, TableIEpisode())])[0]
     old = recorded[task.controller, task.sigma, task.seed]
     assert comparable([{k: row[k] for k in old}]) == comparable([old])
+
+
+def test_an_errored_episode_is_listed_and_makes_evaluate_fail(tmp_path, monkeypatch, capsys):
+    from coupling.cli import main
+    from coupling.experiment import SweepSettings
+
+    monkeypatch.setattr(
+        SweepSettings, "episode", property(lambda self: ExplodingEpisode(FAST_EPISODE.env_options))
+    )
+    out = tmp_path / "sweep"
+    argv = ["evaluate", "--scenarios", "2", "--sigmas", "0.5", "--controllers", "dc-mpc",
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["errors"] == 1
+    assert summary["error_rows"] == [
+        {"key": "dc-mpc/0.5/1", "error": "RuntimeError: scenario generator exploded"}
+    ]
+    assert "dc-mpc/0.5/1: RuntimeError" in (out / "table.md").read_text()
+    assert "1 episode(s) raised" in capsys.readouterr().err

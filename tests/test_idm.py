@@ -14,6 +14,7 @@ from marl_highway.geometry import Footprint, vehicle_extents
 from marl_highway.scenario import sample_scenario
 from marl_highway.world import OBS, observe, observe_all
 from policies import CooperativeIDMPolicy, DriverParams, IDMConfig, world_controls
+from policies.idm import truck_intention
 from tests.helpers import idm_policies
 
 LANE = 3.75
@@ -65,53 +66,68 @@ def truck_y_at_edge_distance(edge_distance: float, heading: float = -0.03) -> fl
     return LANE + edge_distance - float(y_min)
 
 
+def yields(edge_distance, cooperativeness, truck_x=0.0, heading=-0.03) -> bool:
+    """Whether the car in lane 0, its front behind the truck's, brakes for the truck whose
+    near edge is ``edge_distance`` m from the marker (negative: over it)."""
+    world = two_vehicle_world(
+        truck_y_at_edge_distance(edge_distance, heading), truck_x - 3.0, cooperativeness, truck_x,
+        heading,
+    )  # fmt: skip
+    accel, free = car_accel(world), free_road_accel(world)
+    assert accel <= free + 1e-12
+    return accel < free - 1e-9
+
+
+def test_intention_grows_monotonically_with_the_lean_over_the_band():
+    config = IDMConfig()
+    edges = np.linspace(2.0, -2.0, 401)
+    values = truck_intention(edges, config)
+    assert np.all(np.diff(values) >= 0)
+    assert np.all(values[edges >= config.reaction_start] == 0.0)
+    assert np.all(values[edges <= config.reaction_start - config.reaction_band] == 1.0)
+    inside = (edges < config.reaction_start) & (
+        edges > config.reaction_start - config.reaction_band
+    )
+    assert np.all((values[inside] > 0) & (values[inside] < 1))
+
+
 @pytest.mark.parametrize("truck_x", [0.0, 6.0])
-def test_cooperative_car_yields_when_the_truck_leans_in_and_a_selfish_one_does_not(truck_x):
-    car_x = truck_x - 3.0  # the truck's front is ahead of the car's front
-
-    def accel_and_free(edge_distance, cooperativeness):
-        world = two_vehicle_world(
-            truck_y_at_edge_distance(edge_distance), car_x, cooperativeness, truck_x, -0.03
-        )
-        return car_accel(world), free_road_accel(world)
-
-    accel, free = accel_and_free(0.5, 1.0)  # iota = 0.5
-    assert accel < free - 0.5
-    accel, free = accel_and_free(0.5, 0.0)
-    assert accel == pytest.approx(free)
-    # c = 0.6 needs iota >= 0.4, i.e. the edge within 0.6 m of the line
-    accel, free = accel_and_free(0.35, 0.6)
-    assert accel < free - 0.5
-    accel, free = accel_and_free(0.7, 0.6)
-    assert accel == pytest.approx(free)
-    # nobody reacts beyond the reaction distance
-    accel, free = accel_and_free(1.05, 1.0)
-    assert accel == pytest.approx(free)
+def test_a_fully_cooperative_car_yields_at_the_start_of_the_band(truck_x):
+    start = IDMConfig().reaction_start
+    assert yields(start - 0.02, 1.0, truck_x)
+    assert not yields(start + 0.02, 1.0, truck_x)
 
 
-def test_selfish_car_yields_only_once_the_truck_crosses_the_line():
-    touching = two_vehicle_world(truck_y_at_edge_distance(1e-6), -3.0, 0.0, 0.0, -0.03)
-    crossed = two_vehicle_world(truck_y_at_edge_distance(-0.1), -3.0, 0.0, 0.0, -0.03)
-    assert car_accel(touching) == pytest.approx(free_road_accel(touching))
-    assert car_accel(crossed) < free_road_accel(crossed) - 0.5
+@pytest.mark.parametrize("truck_x", [0.0, 6.0])
+def test_a_selfish_car_never_yields_to_a_lean(truck_x):
+    # from centred to more than a metre over the marker, the joint still in its own lane
+    for edge in np.linspace(0.6, -1.2, 19):
+        assert not yields(float(edge), 0.0, truck_x), edge
 
 
-def test_no_yielding_to_a_truck_that_does_not_lean_in_or_is_behind():
-    # centred in its lane and heading straight, its edge is 0.6 m from the line: not leaning
+def test_a_car_yields_once_the_intention_exceeds_one_minus_its_cooperativeness():
+    config = IDMConfig()
+    for c in (0.3, 0.6, 0.9):
+        threshold = config.reaction_start - config.reaction_band * (1.0 - c)  # iota = 1 - c
+        assert yields(threshold - 0.03, c), c
+        assert not yields(threshold + 0.03, c), c
+
+
+def test_no_yielding_to_a_centred_truck_or_to_one_behind():
+    # centred in its lane and heading straight, its edge is 0.6 m from the line
     centred = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=0.0)
     assert car_accel(centred) == pytest.approx(free_road_accel(centred))
-    # the same position while heading towards the car's lane is leaning in
-    turning = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=-0.05)
-    assert car_accel(turning) < free_road_accel(turning) - 0.5
-    # heading away from the car's lane is not
-    away = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=0.05)
-    assert car_accel(away) == pytest.approx(free_road_accel(away))
     half_width = marl_highway.TruckConfig().width / 2
     car_ahead = two_vehicle_world(LANE + 0.2 + half_width, 8.0, cooperativeness=1.0)
     assert car_accel(car_ahead) == pytest.approx(free_road_accel(car_ahead))
 
 
-def test_the_truck_is_a_leader_as_soon_as_it_overlaps_the_lane_and_the_gap_ends_at_its_rear():
+def test_a_selfish_car_follows_the_truck_once_its_joint_is_in_the_lane():
+    crossed = two_vehicle_world(LANE - 0.05, -3.0, 0.0, 0.0, -0.03)
+    assert car_accel(crossed) < free_road_accel(crossed) - 0.5
+
+
+def test_a_truck_entirely_ahead_and_over_the_marker_leads_and_the_gap_ends_at_its_rear():
     truck = marl_highway.TruckConfig()
     # the truck straddles the marker, its trailer's rear 10 m ahead of the car's front
     car_x = -truck.l2 - 10.0 - 2.4
@@ -146,7 +162,7 @@ def test_driver_comes_from_the_own_observation_row():
 
 
 def test_idm_policy_pickles():
-    policy = CooperativeIDMPolicy(config=IDMConfig(reaction_distance=1.5))
+    policy = CooperativeIDMPolicy(config=IDMConfig(reaction_band=2.0))
     assert pickle.loads(pickle.dumps(policy)) == policy
 
 
@@ -163,5 +179,5 @@ def test_two_hundred_scenarios_with_the_baseline_truck_have_no_collision():
 
 
 def test_bad_idm_config_names_the_field():
-    with pytest.raises(ValueError, match="reaction_distance"):
-        IDMConfig(reaction_distance=-1.0)
+    with pytest.raises(ValueError, match="reaction_band"):
+        IDMConfig(reaction_band=-1.0)

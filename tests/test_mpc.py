@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import marl_highway
-from marl_highway.config import RoadConfig, ScenarioConfig, TruckConfig
+from marl_highway.config import ScenarioConfig
 from policies import (
     DecisionConfig,
     EgoPlan,
@@ -22,15 +22,16 @@ from policies import (
 from policies.mpc import linearised_model, riccati_residual, solve_dare, terminal_weights
 from tests.helpers import idm_policies
 
-ROAD = RoadConfig()
-TRUCK = TruckConfig()
+ENV = marl_highway.EnvConfig()
+ROAD = ENV.road
+TRUCK = ENV.truck
 V_REF = TRUCK.reference_speed
 N = 30
 
 
 @pytest.fixture(scope="module")
 def controllers():
-    return {m: LaneController(m, ROAD, TRUCK) for m in Maneuver}
+    return {m: LaneController(m, ENV) for m in Maneuver}
 
 
 def prediction(states: np.ndarray, valid: np.ndarray | None = None) -> Prediction:
@@ -47,7 +48,7 @@ def prediction(states: np.ndarray, valid: np.ndarray | None = None) -> Predictio
 
 
 def constant_speed(x: float, y: float, v: float) -> np.ndarray:
-    time = 0.2 * np.arange(N + 1)
+    time = ENV.dt * np.arange(N + 1)
     return np.stack([x + v * time, np.full(N + 1, y), np.full(N + 1, v), np.zeros(N + 1)], axis=1)
 
 
@@ -65,16 +66,23 @@ def test_free_road_tracks_speed_and_lane_centre_without_slack(controllers, maneu
         truck_state(v=V_REF - 1.0), np.zeros(2), 1, V_REF, no_traffic()
     )
     assert solution.success, solution.status
-    target = ROAD.lane_centre(1 + maneuver.lane_offset)
-    assert abs(solution.states[-1, 1] - target) < 0.15
+    start, target = ROAD.lane_centre(1), ROAD.lane_centre(1 + maneuver.lane_offset)
+    y = solution.states[:, 1]
     assert abs(solution.states[-1, 2] - V_REF) < 0.1
-    assert abs(solution.states[-1, 3]) < 0.02
     assert np.all(solution.slacks < 1e-6)
+    if maneuver is Maneuver.KEEP:
+        assert np.all(np.abs(y - start) < 1e-3) and abs(solution.states[-1, 3]) < 0.02
+    else:
+        # steering within 1 degree: a lane change takes longer than the 6 s horizon, but the
+        # plan heads for the target lane all along
+        direction = np.sign(target - start)
+        assert np.all(direction * np.diff(y) >= -1e-6)
+        assert direction * (y[-1] - start) > 1.0
     assert np.all(np.abs(solution.inputs[:, 1]) <= TRUCK.max_accel + 1e-6)
 
 
 def test_keep_lane_keeps_its_distance_behind_a_braking_leader(controllers):
-    time = 0.2 * np.arange(N + 1)
+    time = ENV.dt * np.arange(N + 1)
     speed = np.maximum(V_REF - 2.0 * time, 0.0)
     position = 30.0 + np.concatenate([[0.0], np.cumsum(0.1 * (speed[1:] + speed[:-1]))])
     leader = np.stack([position, np.full(N + 1, ROAD.lane_centre(1)), speed, np.zeros(N + 1)], 1)
@@ -124,15 +132,17 @@ def test_free_gap_in_target_lane_changes_lane(controllers, maneuver):
 
 def test_invalid_predictions_are_ignored(controllers):
     beside = constant_speed(-3.0, ROAD.lane_centre(0), V_REF)[:, None]
-    ignored = controllers[Maneuver.RIGHT].solve(
+    controller = controllers[Maneuver.RIGHT]
+    ignored = controller.solve(
         truck_state(), np.zeros(2), 1, V_REF, prediction(beside, np.zeros((N + 1, 1), bool))
     )
-    assert abs(ignored.states[-1, 1] - ROAD.lane_centre(0)) < 0.15
+    free = controller.solve(truck_state(), np.zeros(2), 1, V_REF, no_traffic())
+    np.testing.assert_allclose(ignored.states, free.states, atol=1e-6)
 
 
 def test_terminal_matrix_solves_the_riccati_equation_and_is_psd(controllers):
-    a, b = linearised_model(TRUCK, V_REF, 0.2)
-    q, r = terminal_weights(controllers[Maneuver.KEEP].config.cost)
+    a, b = linearised_model(TRUCK, V_REF, ENV.dt)
+    q, r = terminal_weights(ENV.cost)
     p = controllers[Maneuver.KEEP].terminal_matrix
     assert riccati_residual(p, a, b, q, r) < 1e-8
     np.testing.assert_array_equal(p, p.T)
@@ -190,7 +200,7 @@ def test_exit_cost_pushes_right_as_the_exit_nears():
 def test_nan_prediction_falls_back_without_raising_and_is_counted():
     env = marl_highway.parallel_env(num_cars=4)
     observations, _ = env.reset(seed=0)
-    truck = MPCTruckPolicy(env.config.road, env.config.truck)
+    truck = MPCTruckPolicy(env.config)
     first = truck.act(observations["truck"])
     assert truck.solver_failures == 0
 
@@ -209,7 +219,7 @@ def test_nan_prediction_falls_back_without_raising_and_is_counted():
 
 
 def test_infeasible_start_is_a_counted_failure(controllers):
-    too_fast = truck_state(v=40.0)  # above max_speed 20 m/s, unreachable in one step
+    too_fast = truck_state(v=40.0)  # far above v_ref + 5 km/h, unreachable in one step
     solution = controllers[Maneuver.KEEP].solve(too_fast, np.zeros(2), 1, V_REF, no_traffic())
     assert not solution.success and solution.cost == np.inf
 
@@ -219,10 +229,11 @@ FREE_GAP_SEEDS = (0, 1, 2, 3)
 
 @pytest.mark.parametrize("seed", FREE_GAP_SEEDS)
 def test_closed_loop_forced_lane_change_with_a_free_gap(seed):
-    config = marl_highway.EnvConfig(scenario=ScenarioConfig(num_cars=10, platoon_gap=(26.0, 32.0)))
+    # no car in the target lane: the lane change is free
+    config = marl_highway.EnvConfig(scenario=ScenarioConfig(num_cars=10, target_lane_share=0.0))
     env = marl_highway.HighwayEnv(config)
     policies = idm_policies(env)
-    policies["truck"] = MPCTruckPolicy(config.road, config.truck)
+    policies["truck"] = MPCTruckPolicy(config)
     result = marl_highway.run_episode(env, policies, seed=seed)
     assert result.outcome == "success", result.outcome
     assert policies["truck"].solver_failures == 0
@@ -232,7 +243,7 @@ def test_pickle_round_trip_gives_the_same_next_action():
     env = marl_highway.parallel_env(num_cars=6)
     observations, _ = env.reset(seed=3)
     policies = idm_policies(env)
-    truck = MPCTruckPolicy(env.config.road, env.config.truck)
+    truck = MPCTruckPolicy(env.config)
     policies["truck"] = truck
     from marl_highway.runner import act_all
 

@@ -14,7 +14,7 @@ from coupling import (
     as_predictor,
 )
 from marl_highway.world import TRUCK, step_world, world_from_observation
-from policies import CooperativeIDMPolicy, EgoPlan, world_controls
+from policies import CooperativeIDMPolicy, keep_lane_plan, world_controls
 
 N = 30
 
@@ -26,36 +26,35 @@ def scene():
     return env.config, observations["truck"]
 
 
-def simulate(config, observation, truck_inputs):
-    """The simulator itself, from the world the observation describes: the truck driven by
-    ``truck_inputs``, every car by cooperative IDM. Returns the truck's states and the world
-    states over the horizon."""
-    world = world_from_observation(observation, config.road)
+def simulate(config, observation, plan):
+    """The simulator itself, from the world the observation describes: the truck placed on
+    the plan's states at every step, every car on cooperative IDM. Returns the world states
+    over the horizon."""
+    world = world_from_observation(observation, config)
     cars = np.arange(1, world.num_vehicles)
-    truck_states, worlds = [world.state[TRUCK].copy()], [world.state.copy()]
-    for u in truck_inputs:
+    worlds = [world.state.copy()]
+    for k in range(plan.horizon):
+        world.state[TRUCK] = plan.states[k]
         actions = np.zeros((world.num_vehicles, 2))
-        actions[TRUCK] = u
         actions[cars] = world_controls(world, cars)
         world = step_world(world, actions, config.dt, detect=False)
-        truck_states.append(world.state[TRUCK].copy())
         worlds.append(world.state.copy())
-    return np.array(truck_states), np.array(worlds)
+    return np.array(worlds)
 
 
 def lean_right_plan(config, observation):
-    inputs = np.zeros((N, 2))
-    inputs[:6, 0] = -0.03  # steer towards lane 0, then straight
-    inputs[6:12, 0] = 0.03
-    states, _ = simulate(config, observation, inputs)
-    return EgoPlan(states=states, inputs=inputs)
+    """The truck driving straight on, its joint 0.9 m right of its lane centre (its edge 0.3 m
+    over the marker to lane 0)."""
+    x0 = observation[0, marl_highway.OBS["p_x"] : marl_highway.OBS["theta_2"] + 1].astype(float)
+    x0[1] -= 0.9
+    return keep_lane_plan(x0, N, config.dt)
 
 
 def test_model_predictor_without_noise_is_the_simulator(scene):
     config, observation = scene
     plan = lean_right_plan(config, observation)
     prediction = ModelPredictor(config, sigma=0.0)(observation[None], plan)
-    _, worlds = simulate(config, observation, plan.inputs)
+    worlds = simulate(config, observation, plan)
     np.testing.assert_array_equal(prediction.states, worlds[:, prediction.slots, :4])
     assert prediction.valid.all() and prediction.inputs.shape == (N, 10, 2)
 
@@ -94,8 +93,8 @@ def test_prediction_is_conditioned_on_the_plan(scene):
     config, observation = scene
     predictor = ModelPredictor(config, sigma=0.0)
     leaning = predictor(observation[None], lean_right_plan(config, observation))
-    straight_states, _ = simulate(config, observation, np.zeros((N, 2)))
-    straight = predictor(observation[None], EgoPlan(straight_states, np.zeros((N, 2))))
+    x0 = observation[0, marl_highway.OBS["p_x"] : marl_highway.OBS["theta_2"] + 1]
+    straight = predictor(observation[None], keep_lane_plan(x0.astype(float), N, config.dt))
     lane_0 = observation[1:, marl_highway.OBS["p_y"]] < 3.75
     difference = np.abs(leaning.states[-1, :, 0] - straight.states[-1, :, 0])
     assert difference[lane_0].max() > 1.0  # some car in the target lane yields
@@ -105,16 +104,26 @@ def test_prediction_is_conditioned_on_the_plan(scene):
 def test_noise_is_reproducible_from_the_seed(scene):
     config, observation = scene
     plan = lean_right_plan(config, observation)
-    first = ModelPredictor(config, sigma=0.5, seed=3)(observation[None], plan)
-    again = ModelPredictor(config, sigma=0.5, seed=3)(observation[None], plan)
-    other = ModelPredictor(config, sigma=0.5, seed=4)(observation[None], plan)
+
+    def seeded(seed):
+        predictor = ModelPredictor(config, sigma=0.5)
+        predictor.reset(seed=seed)
+        return predictor
+
+    first = seeded(3)(observation[None], plan)
+    again = seeded(3)(observation[None], plan)
+    other = seeded(4)(observation[None], plan)
     clean = ModelPredictor(config, sigma=0.0)(observation[None], plan)
+    unseeded = ModelPredictor(config, sigma=0.5)(observation[None], plan)
+    np.testing.assert_array_equal(  # one seed path: no reset is the same as reset(seed=0)
+        unseeded.states, seeded(0)(observation[None], plan).states
+    )
     np.testing.assert_array_equal(first.states, again.states)
     assert not np.array_equal(first.states, other.states)
     noise = first.inputs[..., 1] - clean.inputs[..., 1]
     assert 0.2 < noise.std() < 0.8
     assert np.all(np.abs(first.inputs[..., 1]) <= 4.0)
-    predictor = ModelPredictor(config, sigma=0.5, seed=3)
+    predictor = seeded(3)
     predictor(observation[None], plan)
     predictor.reset(seed=3)
     np.testing.assert_array_equal(predictor(observation[None], plan).states, first.states)
@@ -124,15 +133,15 @@ def test_a_positions_only_black_box_is_adapted(scene):
     config, observation = scene
     plan = lean_right_plan(config, observation)
     reference = ConstantVelocityPredictor(config.dt)(observation[None], plan)
-    adapted = as_predictor(lambda history, ego_plan: reference.states[..., :2])
+    adapted = as_predictor(lambda history, ego_plan: reference.states[..., :2], config.dt)
     assert isinstance(adapted, PredictorAdapter)
     prediction = adapted(observation[None], plan)
     np.testing.assert_allclose(prediction.states, reference.states, atol=1e-6)
     np.testing.assert_array_equal(prediction.slots, reference.slots)
     with pytest.raises(ValueError, match=r"\(31, 10, 2\)"):
-        as_predictor(lambda history, ego_plan: np.zeros((3, 2)))(observation[None], plan)
+        as_predictor(lambda history, ego_plan: np.zeros((3, 2)), config.dt)(observation[None], plan)
     with pytest.raises(ValueError, match="callable"):
-        as_predictor(42)
+        as_predictor(42, config.dt)
 
 
 def test_model_predictor_rejects_a_negative_sigma(scene):

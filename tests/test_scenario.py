@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from marl_highway.config import EnvConfig, RoadConfig, ScenarioConfig
+from marl_highway.drivers import DRIVER
 from marl_highway.geometry import colliding_vehicles
 from marl_highway.scenario import sample_scenario
 from marl_highway.world import TRUCK
@@ -46,11 +47,25 @@ def test_adjacent_lane_gaps_are_shorter_than_the_truck_and_a_yielder_exists():
             order = members[np.argsort(x_min[members])]
             gaps = x_min[order[1:]] - x_max[order[:-1]]
             assert (gaps < truck_length).all()
+        # the truck overlaps a target-lane car at t = 0: it cannot change lanes at once
         target = np.flatnonzero((lanes == 0) & (np.arange(world.num_vehicles) > 0))
-        behind = target[x_max[target] < x_max[TRUCK]]
-        if behind.size:
-            yielder = behind[np.argmax(x_max[behind])]
-            assert world.driver[yielder, 5] >= config.scenario.min_yielder_cooperativeness
+        assert target.size == 5
+        overlaps = (x_max[target] > x_min[TRUCK]) & (x_min[target] < x_max[TRUCK])
+        assert overlaps.any()
+        # feasibility rule: a cooperative enough car within reach that is not the one beside
+        middle = 0.5 * (x_min[TRUCK] + x_max[TRUCK])
+        centres = world.state[target, 0]
+        beside = target[np.argmin(np.abs(centres - middle))]
+        within = target[(np.abs(centres - middle) <= config.scenario.reach) & (target != beside)]
+        cooperativeness = world.driver[within, DRIVER["cooperativeness"]]
+        assert (cooperativeness >= config.scenario.feasible_cooperativeness).any(), seed
+
+
+def test_platoons_move_near_the_truck_speed():
+    config, world = scenario(3, num_cars=10)
+    v_ref = config.truck.reference_speed
+    speeds = world.state[1:, 2]
+    assert np.all(np.abs(speeds / v_ref - 1.0) <= 0.05 + 1e-12)
 
 
 def test_same_seed_same_scenario_other_seed_other_scenario():
@@ -65,7 +80,7 @@ def test_driver_parameters_stay_in_their_documented_ranges():
     config, world = scenario(1, num_cars=400, num_lanes=6)
     drivers = world.driver[1:]
     v_ref = config.truck.reference_speed
-    assert (drivers[:, 0] >= 0.9 * v_ref).all() and (drivers[:, 0] <= 1.2 * v_ref).all()
+    assert (drivers[:, 0] >= 0.95 * v_ref).all() and (drivers[:, 0] <= 1.1 * v_ref).all()
     assert (drivers[:, 1] >= 0.8).all() and (drivers[:, 1] <= 2.0).all()
     assert (drivers[:, 5] >= 0).all() and (drivers[:, 5] <= 1).all()
     assert drivers[:, 5].std() > 0.2

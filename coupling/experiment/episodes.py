@@ -120,7 +120,7 @@ class TableIEpisode:
     ) -> tuple[marl_highway.EpisodeResult, dict, marl_highway.HighwayEnv]:
         """Run the episode of ``task``; returns the result, the policies and the env."""
         env = self.make_env("rgb_array" if record_frames else None)
-        policies = make_policies(env.config, task.controller, self.predictor, task.sigma, task.seed)
+        policies = make_policies(env.config, task.controller, self.predictor, task.sigma)
         result = marl_highway.run_episode(
             env, policies, seed=task.seed, record_frames=record_frames
         )

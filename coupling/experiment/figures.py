@@ -73,7 +73,7 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
     Algorithm 1 for the right-lane-change controller, at the step of the sweep's episode
     ``task`` (a PP-DMPC one) with the most iterations (paper Fig. 2)."""
     env = episode.make_env()
-    policies = make_policies(env.config, task.controller, episode.predictor, task.sigma, task.seed)
+    policies = make_policies(env.config, task.controller, episode.predictor, task.sigma)
     truck = policies[marl_highway.TRUCK_AGENT]
     truck.keep_iterates = True
     reset_policies(env, policies, task.seed)  # as in the sweep's episode of this task

@@ -108,6 +108,9 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
         "controllers": controllers,
         "reference": {"controller": reference, "sigma": sigmas[-1] if sigmas else None},
         "errors": sum(1 for r in rows if r["outcome"] == "error"),
+        "error_rows": [
+            {"key": r.get("key"), "error": r.get("error")} for r in rows if r["outcome"] == "error"
+        ],
         "results": {},
     }
     for controller in controllers:
@@ -170,13 +173,16 @@ TABLE_COLUMNS = (
 
 CONTROLLER_NAMES = {
     "dc-mpc": "DC-MPC",
+    "dc-mpc-previous-plan": "DC-MPC, previous plan",
     "pp-dmpc": "PP-DMPC",
     "mpc": "MPC",
     "keep-lane": "Keep lane",
 }
 
 
-def format_table(summary: dict, order: Sequence[str] = ("dc-mpc", "pp-dmpc")) -> str:
+def format_table(
+    summary: dict, order: Sequence[str] = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
+) -> str:
     """Table I as Markdown: one row per controller, each cell ``a/b/c`` over the sigmas."""
     sigmas = summary["sigmas"]
     controllers = [c for c in order if c in summary["results"]]
@@ -197,4 +203,7 @@ def format_table(summary: dict, order: Sequence[str] = ("dc-mpc", "pp-dmpc")) ->
             cells.append(_joined(values, digits))
         name = CONTROLLER_NAMES.get(controller, controller)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if summary.get("errors"):
+        lines += ["", f"{summary['errors']} episode(s) raised and are left out of the table:"]
+        lines += [f"- {r['key']}: {r['error']}" for r in summary.get("error_rows", [])]
     return "\n".join(lines) + "\n"

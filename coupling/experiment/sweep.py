@@ -31,7 +31,7 @@ TIMING_TOTALS = ("wall_s", "planner_s", "prediction_s", "simulation_s")
 class SweepSettings:
     """Everything that defines a sweep (SI units)."""
 
-    controllers: tuple[str, ...] = ("dc-mpc", "pp-dmpc")
+    controllers: tuple[str, ...] = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
     sigmas: tuple[float, ...] = (0.1, 0.5, 1.0)
     """Model predictor noise ``sigma_a`` in m/s^2."""
     scenarios: int = 100

@@ -58,7 +58,8 @@ Constraints at stages ``k = 1 .. N``:
   vehicles the sign that keeps it in its own. Our ``d_w`` stands outside ``beta`` (the paper
   writes it inside), so that it widens the gap for either sign. Invalid predictions get
   ``a0 = 0``.
-* Everywhere: ``p_y`` within the road's edges shrunk by ``d_w``; ``0 <= v_x <= max_speed``;
+* Everywhere: ``p_y`` within the road's edges shrunk by ``d_w``; ``0 <= v_x <= v_ref +
+  speed_margin``;
   ``|theta_1|, |theta_2| <= max_heading``; steering and
   acceleration limits.
 """

@@ -7,12 +7,13 @@ vector that the solver, the warm start and the unpacking share.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
 
-from marl_highway.config import CostWeights, RoadConfig, TruckConfig
+from marl_highway.config import KMH, CostWeights, EnvConfig, RoadConfig, TruckConfig
 from marl_highway.validation import check_integer, check_integers, check_numbers
 
 NX, NU = 5, 2
@@ -33,19 +34,22 @@ class Maneuver(str, Enum):
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """Tuning of the truck's MPCs. SI units; see ``policies.mpc`` for the symbols."""
+    """Tuning of the truck's MPCs. SI units; see ``policies.mpc`` for the symbols and
+    ``docs/parameters.md`` for every value's source.
+
+    The model, its step ``dt``, the limits and the cost weights are not here: they are the
+    env's (``EnvConfig``), which every controller is built from.
+    """
 
     horizon: int = 30
     """``N``, steps of the horizon."""
-    dt: float = 0.2
-    """Step of the horizon in s (the env's ``dt``)."""
-    cost: CostWeights = field(default_factory=CostWeights)
-    """``Q``, ``R`` and ``R_d`` (shared with the env's reward)."""
-    slack_weight: float = 1e4
+    slack_weight: float = 3e6
     """``q_s`` on squared slacks."""
-    slack_linear_weight: float = 1e3
-    """``q_l`` on the slacks themselves (exact penalty)."""
-    distance_margin: float = 2.0
+    slack_linear_weight: float = 3e5
+    """``q_l`` on the slacks themselves (exact penalty: above the constraints' multipliers,
+    which grow with the cost weights, so that slacks stay zero whenever the constraints can
+    be met)."""
+    distance_margin: float = 5.0
     """``d_s`` in m, longitudinal margin ahead of the tractor."""
     time_headway: float = 0.5
     """``T_s`` in s, speed-dependent part of the longitudinal margin ahead."""
@@ -60,9 +64,9 @@ class MPCConfig:
     feels the way out of a window a few metres before it reaches the edge."""
     span_margin: float = 0.1
     """Added to the truck's half width to make ``d_w``, its maximum lateral span, in m."""
-    max_speed: float = 20.0
-    """m/s."""
-    max_heading: float = 0.35
+    speed_margin: float = 5.0 * KMH
+    """m/s the planned speed may exceed the reference speed (``v_x <= v_ref + margin``)."""
+    max_heading: float = math.pi / 8.0
     """rad, bound on ``theta_1`` and ``theta_2``."""
     current_lane_vehicles: int = 2
     """Vehicles ahead in the current lane constrained by ``lc``/``rc``."""
@@ -82,11 +86,9 @@ class MPCConfig:
     def __post_init__(self) -> None:
         check_integer("MPCConfig", "horizon", self.horizon, 2, 200)
         positive = (
-            "dt",
             "window_sharpness",
             "slack_weight",
             "distance_margin",
-            "max_speed",
             "max_heading",
             "consider_range",
             "tolerance",
@@ -94,7 +96,13 @@ class MPCConfig:
             "warm_bound_push",
         )
         check_numbers(self, positive)
-        margins = ("slack_linear_weight", "time_headway", "rear_margin", "lateral_margin")
+        margins = (
+            "slack_linear_weight",
+            "time_headway",
+            "rear_margin",
+            "lateral_margin",
+            "speed_margin",
+        )
         check_numbers(self, (*margins, "span_margin"), positive=False)
         counts = ("current_lane_vehicles", "target_lane_vehicles", "max_iterations")
         check_integers(self, (*counts, "funnel_steps"), 1)
@@ -182,9 +190,30 @@ class LaneProblem:
     sizes derived from them."""
 
     maneuver: Maneuver
-    road: RoadConfig
-    truck: TruckConfig
+    env: EnvConfig
+    """The env's configuration: the road, the truck, ``dt`` and the cost weights."""
     config: MPCConfig
+
+    @property
+    def road(self) -> RoadConfig:
+        return self.env.road
+
+    @property
+    def truck(self) -> TruckConfig:
+        return self.env.truck
+
+    @property
+    def dt(self) -> float:
+        return self.env.dt
+
+    @property
+    def cost(self) -> CostWeights:
+        return self.env.cost
+
+    @property
+    def max_speed(self) -> float:
+        """m/s: ``v_ref + speed_margin``."""
+        return self.truck.reference_speed + self.config.speed_margin
 
     @property
     def num_constraints(self) -> int:

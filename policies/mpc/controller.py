@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from typing import Any
 
 import numpy as np
 
-from marl_highway.config import RoadConfig, TruckConfig
+from marl_highway.config import EnvConfig
 from policies.mpc.config import LaneProblem, Maneuver, MPCConfig
 from policies.mpc.formulation import build_solvers, linearised_model
 from policies.mpc.parameters import references, stage_parameters, variable_bounds
@@ -22,25 +23,34 @@ logger = logging.getLogger(__name__)
 SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 
 
+def terminal_matrix(problem: LaneProblem) -> np.ndarray:
+    """``P (5, 5)``: the DARE of the RK4 model linearised at straight driving at ``v_ref``."""
+    truck = problem.truck
+    a, b = linearised_model(truck, truck.reference_speed, problem.dt)
+    q, r = terminal_weights(problem.cost)
+    return solve_dare(a, b, q, r)
+
+
+@functools.lru_cache(maxsize=64)
+def cached_solvers(problem: LaneProblem) -> dict[str, Any]:
+    """The IPOPT solvers of ``problem``, built once per process: building the NLP takes
+    about a second per controller, and every episode of a sweep asks for the same three.
+    ``LaneProblem`` is frozen, so equal problems share solvers; the solvers keep no state
+    between calls that a caller reads, other than ``stats()`` right after its own call."""
+    return build_solvers(problem, terminal_matrix(problem))
+
+
 class LaneController:
     """The NLP of one maneuver, built once and solved many times.
 
     Picklable: the CasADi solver is rebuilt on first use after unpickling.
     """
 
-    def __init__(
-        self,
-        maneuver: Maneuver,
-        road: RoadConfig,
-        truck: TruckConfig,
-        config: MPCConfig | None = None,
-    ) -> None:
+    def __init__(self, maneuver: Maneuver, env: EnvConfig, config: MPCConfig | None = None) -> None:
         self.problem = LaneProblem(
-            Maneuver(maneuver), road, truck, MPCConfig() if config is None else config
+            Maneuver(maneuver), env, MPCConfig() if config is None else config
         )
-        a, b = linearised_model(truck, truck.reference_speed, self.problem.config.dt)
-        q, r = terminal_weights(self.problem.config.cost)
-        self.terminal_matrix = solve_dare(a, b, q, r)
+        self.terminal_matrix = terminal_matrix(self.problem)
         self.variable_bounds = variable_bounds(self.problem)  # the same for every solve
         self._solvers: dict[str, Any] | None = None
 
@@ -61,7 +71,7 @@ class LaneController:
     @property
     def solvers(self) -> dict[str, Any]:
         if self._solvers is None:
-            self._solvers = build_solvers(self.problem, self.terminal_matrix)
+            self._solvers = cached_solvers(self.problem)
         return self._solvers
 
     def stage_parameters(self, x0: np.ndarray, lane: int, prediction: Prediction) -> np.ndarray:

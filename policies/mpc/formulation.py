@@ -70,13 +70,15 @@ def expressions(
         objective += stage_cost(
             states[1, k],
             states[2, k],
+            states[3, k],
+            states[4, k],
             inputs[0, k],
             inputs[1, k],
             previous[0],
             previous[1],
             y_ref,
             v_ref,
-            cfg.cost,
+            problem.cost,
         )
         previous = inputs[:, k]
     terminal_error = states[:, n] - casadi.vertcat(0, y_ref, v_ref, 0, 0)
@@ -86,7 +88,7 @@ def expressions(
 
     equalities = [states[:, 0] - x0]
     equalities += [
-        states[:, k + 1] - rk4_step(ode, states[:, k], inputs[:, k], cfg.dt) for k in range(n)
+        states[:, k + 1] - rk4_step(ode, states[:, k], inputs[:, k], problem.dt) for k in range(n)
     ]
     inequalities = []
     sharp = cfg.window_sharpness

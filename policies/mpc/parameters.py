@@ -97,7 +97,13 @@ def variable_bounds(problem: LaneProblem) -> tuple[np.ndarray, np.ndarray]:
     n, m = cfg.horizon, problem.num_constraints
     state_low = np.array([-np.inf, problem.span, 0.0, -cfg.max_heading, -cfg.max_heading])
     state_high = np.array(
-        [np.inf, problem.road.width - problem.span, cfg.max_speed, cfg.max_heading, cfg.max_heading]
+        [
+            np.inf,
+            problem.road.width - problem.span,
+            problem.max_speed,
+            cfg.max_heading,
+            cfg.max_heading,
+        ]
     )
     x_low = np.tile(state_low, n + 1)
     x_high = np.tile(state_high, n + 1)

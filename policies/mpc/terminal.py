@@ -35,6 +35,6 @@ def riccati_residual(p: np.ndarray, a: np.ndarray, b: np.ndarray, q: np.ndarray,
 
 def terminal_weights(cost: CostWeights) -> tuple[np.ndarray, np.ndarray]:
     """``Q (5, 5)`` and ``R (2, 2)`` (input order ``[delta, a]``) of eq. 13."""
-    q = np.diag([0.0, cost.lateral, cost.speed, 0.0, 0.0])
+    q = np.diag([0.0, cost.lateral, cost.speed, cost.heading, cost.heading])
     r = np.diag([cost.steer, cost.accel])
     return q, r

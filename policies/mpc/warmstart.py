@@ -50,7 +50,7 @@ def rollout(problem: LaneProblem, x0: np.ndarray, inputs: np.ndarray) -> np.ndar
     states = np.empty((inputs.shape[0] + 1, NX))
     states[0] = x0
     for k, u in enumerate(inputs):
-        states[k + 1] = rk4_step(ode, states[k], u, problem.config.dt)
+        states[k + 1] = rk4_step(ode, states[k], u, problem.dt)
     return states
 
 
@@ -83,7 +83,7 @@ def shift(problem: LaneProblem, solution: Solution, x0: np.ndarray | None = None
             lambda x, u: truck_ode(x, u, truck.l1, truck.l2),
             solution.states[-1],
             np.zeros(NU),
-            problem.config.dt,
+            problem.dt,
         )
         states = np.vstack([solution.states[1:], last])
     else:
