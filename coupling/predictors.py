@@ -127,15 +127,24 @@ class PolicyPredictor:
     drive cooperative IDM) on the observation it would get in that world, then the world
     steps. Policies with ``act_world(world, slots)`` (cooperative IDM) are called on the world
     directly, others in batches (``act_batch``) or one by one. This is the non-cooperative
-    DMPC view in which the other agents' policies are the predictor.
+    DMPC view in which the other agents' policies are the predictor. When one policy with a
+    compiled ``rollout`` drives every car (cooperative IDM), the whole horizon runs in
+    compiled code; ``reference=True`` forces the step-by-step loop (``rollout_reference``),
+    which gives the same numbers to rounding.
 
     ``config`` must be the env's configuration (road, limits, observation layout, ``dt``).
     """
 
-    def __init__(self, config: EnvConfig, policies: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        config: EnvConfig,
+        policies: Mapping[str, Any] | None = None,
+        reference: bool = False,
+    ) -> None:
         self.config = config
         self.policies = dict(policies or {})
         self.default_policy = CooperativeIDMPolicy(road=config.road)
+        self.reference = reference
 
     def reset(self, seed: int | None = None) -> None:
         """Stateless apart from subclasses' noise."""
@@ -143,9 +152,10 @@ class PolicyPredictor:
     def policy_for(self, slot: int) -> Any:
         return self.policies.get(agent_name(slot), self.default_policy)
 
-    def perturb(self, controls: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        """Hook on the cars' controls ``(len(slots), 2)`` at each predicted step."""
-        return controls
+    def noise(self, horizon: int, count: int) -> np.ndarray:
+        """``(horizon, count)`` additive noise on the cars' accelerations, m/s^2 (none
+        here; ``ModelPredictor`` draws it)."""
+        return np.zeros((horizon, count))
 
     def groups(self, slots: np.ndarray) -> list[tuple[Any, np.ndarray, np.ndarray]]:
         """``(policy, rows, slots)`` for each distinct policy among the cars ``slots``."""
@@ -184,34 +194,43 @@ class PolicyPredictor:
         world = world_from_observation(observation, self.config)
         slots = rows[:, OBS["slot"]].astype(np.int64)
         horizon = ego_plan.horizon
+        # the truck is where the plan puts it, not where its inputs would take it: the
+        # plans of Algorithm 1 are convex combinations, not model rollouts
+        truck_states = ego_plan.states[:horizon]
+        noise = self.noise(horizon, slots.size)
+        groups = self.groups(slots)
+        if not self.reference and len(groups) == 1 and hasattr(groups[0][0], "rollout"):
+            states, inputs = groups[0][0].rollout(world, slots, truck_states, noise, self.config.dt)
+        else:
+            states, inputs = self.rollout_reference(world, slots, truck_states, noise, groups)
+        return prediction_from_rows(rows, states, inputs)
+
+    def rollout_reference(
+        self,
+        world: World,
+        slots: np.ndarray,
+        truck_states: np.ndarray,
+        noise: np.ndarray,
+        groups: list[tuple[Any, np.ndarray, np.ndarray]],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The rollout one step at a time in Python: for policies without a compiled
+        ``rollout``, and the reference the compiled path is checked against."""
+        horizon = truck_states.shape[0]
         states = np.empty((horizon + 1, slots.size, 4))
         inputs = np.zeros((horizon, slots.size, 2))
-        valid = np.ones((horizon + 1, slots.size), dtype=bool)
         states[0] = world.state[slots, :4]
         actions = np.zeros((world.num_vehicles, 2))
         limits = world.max_accel[slots]
-        groups = self.groups(slots)
         for k in range(horizon):
-            # the truck is where the plan puts it, not where its inputs would take it: the
-            # plans of Algorithm 1 are convex combinations, not model rollouts
-            world.state[TRUCK] = ego_plan.states[k]
-            controls = self.perturb(self.car_controls(world, slots, groups), slots)
+            world.state[TRUCK] = truck_states[k]
+            controls = self.car_controls(world, slots, groups)
+            controls[:, 1] += noise[k]
             controls[:, 1] = np.minimum(np.maximum(controls[:, 1], -limits), limits)
             actions[slots] = controls
             inputs[k] = controls
             world = step_world(world, actions, self.config.dt, detect=False)
             states[k + 1] = world.state[slots, :4]
-            valid[k + 1] = world.alive[slots]
-        prediction = prediction_from_rows(rows, states, inputs)
-        return Prediction(
-            states=prediction.states,
-            valid=valid,
-            slots=prediction.slots,
-            front_length=prediction.front_length,
-            rear_length=prediction.rear_length,
-            width=prediction.width,
-            inputs=inputs,
-        )
+        return states, inputs
 
 
 class ModelPredictor(PolicyPredictor):
@@ -231,17 +250,17 @@ class ModelPredictor(PolicyPredictor):
         config: EnvConfig,
         sigma: float = 0.1,
         policies: Mapping[str, Any] | None = None,
+        reference: bool = False,
     ) -> None:
         check_number("ModelPredictor", "sigma", sigma, minimum=0)
-        super().__init__(config, policies)
+        super().__init__(config, policies, reference)
         self.sigma = float(sigma)
         self.rng = np.random.default_rng(0)
 
     def reset(self, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def perturb(self, controls: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    def noise(self, horizon: int, count: int) -> np.ndarray:
         if self.sigma > 0:
-            controls = controls.copy()
-            controls[:, 1] += self.rng.normal(0.0, self.sigma, size=slots.size)
-        return controls
+            return self.rng.normal(0.0, self.sigma, size=(horizon, count))
+        return np.zeros((horizon, count))

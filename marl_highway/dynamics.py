@@ -18,10 +18,33 @@ Car (the same kinematic bicycle without the trailer), state ``[p_x, p_y, v_x, th
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
+import numba
 import numpy as np
+
+
+def derivatives_for(xp: Any) -> Callable[..., tuple[Any, Any, Any, Any, Any]]:
+    """The tractor-trailer equations with ``sin``, ``cos`` and ``tan`` taken from ``xp``.
+
+    The one definition of the model: ``truck_derivatives`` calls it with ``numpy`` or
+    ``casadi``, and the compiled kernels (``rk4_vehicles``) compile it with ``math``.
+    """
+    sin, cos, tan = xp.sin, xp.cos, xp.tan
+
+    def derivatives(p_x, p_y, v_x, theta_1, theta_2, delta, accel, l1, l2):
+        cos_1 = cos(theta_1)
+        return (
+            v_x,
+            v_x * tan(theta_1),
+            accel * cos_1,
+            v_x * tan(delta) / (l1 * cos_1),
+            v_x * sin(theta_1 - theta_2) / (l2 * cos_1),
+        )
+
+    return derivatives
 
 
 def truck_derivatives(
@@ -36,16 +59,9 @@ def truck_derivatives(
     l2: Any,
     xp: Any = np,
 ) -> tuple[Any, Any, Any, Any, Any]:
-    """Time derivatives of the tractor-trailer state (m/s, m/s, m/s^2, rad/s, rad/s)."""
-    del p_x, p_y  # the motion does not depend on where the truck is
-    cos_1 = xp.cos(theta_1)
-    return (
-        v_x,
-        v_x * xp.tan(theta_1),
-        accel * cos_1,
-        v_x * xp.tan(delta) / (l1 * cos_1),
-        v_x * xp.sin(theta_1 - theta_2) / (l2 * cos_1),
-    )
+    """Time derivatives of the tractor-trailer state (m/s, m/s, m/s^2, rad/s, rad/s); the
+    motion does not depend on where the truck is."""
+    return derivatives_for(xp)(p_x, p_y, v_x, theta_1, theta_2, delta, accel, l1, l2)
 
 
 def car_derivatives(
@@ -82,24 +98,6 @@ def car_ode(state: np.ndarray, control: np.ndarray, wheelbase: Any) -> np.ndarra
     )
 
 
-def vehicle_rows_ode(
-    state_rows: np.ndarray,
-    control_rows: np.ndarray,
-    wheelbase: np.ndarray,
-    trailer_wheelbase: np.ndarray,
-) -> np.ndarray:
-    """All vehicles at once in component-major layout: ``state_rows (5, V)``,
-    ``control_rows (2, V)``, ``wheelbase (V,)`` = ``l_1`` or the car's wheelbase,
-    ``trailer_wheelbase (V,)`` = ``l_2`` (any positive value for cars) -> ``(5, V)``.
-
-    For a car the first four rows are exactly ``car_derivatives``; its fifth row is
-    meaningless and the simulator resets ``theta_2 = theta_1`` after each step.
-    """
-    return np.stack(
-        truck_derivatives(*state_rows, *control_rows, wheelbase, trailer_wheelbase), axis=0
-    )
-
-
 def rk4_step(ode: Callable[[Any, Any], Any], state: Any, control: Any, dt: float) -> Any:
     """One classical Runge-Kutta step of ``dx/dt = ode(x, u)`` with ``u`` held over ``dt``.
 
@@ -110,3 +108,62 @@ def rk4_step(ode: Callable[[Any, Any], Any], state: Any, control: Any, dt: float
     k3 = ode(state + (0.5 * dt) * k2, control)
     k4 = ode(state + dt * k3, control)
     return state + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+_scalar_derivatives = numba.njit(cache=True)(derivatives_for(math))
+
+
+@numba.njit(cache=True)
+def _rk4_one(x, delta, accel, l1, l2, dt, out):
+    """One RK4 step of one tractor-trailer state ``x (5,)`` into ``out (5,)``."""
+    k = np.empty((4, 5))
+    stage = np.empty(5)
+    for s in range(4):
+        scale = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
+        for c in range(5):
+            stage[c] = x[c] if s == 0 else x[c] + scale * k[s - 1, c]
+        d = _scalar_derivatives(
+            stage[0], stage[1], stage[2], stage[3], stage[4], delta, accel, l1, l2
+        )
+        k[s, 0], k[s, 1], k[s, 2], k[s, 3], k[s, 4] = d
+    for c in range(5):
+        out[c] = x[c] + (dt / 6.0) * (k[0, c] + 2.0 * k[1, c] + 2.0 * k[2, c] + k[3, c])
+
+
+@numba.njit(cache=True)
+def rk4_vehicles(
+    state: np.ndarray,
+    controls: np.ndarray,
+    wheelbase: np.ndarray,
+    trailer_wheelbase: np.ndarray,
+    dt: float,
+) -> np.ndarray:
+    """The compiled world step of the dynamics: one RK4 step ``dt`` of every vehicle.
+
+    ``state (V, 5)``, ``controls (V, 2)`` (held over the step), ``wheelbase (V,)`` (``l_1``
+    or the car's), ``trailer_wheelbase (V,)`` (``l_2``; any positive value for a car) ->
+    ``(V, 5)``. The same equations as ``truck_derivatives`` and ``rk4_step``; afterwards the
+    speed is floored at 0 and, for the cars (slots 1 ..), ``theta_2 = theta_1``.
+    """
+    num = state.shape[0]
+    out = np.empty((num, 5))
+    for i in range(num):
+        _rk4_one(
+            state[i], controls[i, 0], controls[i, 1], wheelbase[i], trailer_wheelbase[i], dt, out[i]
+        )
+        if out[i, 2] < 0.0:
+            out[i, 2] = 0.0
+        if i > 0:
+            out[i, 4] = out[i, 3]  # cars have no trailer
+    return out
+
+
+@numba.njit(cache=True)
+def rk4_rollout(x0: np.ndarray, inputs: np.ndarray, l1: float, l2: float, dt: float) -> np.ndarray:
+    """States ``(N + 1, 5)`` of the tractor-trailer model driven by ``inputs (N, 2)`` from
+    ``x0 (5,)``, RK4 steps of ``dt`` s (the planner's model: no speed floor)."""
+    states = np.empty((inputs.shape[0] + 1, 5))
+    states[0] = x0
+    for k in range(inputs.shape[0]):
+        _rk4_one(states[k], inputs[k, 0], inputs[k, 1], l1, l2, dt, states[k + 1])
+    return states

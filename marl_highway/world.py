@@ -14,7 +14,7 @@ import numpy as np
 
 from marl_highway.config import EnvConfig, RoadConfig
 from marl_highway.drivers import DRIVER_FIELDS
-from marl_highway.dynamics import rk4_step, vehicle_rows_ode
+from marl_highway.dynamics import rk4_vehicles
 from marl_highway.geometry import (
     Footprint,
     colliding_vehicles,
@@ -136,18 +136,11 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
     """
     controls = clip_actions(world, np.asarray(actions, dtype=np.float64))
     alive = world.alive
-    trailer = world.rear_length  # l_2 for the truck; any positive value serves for cars
-    rows = rk4_step(
-        lambda x, u: vehicle_rows_ode(x, u, world.wheelbase, trailer),
-        world.state.T,
-        controls.T,
-        dt,
-    )
-    rows[4, 1:] = rows[3, 1:]  # cars have no trailer
-    np.maximum(rows[2], 0.0, out=rows[2])
-    new_state = np.where(alive[:, None], rows.T, world.state)
+    # l_2 is the truck's rear length; any positive value serves for the cars
+    moved = rk4_vehicles(world.state, controls, world.wheelbase, world.rear_length, float(dt))
+    new_state = np.where(alive[:, None], moved, world.state)
     if detect:
-        footprint = world.footprint(rows.T)
+        footprint = world.footprint(moved)
         x_min, x_max, y_min, y_max = vehicle_extents(footprint)
         collided = colliding_vehicles(footprint, alive, extents=(x_min, x_max, y_min, y_max))
         off_road = alive & off_road_vehicles(y_min, y_max, world.road.width)

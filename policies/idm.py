@@ -41,12 +41,15 @@ Everything is vectorised over the acting vehicles (``act_batch`` and ``world_con
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 
+import numba
 import numpy as np
 
 from marl_highway.config import RoadConfig
 from marl_highway.drivers import DRIVER, DRIVER_FIELDS, DriverParams
+from marl_highway.dynamics import rk4_vehicles
 from marl_highway.geometry import Footprint, vehicle_extents
 from marl_highway.validation import check_numbers
 from marl_highway.world import OBS, World, observation_table
@@ -111,6 +114,7 @@ def cooperative_idm_controls(
     road: RoadConfig,
     config: IDMConfig,
     cooperative: bool = True,
+    reference: bool = False,
 ) -> np.ndarray:
     """Controls ``(B, 2)`` ``[delta, a]`` of ``B`` acting vehicles.
 
@@ -118,7 +122,170 @@ def cooperative_idm_controls(
     ``S`` is 1 when all acting vehicles share one scene (the world's table) or ``B`` (one
     observation each). ``self_index (B,)`` is each acting vehicle's row in its scene and
     ``driver (B, 6)`` its driver parameters. With ``cooperative=False`` nobody yields.
+
+    Runs the compiled kernel (``idm_kernel``); ``reference=True`` runs the numpy
+    implementation of the same law instead (kept to check the kernel against and to
+    benchmark it; the two agree to rounding, about 1e-15 m/s^2).
     """
+    if reference:
+        return cooperative_idm_controls_reference(
+            scene, self_index, driver, road, config, cooperative
+        )
+    return idm_kernel(
+        np.ascontiguousarray(scene, dtype=np.float64),
+        np.ascontiguousarray(self_index, dtype=np.int64),
+        np.ascontiguousarray(driver, dtype=np.float64),
+        *kernel_parameters(road, config),
+        cooperative,
+    )
+
+
+def kernel_parameters(road: RoadConfig, config: IDMConfig) -> tuple[float, ...]:
+    """The scalar arguments of ``idm_kernel`` after ``scene, self_index, driver``."""
+    return (
+        float(road.lane_width),
+        int(road.num_lanes),
+        float(config.reaction_start),
+        float(config.reaction_band),
+        float(config.min_gap),
+        float(config.accel_limit),
+        float(config.lateral_gain),
+        float(config.heading_gain),
+    )
+
+
+_PRESENT, _IS_TRUCK = OBS["present"], OBS["is_truck"]
+_PX, _PY, _VX, _TH1, _TH2 = (OBS[n] for n in ("p_x", "p_y", "v_x", "theta_1", "theta_2"))
+_FRONT, _REAR, _WIDTH = OBS["front_length"], OBS["rear_length"], OBS["width"]
+_V0, _T, _S0, _A, _B = (
+    DRIVER[n]
+    for n in ("desired_speed", "time_headway", "jam_distance", "max_accel", "comfort_decel")
+)
+_C = DRIVER["cooperativeness"]
+_EXPONENT = DriverParams.EXPONENT
+
+
+@numba.njit(cache=True)
+def _idm(speed, gap, leader_speed, has_leader, v0, headway, s0, a_max, b):
+    free = 1.0 - (speed / max(v0, 1e-3)) ** _EXPONENT
+    desired = s0 + max(
+        0.0,
+        speed * headway + speed * (speed - leader_speed) / (2.0 * math.sqrt(max(a_max * b, 1e-9))),
+    )
+    interaction = (desired / max(gap, 1e-3)) ** 2 if has_leader else 0.0
+    return a_max * (free - interaction)
+
+
+@numba.njit(cache=True)
+def _lane_of(p_y, lane_width, num_lanes):
+    return min(max(math.floor(p_y / lane_width), 0.0), num_lanes - 1.0)
+
+
+@numba.njit(cache=True)
+def idm_kernel(
+    scene,
+    self_index,
+    driver,
+    lane_width,
+    num_lanes,
+    reaction_start,
+    reaction_band,
+    min_gap,
+    accel_limit,
+    lateral_gain,
+    heading_gain,
+    cooperative,
+):
+    """The compiled cooperative IDM law (module docstring): ``scene (S, V, F)``,
+    ``self_index (B,)``, ``driver (B, 6)`` -> controls ``(B, 2)``; scalars as returned by
+    ``kernel_parameters``. Loops over the acting vehicles and the rows of their scene."""
+    num_scenes, num_rows = scene.shape[0], scene.shape[1]
+    batch = self_index.shape[0]
+    extents = np.empty((num_scenes, 4, num_rows))
+    for k in range(num_scenes):
+        for j in range(num_rows):
+            row = scene[k, j]
+            half_w = 0.5 * row[_WIDTH]
+            c1, s1 = math.cos(row[_TH1]), math.sin(row[_TH1])
+            c2, s2 = math.cos(row[_TH2]), math.sin(row[_TH2])
+            front_x = row[_PX] + row[_FRONT] * c1
+            front_y = row[_PY] + row[_FRONT] * s1
+            rear_x = row[_PX] - row[_REAR] * c2
+            rear_y = row[_PY] - row[_REAR] * s2
+            wx1, wy1 = half_w * abs(s1), half_w * abs(c1)
+            wx2, wy2 = half_w * abs(s2), half_w * abs(c2)
+            extents[k, 0, j] = min(min(front_x, row[_PX]) - wx1, min(rear_x, row[_PX]) - wx2)
+            extents[k, 1, j] = max(max(front_x, row[_PX]) + wx1, max(rear_x, row[_PX]) + wx2)
+            extents[k, 2, j] = min(min(front_y, row[_PY]) - wy1, min(rear_y, row[_PY]) - wy2)
+            extents[k, 3, j] = max(max(front_y, row[_PY]) + wy1, max(rear_y, row[_PY]) + wy2)
+    controls = np.empty((batch, 2))
+    for b in range(batch):
+        k = 0 if num_scenes == 1 else b
+        me = self_index[b]
+        x_min, x_max, y_min, y_max = extents[k, 0], extents[k, 1], extents[k, 2], extents[k, 3]
+        own = scene[k, me]
+        speed = own[_VX]
+        own_front = x_max[me]
+        own_middle = 0.5 * (x_min[me] + own_front)
+        lane = _lane_of(own[_PY], lane_width, num_lanes)
+        lane_low = lane * lane_width
+        lane_high = lane_low + lane_width
+        gap = np.inf
+        leader = 0
+        truck = -1
+        for j in range(num_rows):
+            other = scene[k, j]
+            if j == me or not other[_PRESENT] > 0.5:
+                continue
+            is_truck = other[_IS_TRUCK] > 0.5
+            if is_truck and truck < 0:
+                truck = j
+            if not (y_max[j] > lane_low and y_min[j] < lane_high):
+                continue
+            if is_truck and not (
+                _lane_of(other[_PY], lane_width, num_lanes) == lane or x_min[j] > own_front
+            ):
+                continue
+            if 0.5 * (x_min[j] + x_max[j]) > own_middle and x_min[j] - own_front < gap:
+                gap = x_min[j] - own_front
+                leader = j
+        d = driver[b]
+        has_leader = gap < np.inf
+        accel = _idm(
+            speed, max(gap, min_gap), scene[k, leader, _VX], has_leader,
+            d[_V0], d[_T], d[_S0], d[_A], d[_B],
+        )  # fmt: skip
+        if cooperative and truck >= 0:
+            truck_lane = _lane_of(scene[k, truck, _PY], lane_width, num_lanes)
+            from_left = truck_lane == lane + 1.0
+            from_right = truck_lane == lane - 1.0
+            if from_left:
+                edge = y_min[truck] - lane_high
+            else:
+                edge = lane_low - y_max[truck]
+            intention = min(max((reaction_start - edge) / reaction_band, 0.0), 1.0)
+            if (from_left or from_right) and x_max[truck] > own_front and intention > 1.0 - d[_C]:
+                virtual = _idm(
+                    speed, max(x_min[truck] - own_front, min_gap), scene[k, truck, _VX], True,
+                    d[_V0], d[_T], d[_S0], d[_A], d[_B],
+                )  # fmt: skip
+                accel = min(accel, virtual)
+        lateral_error = own[_PY] - (lane + 0.5) * lane_width
+        heading_ref = -math.atan(lateral_gain * lateral_error / max(speed, 1.0))
+        controls[b, 0] = heading_gain * (heading_ref - own[_TH1])
+        controls[b, 1] = min(max(accel, -accel_limit), accel_limit)
+    return controls
+
+
+def cooperative_idm_controls_reference(
+    scene: np.ndarray,
+    self_index: np.ndarray,
+    driver: np.ndarray,
+    road: RoadConfig,
+    config: IDMConfig,
+    cooperative: bool = True,
+) -> np.ndarray:
+    """The numpy implementation of ``cooperative_idm_controls`` (the reference path)."""
     batch = self_index.shape[0]
     rows = np.arange(batch)
     if scene.shape[0] == 1:
@@ -258,6 +425,40 @@ class CooperativeIDMPolicy:
             table, slots, driver, self.road, self.config, self.cooperative
         )
 
+    def rollout(
+        self,
+        world: World,
+        slots: np.ndarray,
+        truck_states: np.ndarray,
+        noise: np.ndarray,
+        dt: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The vehicles ``slots (M,)`` driven by this policy for ``N`` steps of ``dt`` s in
+        compiled code (``rollout_kernel``), the truck put on ``truck_states (N, 5)``, with
+        ``noise (N, M)`` added to the accelerations. Returns states ``(N + 1, M, 4)`` and
+        controls ``(N, M, 2)``; ``world`` is left unchanged."""
+        slots = np.ascontiguousarray(slots, dtype=np.int64)
+        if self.driver is None:
+            driver = world.driver[slots]
+        else:
+            driver = np.broadcast_to(self.driver.as_array(), (slots.size, len(DRIVER_FIELDS)))
+        return rollout_kernel(
+            observation_table(world),
+            world.state.copy(),
+            world.alive,
+            slots,
+            np.ascontiguousarray(driver, dtype=np.float64),
+            np.ascontiguousarray(truck_states, dtype=np.float64),
+            np.ascontiguousarray(noise, dtype=np.float64),
+            world.max_steer,
+            world.max_accel,
+            world.wheelbase,
+            world.rear_length,
+            float(dt),
+            *kernel_parameters(self.road, self.config),
+            self.cooperative,
+        )
+
 
 def world_controls(
     world: World,
@@ -290,3 +491,77 @@ def keep_lane_truck_policy(road: RoadConfig, reference_speed: float) -> Cooperat
         cooperativeness=0.0,
     )
     return CooperativeIDMPolicy(road=road, driver=driver, cooperative=False)
+
+
+@numba.njit(cache=True)
+def rollout_kernel(
+    table,
+    state,
+    alive,
+    slots,
+    driver,
+    truck_states,
+    noise,
+    max_steer,
+    max_accel,
+    wheelbase,
+    rear_length,
+    dt,
+    lane_width,
+    num_lanes,
+    reaction_start,
+    reaction_band,
+    min_gap,
+    accel_limit,
+    lateral_gain,
+    heading_gain,
+    cooperative,
+):
+    """Cooperative-IDM traffic rolled forward in compiled code along a given truck
+    trajectory: at each of the ``N`` steps the truck (slot 0) is put on ``truck_states[k]``,
+    the cars ``slots (M,)`` act by ``idm_kernel`` on the world's table, ``noise[k] (M,)`` is
+    added to their accelerations, which are then kept within their ``max_accel``, and every
+    vehicle moves by ``rk4_vehicles`` (controls clipped to its limits; dead vehicles stay).
+
+    ``table (V, F)`` is ``observation_table(world)``, ``state (V, 5)``, ``alive (V,)`` the
+    world's; both are updated in place. Returns the cars' states ``(N + 1, M, 4)`` and
+    controls ``(N, M, 2)``: the same numbers as stepping ``step_world(..., detect=False)``
+    with ``cooperative_idm_controls`` in Python (to rounding).
+    """
+    horizon, count = truck_states.shape[0], slots.shape[0]
+    num = state.shape[0]
+    states = np.empty((horizon + 1, count, 4))
+    inputs = np.empty((horizon, count, 2))
+    for m in range(count):
+        for c in range(4):
+            states[0, m, c] = state[slots[m], c]
+    scene = table.reshape((1, table.shape[0], table.shape[1]))
+    actions = np.zeros((num, 2))
+    for k in range(horizon):
+        for c in range(5):
+            state[0, c] = truck_states[k, c]
+        for i in range(num):
+            if alive[i]:
+                for c in range(5):
+                    scene[0, i, _PX + c] = state[i, c]
+        controls = idm_kernel(
+            scene, slots, driver, lane_width, num_lanes, reaction_start, reaction_band,
+            min_gap, accel_limit, lateral_gain, heading_gain, cooperative,
+        )  # fmt: skip
+        for m in range(count):
+            i = slots[m]
+            accel = controls[m, 1] + noise[k, m]
+            controls[m, 1] = min(max(accel, -max_accel[i]), max_accel[i])
+            inputs[k, m, 0] = controls[m, 0]
+            inputs[k, m, 1] = controls[m, 1]
+            actions[i, 0] = min(max(controls[m, 0], -max_steer[i]), max_steer[i])
+            actions[i, 1] = controls[m, 1]
+        moved = rk4_vehicles(state, actions, wheelbase, rear_length, dt)
+        for i in range(num):
+            if alive[i]:
+                for c in range(5):
+                    state[i, c] = moved[i, c]
+        for m in range(count):
+            for c in range(4):
+                states[k + 1, m, c] = state[slots[m], c]
+    return states, inputs

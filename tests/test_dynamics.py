@@ -136,3 +136,32 @@ def test_vectorised_models_equal_one_by_one():
         np.testing.assert_array_equal(
             batch[row], car_ode(states[row], controls[row], CAR.wheelbase)
         )
+
+
+def test_the_compiled_world_step_equals_the_numpy_model():
+    from marl_highway.dynamics import rk4_rollout, rk4_vehicles
+
+    rng = np.random.default_rng(1)
+    state = np.column_stack(
+        [rng.uniform(-50, 50, 8), rng.uniform(0, 11, 8), rng.uniform(0, 12, 8),
+         rng.uniform(-0.3, 0.3, 8), rng.uniform(-0.3, 0.3, 8)]
+    )  # fmt: skip
+    state[1:, 4] = state[1:, 3]
+    controls = np.column_stack([rng.uniform(-0.05, 0.05, 8), rng.uniform(-4, 4, 8)])
+    wheelbase = np.r_[TRUCK.l1, np.full(7, 2.9)]
+    trailer = np.r_[TRUCK.l2, np.full(7, 2.4)]
+    compiled = rk4_vehicles(state, controls, wheelbase, trailer, 0.2)
+    for i in range(8):
+        expected = rk4_step(
+            lambda x, u, i=i: truck_ode(x, u, wheelbase[i], trailer[i]), state[i], controls[i], 0.2
+        )
+        expected[2] = max(expected[2], 0.0)
+        if i > 0:
+            expected[4] = expected[3]
+        np.testing.assert_allclose(compiled[i], expected, rtol=0, atol=1e-12)
+    inputs = controls[:5]
+    states = rk4_rollout(state[0], inputs, TRUCK.l1, TRUCK.l2, 0.2)
+    x = state[0]
+    for k in range(5):
+        x = truck_step(x, inputs[k], 0.2)
+        np.testing.assert_allclose(states[k + 1], x, rtol=0, atol=1e-12)

@@ -181,3 +181,33 @@ def test_two_hundred_scenarios_with_the_baseline_truck_have_no_collision():
 def test_bad_idm_config_names_the_field():
     with pytest.raises(ValueError, match="reaction_band"):
         IDMConfig(reaction_band=-1.0)
+
+
+def test_the_compiled_law_equals_the_numpy_reference():
+    from marl_highway.world import observation_table
+    from policies import cooperative_idm_controls
+
+    env = marl_highway.parallel_env(num_cars=12)
+    rng = np.random.default_rng(0)
+    for seed in range(20):
+        env.reset(seed=seed)
+        world = env.world
+        state = world.state.copy()
+        state[0, 1] -= rng.uniform(0.0, 2.5)  # the truck leans over the marker, or crosses
+        state[0, 3] = state[0, 4] = rng.uniform(-0.1, 0.0)
+        world = replace(world, state=state)
+        slots = np.arange(1, world.num_vehicles)
+        shared = observation_table(world)[None]
+        own = observe_all(world)[1:].astype(np.float64)  # one scene per car
+        for scene, index, driver in (
+            (shared, slots, world.driver[slots]),
+            (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
+        ):
+            for cooperative in (True, False):
+                arguments = (scene, index, driver, world.road, IDMConfig(), cooperative)
+                np.testing.assert_allclose(
+                    cooperative_idm_controls(*arguments),
+                    cooperative_idm_controls(*arguments, reference=True),
+                    rtol=0,
+                    atol=1e-9,
+                )

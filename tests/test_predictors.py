@@ -148,3 +148,19 @@ def test_model_predictor_rejects_a_negative_sigma(scene):
     config, _ = scene
     with pytest.raises(ValueError, match="sigma"):
         ModelPredictor(config, sigma=-0.1)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.5])
+def test_the_compiled_rollout_equals_the_step_by_step_reference(sigma):
+    env = marl_highway.parallel_env(num_cars=10)
+    for seed in range(5):
+        observations, _ = env.reset(seed=seed)
+        plan = lean_right_plan(env.config, observations["truck"])
+        compiled = ModelPredictor(env.config, sigma=sigma)
+        reference = ModelPredictor(env.config, sigma=sigma, reference=True)
+        compiled.reset(seed=seed)
+        reference.reset(seed=seed)
+        fast = compiled(observations["truck"][None], plan)
+        slow = reference(observations["truck"][None], plan)
+        np.testing.assert_allclose(fast.states, slow.states, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(fast.inputs, slow.inputs, rtol=0, atol=1e-9)

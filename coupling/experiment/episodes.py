@@ -33,10 +33,10 @@ class SweepTask:
 def sweep_tasks(
     controllers: Sequence[str], sigmas: Sequence[float], seeds: Iterable[int]
 ) -> list[SweepTask]:
-    """The paired design: every controller and sigma on the same seeds."""
-    seeds = list(seeds)
+    """The paired design: every controller and sigma on the same seeds, seed by seed, so
+    that any prefix of the sweep is a complete paired design over its first seeds."""
     return [
-        SweepTask(c, float(s), int(seed)) for c in controllers for s in sigmas for seed in seeds
+        SweepTask(c, float(s), int(seed)) for seed in seeds for c in controllers for s in sigmas
     ]
 
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marl_highway.dynamics import rk4_step, truck_ode
+from marl_highway.dynamics import rk4_rollout
 from policies.mpc.config import NU, NX, LaneProblem
 
 
@@ -43,15 +43,13 @@ class Solution:
 def rollout(problem: LaneProblem, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
     """States ``(N + 1, 5)`` of the model driven by ``inputs (N, 2)`` from ``x0``."""
     truck = problem.truck
-
-    def ode(x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        return truck_ode(x, u, truck.l1, truck.l2)
-
-    states = np.empty((inputs.shape[0] + 1, NX))
-    states[0] = x0
-    for k, u in enumerate(inputs):
-        states[k + 1] = rk4_step(ode, states[k], u, problem.dt)
-    return states
+    return rk4_rollout(
+        np.asarray(x0, dtype=np.float64),
+        np.ascontiguousarray(inputs, dtype=np.float64),
+        truck.l1,
+        truck.l2,
+        problem.dt,
+    )
 
 
 def initial_guess(problem: LaneProblem, x0: np.ndarray) -> np.ndarray:
@@ -78,13 +76,7 @@ def shift(problem: LaneProblem, solution: Solution, x0: np.ndarray | None = None
     m = problem.num_constraints
     inputs = np.vstack([solution.inputs[1:], np.zeros((1, NU))])
     if x0 is None:
-        truck = problem.truck
-        last = rk4_step(
-            lambda x, u: truck_ode(x, u, truck.l1, truck.l2),
-            solution.states[-1],
-            np.zeros(NU),
-            problem.dt,
-        )
+        last = rollout(problem, solution.states[-1], np.zeros((1, NU)))[-1]
         states = np.vstack([solution.states[1:], last])
     else:
         states = rollout(problem, np.asarray(x0, dtype=np.float64), inputs)
