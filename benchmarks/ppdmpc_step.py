@@ -2,11 +2,11 @@
 
     taskset -c 0 python benchmarks/ppdmpc_step.py [--seeds 3] [--sigma 0.5]
 
-Drives the forced-lane-change scenario (10 cars, N = 30) with each truck controller on the
-model predictor and reports the truck's control step (all three controllers, their
+Drives the blocking forced-lane-change scenario (10 cars, N = 30) with each truck controller
+on the model predictor and reports the truck's control step (all three controllers, their
 Algorithm 1 iterations and predictions, and the decision manager): median and p90 in ms,
 with the share spent in IPOPT. Then times one prediction of 10 cars over 30 steps for each
-predictor.
+predictor, the compiled model predictor beside its step-by-step reference loop.
 """
 
 from __future__ import annotations
@@ -45,13 +45,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--sigma", type=float, default=0.5)
     args = parser.parse_args()
-    print(f"{'controller':<10} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}")
+    print(f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}")
     medians = {}
-    for controller in ("dc-mpc", "pp-dmpc"):
+    for controller in ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc"):
         steps, solves = control_steps(controller, args.seeds, args.sigma)
         medians[controller] = np.median(steps)
         print(
-            f"{controller:<10} {steps.size:>6} {1e3 * np.median(steps):>10.1f} "
+            f"{controller:<20} {steps.size:>6} {1e3 * np.median(steps):>10.1f} "
             f"{1e3 * np.percentile(steps, 90):>8.1f} {solves.sum() / steps.sum():>11.0%}"
         )
     print(f"ratio pp-dmpc / dc-mpc (median): {medians['pp-dmpc'] / medians['dc-mpc']:.2f}")
@@ -64,12 +64,16 @@ def main() -> None:
     plan.states[:, 0] += state[2] * 0.2 * np.arange(31)
     predictors = {
         "model (sigma 0.5)": ModelPredictor(env.config, sigma=0.5),
+        "model, reference loop": ModelPredictor(env.config, sigma=0.5, reference=True),
         "policy (IDM objects)": PolicyPredictor(env.config),
         "constant velocity": ConstantVelocityPredictor(env.config.dt),
     }
     print(f"\n{'predictor':<22} {'ms per prediction (10 cars, N = 30)':>36}")
-    for name, predictor in predictors.items():
-        print(f"{name:<22} {1e3 * prediction_time(predictor, history, plan):>36.2f}")
+    times = {name: prediction_time(p, history, plan) for name, p in predictors.items()}
+    for name, seconds in times.items():
+        print(f"{name:<22} {1e3 * seconds:>36.2f}")
+    ratio = times["model, reference loop"] / times["model (sigma 0.5)"]
+    print(f"reference loop / compiled: {ratio:.1f}x")
 
 
 if __name__ == "__main__":

@@ -240,8 +240,8 @@ class ModelPredictor(PolicyPredictor):
 
     ``sigma`` in m/s^2. The noise comes from its own generator, which has one seed path:
     ``reset(seed)`` (``run_episode`` calls it with a seed derived from the episode's, through
-    the truck policy's ``reset``); until the first reset it is seeded with 0, so a predictor
-    used without a reset still gives the same numbers on every run. ``policies`` as in
+    the truck policy's ``reset``); until a seeded reset it is seeded with 0, so a predictor
+    used without one still gives the same numbers on every run. ``policies`` as in
     ``PolicyPredictor`` (default: cooperative IDM).
     """
 
@@ -258,7 +258,10 @@ class ModelPredictor(PolicyPredictor):
         self.rng = np.random.default_rng(0)
 
     def reset(self, seed: int | None = None) -> None:
-        self.rng = np.random.default_rng(seed)
+        """Reseed the noise with ``seed``; ``None`` keeps the current stream, so that a
+        predictor is reproducible unless a seed says otherwise."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
 
     def noise(self, horizon: int, count: int) -> np.ndarray:
         if self.sigma > 0:

@@ -178,3 +178,18 @@ def test_an_env_with_its_own_dt_and_limits_is_planned_and_predicted_with_them():
     step = prediction.states[1, :, 0] - prediction.states[0, :, 0]
     speeds = 0.5 * (prediction.states[1, :, 2] + prediction.states[0, :, 2])
     np.testing.assert_allclose(step, 0.1 * speeds, rtol=1e-6)
+
+
+def test_a_truck_built_without_a_seed_gives_the_same_episode_every_time():
+    def cost():
+        env = marl_highway.parallel_env(num_cars=6, max_time=2.0)
+        policies = idm_policies(env)
+        policies["truck"] = PPDMPCPolicy(ModelPredictor(env.config, sigma=0.5), env.config)
+        truck = policies["truck"]
+        observations, _ = env.reset(seed=0)
+        while env.agents:  # the README's loop: no reset of the truck
+            actions = act_all(policies, {a: observations[a] for a in env.agents})
+            observations, *_ = env.step(actions)
+        return env._total_cost, truck.predictor.rng.bit_generator.state
+
+    assert cost() == cost()
