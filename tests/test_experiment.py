@@ -150,3 +150,19 @@ def test_an_errored_episode_is_listed_and_makes_evaluate_fail(tmp_path, monkeypa
     ]
     assert "dc-mpc/0.5/1: RuntimeError" in (out / "table.md").read_text()
     assert "1 episode(s) raised" in capsys.readouterr().err
+
+
+def test_the_figures_rerun_episodes_chosen_by_their_stated_rules():
+    from coupling.experiment.sweep import figure_tasks
+
+    rows = [
+        hand_row("pp-dmpc", 0.1, 0, False, 100.0),
+        hand_row("pp-dmpc", 0.1, 1, True, 90.0, time_s=12.0),
+        hand_row("pp-dmpc", 0.1, 2, True, 80.0, time_s=19.0),
+        hand_row("pp-dmpc", 1.0, 0, True, 90.0, 15.0, iterations=1.5),
+        hand_row("pp-dmpc", 1.0, 1, True, 90.0, 15.0, iterations=2.5),
+        hand_row("dc-mpc", 0.1, 3, True, 50.0, time_s=25.0),
+    ]
+    iterated, shown = figure_tasks(rows)
+    assert iterated == SweepTask("pp-dmpc", 1.0, 1)  # most iterations at the largest sigma
+    assert shown == SweepTask("pp-dmpc", 0.1, 2)  # the longest successful merge at 0.1

@@ -71,7 +71,8 @@ def loss_figure(rows: Sequence[dict], path: str | Path) -> Path:
 def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -> Path:
     """The ego plan and an adjacent car's prediction at p = 0, p = 5 and the final iterate of
     Algorithm 1 for the right-lane-change controller, at the step of the sweep's episode
-    ``task`` (a PP-DMPC one) with the most iterations (paper Fig. 2)."""
+    ``task`` (a PP-DMPC one) with the most iterations, the first such step on a tie (paper
+    Fig. 2)."""
     env = episode.make_env()
     policies = make_policies(env.config, task.controller, episode.predictor, task.sigma)
     truck = policies[marl_highway.TRUCK_AGENT]
@@ -80,7 +81,7 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
     observations, _ = env.reset(seed=task.seed)
     best = None
     while env.agents:
-        actions = act_all(policies, observations)
+        actions = act_all(policies, {agent: observations[agent] for agent in env.agents})
         result = truck.last_results.get("rc")
         if result is not None and (best is None or result.iterations > best.iterations):
             best = result

@@ -115,19 +115,37 @@ def run_sweep(
     return {**summary, "table": table}
 
 
+def figure_tasks(rows: Sequence[dict]) -> tuple[SweepTask, SweepTask]:
+    """The sweep's episodes that the figures rerun, chosen by rules on the rows (stated in
+    the README's captions): for Fig. 2 the PP-DMPC episode at the largest sigma with the
+    most Algorithm 1 iterations per run; for the GIF the successful PP-DMPC episode at the
+    smallest sigma that took longest (the truck gauged longest before it merged), or the
+    first PP-DMPC episode at that sigma when none succeeded. Ties go to the smaller seed."""
+    pp = [r for r in rows if r["controller"] == "pp-dmpc" and r["outcome"] != "error"]
+    if not pp:
+        raise ValueError("the figures need PP-DMPC episodes in the sweep")
+    largest, smallest = max(r["sigma"] for r in pp), min(r["sigma"] for r in pp)
+    noisy = [r for r in pp if r["sigma"] == largest]
+    iterated = max(noisy, key=lambda r: (r["mean_iterations"] or 0.0, -r["seed"]))
+    calm = [r for r in pp if r["sigma"] == smallest]
+    merged = [r for r in calm if r["success"]]
+    if merged:
+        shown = max(merged, key=lambda r: (r["completion_time_s"], -r["seed"]))
+    else:
+        shown = min(calm, key=lambda r: r["seed"])
+    return (
+        SweepTask("pp-dmpc", largest, iterated["seed"]),
+        SweepTask("pp-dmpc", smallest, shown["seed"]),
+    )
+
+
 def write_figures(settings: SweepSettings, rows: Sequence[dict], folder: Path) -> None:
-    """Fig. 4 from the rows; Fig. 2 and an episode GIF from reruns of the sweep's episodes."""
+    """Fig. 4 from the rows; Fig. 2 and an episode GIF from reruns of the sweep's episodes
+    chosen by ``figure_tasks``."""
     from coupling.experiment.figures import episode_gif, iterates_figure, loss_figure
 
     loss_figure(rows, folder / "loss_distribution.png")
+    iterates_task, gif_task = figure_tasks(rows)
     episode = settings.episode
-    iterates_figure(
-        folder / "dmpc_iterates.png",
-        episode,
-        SweepTask("pp-dmpc", max(settings.sigmas), settings.first_seed),
-    )
-    episode_gif(
-        folder / "episode.gif",
-        episode,
-        SweepTask("pp-dmpc", min(settings.sigmas), settings.first_seed),
-    )
+    iterates_figure(folder / "dmpc_iterates.png", episode, iterates_task)
+    episode_gif(folder / "episode.gif", episode, gif_task)
