@@ -67,11 +67,14 @@ def render_frame(
     image[rows_between(0.0, road.width)] = ASPHALT
     past_exit = x_pixels >= road.exit_position
     image[rows_between(-verge, 0.0), past_exit] = EXIT
-    marking = max(1, round(0.15 * scale))
+    marking = max(1, round(0.15 * scale))  # pixel rows of a marking, at least one
     dashes = (np.floor(x_pixels / 3.0) % 4) == 0
     for lane in range(road.num_lanes + 1):
         y = lane * road.lane_width
-        band = rows_between(y - marking / (2 * scale), y + marking / (2 * scale))
+        # centred on the line's pixel row; a band from rounded edges can come out empty
+        centre = int(np.clip(np.floor((road.width + verge - y) * scale), 0, height - 1))
+        top = int(np.clip(centre - marking // 2, 0, height - marking))
+        band = slice(top, top + marking)
         if lane in (0, road.num_lanes):
             image[band] = MARKING
         else:

@@ -76,3 +76,16 @@ def test_spaces_are_the_same_for_every_agent_and_observations_fit():
         assert env.observation_space(agent).contains(observation)
         assert observation[0, marl_highway.OBS["slot"]] == env.agent_slot[agent]
     assert env.state().shape == (6, len(marl_highway.OBSERVATION_FIELDS))
+
+
+@pytest.mark.parametrize("lane_width", [3.5, 3.75, 4.0])
+@pytest.mark.parametrize("pixels_per_metre", [6.0, 8.0, 10.0])
+def test_every_lane_line_is_drawn_at_every_scale(lane_width, pixels_per_metre):
+    from marl_highway.render import MARKING, render_frame
+
+    env = marl_highway.parallel_env(num_cars=0, lane_width=lane_width)
+    env.reset(seed=0)
+    frame = render_frame(env.world, pixels_per_metre=pixels_per_metre)
+    rows = np.flatnonzero((frame == MARKING).all(axis=2).any(axis=1))
+    groups = np.split(rows, np.flatnonzero(np.diff(rows) > 1) + 1)  # one group per line
+    assert len(groups) == env.config.road.num_lanes + 1
