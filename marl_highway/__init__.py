@@ -16,7 +16,7 @@ from marl_highway.config import (
 )
 from marl_highway.costs import stage_cost
 from marl_highway.drivers import DRIVER, DRIVER_FIELDS, DriverDistribution, DriverParams
-from marl_highway.env import HighwayEnv, env, parallel_env
+from marl_highway.env import HighwayEnv, env, parallel_env, raw_env
 from marl_highway.geometry import Footprint
 from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
 from marl_highway.render import render_frame, save_gif
@@ -66,6 +66,7 @@ __all__ = [
     "observe",
     "observe_all",
     "parallel_env",
+    "raw_env",
     "render_frame",
     "run_episode",
     "sample_scenario",

@@ -339,14 +339,28 @@ def make_config(**keywords: object) -> EnvConfig:
 
     Accepts the fields of ``EnvConfig`` (``dt``, ``max_time``, ``render_mode``, ``road``, ...)
     and the shortcuts ``num_cars``, ``truck_lane``, ``num_lanes``, ``lane_width``,
-    ``exit_position`` and ``reference_speed``, which set the nested field of the same name.
-    Unknown keywords raise ``ValueError`` listing what is allowed.
+    ``exit_position`` and ``reference_speed``, which set the nested field of the same name,
+    and PettingZoo's ``max_cycles`` (steps per episode: ``max_time = max_cycles * dt``; not
+    together with ``max_time``). Unknown keywords raise ``ValueError`` listing what is allowed.
     """
+    keywords = dict(keywords)
     top_level = {f.name for f in fields(EnvConfig)}
-    unknown = sorted(set(keywords) - top_level - set(FLAT_KEYWORDS))
+    unknown = sorted(set(keywords) - top_level - set(FLAT_KEYWORDS) - {"max_cycles"})
     if unknown:
-        allowed = ", ".join(sorted(top_level | set(FLAT_KEYWORDS)))
+        allowed = ", ".join(sorted(top_level | set(FLAT_KEYWORDS) | {"max_cycles"}))
         raise ValueError(f"unknown config keyword(s) {unknown}; allowed: {allowed}")
+    if "max_cycles" in keywords:
+        cycles = keywords.pop("max_cycles")
+        check_integer("make_config", "max_cycles", cycles, 1)
+        require(
+            "max_time" not in keywords,
+            "make_config",
+            "max_cycles",
+            cycles,
+            "expected either max_cycles or max_time, not both",
+        )
+        dt = keywords.get("dt", EnvConfig.__dataclass_fields__["dt"].default)
+        keywords["max_time"] = cycles * dt
     direct = {k: v for k, v in keywords.items() if k in top_level}
     nested: dict[str, dict[str, object]] = {}
     for key, value in keywords.items():

@@ -102,7 +102,9 @@ class HighwayEnv(ParallelEnv):
     last step applied after clipping (the world clips once, in ``step_world``).
 
     ``state()`` is the full-roster observation table ``(M + 1, F)`` float32 with all driver
-    parameters, for centralised critics. ``world`` is the current ``World`` (read it, do not
+    parameters, for centralised critics; ``state_space`` is its ``Box``. ``max_cycles`` (a
+    keyword of ``parallel_env``/``env``) sets the episode length in steps instead of
+    ``max_time``. ``world`` is the current ``World`` (read it, do not
     change it). Rendering: ``"rgb_array"`` returns uint8 ``(H, W, 3)``, ``"human"`` shows
     the frame with matplotlib when it is installed; ``marl_highway.save_gif`` writes frames.
     Seeding: ``reset(seed)`` makes the one ``numpy.random.Generator`` behind everything
@@ -132,6 +134,10 @@ class HighwayEnv(ParallelEnv):
         low, high = observation_bounds(self.config.num_vehicles)
         self._observation_space = gymnasium.spaces.Box(
             low=np.tile(low, (rows, 1)), high=np.tile(high, (rows, 1)), dtype=np.float32
+        )
+        vehicles = self.config.num_vehicles
+        self.state_space = gymnasium.spaces.Box(
+            low=np.tile(low, (vehicles, 1)), high=np.tile(high, (vehicles, 1)), dtype=np.float32
         )
         steer = max(self.config.truck.max_steer, self.config.car.max_steer)
         accel = max(self.config.truck.max_accel, self.config.car.max_accel)
@@ -366,3 +372,7 @@ def env(**config: Any):
     from pettingzoo.utils.conversions import parallel_to_aec
 
     return parallel_to_aec(parallel_env(**config))
+
+
+raw_env = env
+"""PettingZoo's name for the unwrapped AEC env (the same as ``env``: no wrappers applied)."""

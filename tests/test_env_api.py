@@ -89,3 +89,20 @@ def test_every_lane_line_is_drawn_at_every_scale(lane_width, pixels_per_metre):
     rows = np.flatnonzero((frame == MARKING).all(axis=2).any(axis=1))
     groups = np.split(rows, np.flatnonzero(np.diff(rows) > 1) + 1)  # one group per line
     assert len(groups) == env.config.road.num_lanes + 1
+
+
+def test_max_cycles_and_the_state_space_follow_pettingzoo():
+    from pettingzoo.test import max_cycles_test
+
+    max_cycles_test(marl_highway)
+    env = marl_highway.parallel_env(num_cars=4, max_cycles=7)
+    assert env.config.max_steps == 7
+    with pytest.raises(ValueError, match="max_cycles"):
+        marl_highway.parallel_env(max_cycles=0)
+    with pytest.raises(ValueError, match="not both"):
+        marl_highway.parallel_env(max_cycles=5, max_time=3.0)
+    env.reset(seed=0)
+    while env.agents:
+        assert env.state_space.contains(env.state())
+        env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
+    assert marl_highway.raw_env is marl_highway.env
