@@ -91,10 +91,37 @@ def test_every_lane_line_is_drawn_at_every_scale(lane_width, pixels_per_metre):
     assert len(groups) == env.config.road.num_lanes + 1
 
 
+class _OpenRoad:
+    """``marl_highway``'s two factories on a road without cars, for ``max_cycles_test``.
+
+    PettingZoo's test samples unseeded random actions and requires the episode to last
+    exactly ``max_cycles`` steps. In the default blocking scenario cars start within 2 m of
+    each other, so random steering crashes some episodes after 2-3 steps: a correct end, not
+    a ``max_cycles`` bug, and a flaky test. Without cars nothing can crash in four steps.
+    """
+
+    @staticmethod
+    def parallel_env(**keywords):
+        return marl_highway.parallel_env(num_cars=0, **keywords)
+
+    @staticmethod
+    def env(**keywords):
+        return marl_highway.env(num_cars=0, **keywords)
+
+
 def test_max_cycles_and_the_state_space_follow_pettingzoo():
     from pettingzoo.test import max_cycles_test
 
-    max_cycles_test(marl_highway)
+    max_cycles_test(_OpenRoad)
+    env = marl_highway.parallel_env(max_cycles=4)
+    env.reset(seed=0)
+    for step in range(1, 5):
+        assert env.agents, f"the episode ended after {step - 1} of 4 steps"
+        _, _, terminations, truncations, _ = env.step(
+            {a: np.zeros(2, dtype=np.float32) for a in env.agents}
+        )
+    assert not any(terminations.values())
+    assert all(truncations.values()) and not env.agents
     env = marl_highway.parallel_env(num_cars=4, max_cycles=7)
     assert env.config.max_steps == 7
     with pytest.raises(ValueError, match="max_cycles"):
