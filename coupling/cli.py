@@ -1,26 +1,182 @@
-"""The ``marl-highway`` command line."""
+"""The ``marl-highway`` command line.
+
+Exit codes: 0 done, 1 some episode raised (``evaluate``), 2 a bad argument or an output
+folder holding another experiment (nothing is run or written), 130 / 143 interrupted by
+SIGINT / SIGTERM (every finished episode is kept; the message says how to resume).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import math
+import os
+import re
+import shlex
 import sys
-from collections.abc import Sequence
-
-import numpy as np
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from coupling.experiment import SweepSettings, SweepTask, TableIEpisode, run_summary
 from coupling.experiment.sweep import pending_tasks, run_sweep
-from coupling.registry import CONTROLLERS, PREDICTORS
+from coupling.registry import CONTROLLERS, PREDICTORS, USES_PREDICTOR
+from marl_highway.evaluation import Interrupted, SettingsMismatch
+
+DEFAULT_PREDICTOR = "model"
+DEFAULT_SIGMA = 0.1
+DEFAULT_SIGMAS = (0.1, 0.5, 1.0)
+PROGRESS_WIDTH = 100
+"""Columns of the progress bar when the terminal reports no width."""
 
 
+class UsageError(Exception):
+    """A bad argument found after parsing (e.g. an output path that cannot be written)."""
+
+
+# -- argument types: argparse turns their errors into "argument --flag: ..." and exit code 2 ------
+def _integer(minimum: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not allowed; expected an integer >= {minimum}"
+            ) from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(
+                f"{value} is not allowed; expected an integer >= {minimum}"
+            )
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def _number(text: str, positive: bool) -> float:
+    rule = "> 0" if positive else ">= 0"
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a number {rule}")
+    return value
+
+
+def _positive_number(text: str) -> float:
+    return _number(text, positive=True)
+
+
+def _non_negative_number(text: str) -> float:
+    return _number(text, positive=False)
+
+
+def _numbers(text: str) -> list[float]:
+    parts = [part.strip() for part in text.split(",") if part.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; expected numbers >= 0 separated by commas"
+        )
+    values = [_non_negative_number(part) for part in parts]
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each value once")
+    return values
+
+
+def _names(text: str) -> list[str]:
+    names = [part.strip() for part in text.split(",") if part.strip()]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(
+            f"unknown controller(s) {unknown or text!r}; allowed: {', '.join(CONTROLLERS)}"
+        )
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each name once")
+    return names
+
+
+# -- output paths: checked before anything runs, and nothing is left behind by the check ----------
+def _check_folder(flag: str, folder: str) -> None:
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"argument {flag}: {folder!r} is not allowed; it is not a folder")
+    created = []
+    try:
+        missing = [p for p in (path, *path.parents) if not p.exists()]
+        for parent in reversed(missing):
+            parent.mkdir()
+            created.append(parent)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as error:
+        raise UsageError(
+            f"argument {flag}: {folder!r} is not allowed; cannot write there ({error.strerror})"
+        ) from None
+    finally:
+        for made in reversed(created):
+            made.rmdir()
+
+
+def _check_file(flag: str, file: str) -> None:
+    path = Path(file)
+    if path.is_dir():
+        raise UsageError(f"argument {flag}: {file!r} is not allowed; it is a folder")
+    existed = path.exists()
+    try:
+        with path.open("ab"):
+            pass
+    except OSError as error:
+        raise UsageError(
+            f"argument {flag}: {file!r} is not allowed; cannot write it ({error.strerror})"
+        ) from None
+    if not existed:
+        path.unlink()
+
+
+FLAGS = {
+    "num_lanes": "--lanes",
+    "num_cars": "--cars",
+    "max_time": "--max-time",
+    "sigma": "--sigma",
+    "sigmas": "--sigmas",
+    "scenarios": "--scenarios",
+    "first_seed": "--first-seed",
+    "workers": "--workers",
+}
+"""The flag behind each configuration field that a command-line value sets."""
+
+
+def _with_flag(message: str) -> str:
+    """A configuration error (``"Owner.field = value is not allowed; ..."``) prefixed with
+    the flag that set the field, when one did."""
+    match = re.match(r"\w+\.(\w+) = ", message)
+    if match and match.group(1) in FLAGS:
+        return f"argument {FLAGS[match.group(1)]}: {message}"
+    return message
+
+
+def _warn(message: str) -> None:
+    print(f"marl-highway: warning: {message}", file=sys.stderr)
+
+
+# -- run ------------------------------------------------------------------------------------------
 def _run(args: argparse.Namespace) -> int:
+    if args.gif is not None:
+        _check_file("--gif", args.gif)
+    uses_predictor = args.controller in USES_PREDICTOR
+    if not uses_predictor and (args.predictor is not None or args.sigma is not None):
+        _warn(f"controller {args.controller!r} uses no predictor; --predictor/--sigma ignored")
+    predictor = (args.predictor or DEFAULT_PREDICTOR) if uses_predictor else None
+    sigma = (DEFAULT_SIGMA if args.sigma is None else args.sigma) if uses_predictor else None
     episode = TableIEpisode(
         {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time},
-        args.predictor,
+        predictor or DEFAULT_PREDICTOR,
     )
-    summary = run_summary(episode, SweepTask(args.controller, args.sigma, args.seed), args.gif)
+    summary = run_summary(episode, SweepTask(args.controller, sigma, args.seed), args.gif)
+    summary.update(predictor=predictor, sigma=sigma)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -32,55 +188,83 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _numbers(text: str) -> list[float]:
-    try:
-        values = [float(part) for part in text.split(",") if part.strip()]
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(
-            f"expected numbers separated by commas, got {text!r}"
-        ) from error
-    if not values or any(not np.isfinite(v) or v < 0 for v in values):
-        raise argparse.ArgumentTypeError(f"expected finite numbers >= 0, got {text!r}")
-    return values
+# -- evaluate -------------------------------------------------------------------------------------
+class Progress:
+    """A tqdm bar on a terminal; elsewhere one line on stderr per 10 % of the episodes, with
+    the rows done, the errors and the estimated time left."""
+
+    def __init__(self, total: int, stream=None) -> None:
+        self.total, self.done, self.errors = total, 0, 0
+        self.stream = sys.stderr if stream is None else stream
+        self.start = time.perf_counter()
+        self.reported_tenths = 0
+        self.bar = None
+        if total and self.stream.isatty():
+            from tqdm import tqdm
+
+            try:
+                width = os.get_terminal_size(self.stream.fileno()).columns
+            except (OSError, ValueError):
+                width = 0
+            self.bar = tqdm(
+                total=total,
+                unit="episode",
+                file=self.stream,
+                ncols=width if width > 0 else PROGRESS_WIDTH,
+            )
+
+    def __call__(self, row: dict) -> None:
+        self.done += 1
+        self.errors += row.get("error") is not None
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{row['key']}, errors {self.errors}")
+            self.bar.update(1)
+            return
+        tenths = (10 * self.done) // self.total
+        if tenths > self.reported_tenths:
+            self.reported_tenths = tenths
+            elapsed = time.perf_counter() - self.start
+            left = elapsed / self.done * (self.total - self.done)
+            print(
+                f"marl-highway: {self.done}/{self.total} episodes ({100 * self.done // self.total}"
+                f" %), {self.errors} error(s), about {left / 60:.1f} min left",
+                file=self.stream,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
-def _names(text: str) -> list[str]:
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    unknown = [n for n in names if n not in CONTROLLERS]
-    if not names or unknown:
-        raise argparse.ArgumentTypeError(
-            f"unknown controller(s) {unknown or text!r}; allowed: {', '.join(CONTROLLERS)}"
-        )
-    return names
-
-
-def _progress(total: int):
-    """A tqdm bar with an ETA on a terminal; nothing otherwise."""
-    if not sys.stderr.isatty():
-        return None, None
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="episode", dynamic_ncols=True)
-
-    def update(row: dict) -> None:
-        bar.set_postfix_str(row["key"])
-        bar.update(1)
-
-    return bar, update
+def _resume_command(argv: Sequence[str]) -> str:
+    kept = [a for a in argv if a != "--overwrite"]
+    return shlex.join(["marl-highway", *kept])
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    predictor_controllers = [c for c in args.controllers if c in USES_PREDICTOR]
+    if not predictor_controllers and (args.predictor is not None or args.sigmas is not None):
+        _warn(
+            f"controller(s) {', '.join(args.controllers)} use no predictor; "
+            "--predictor/--sigmas ignored"
+        )
     settings = SweepSettings(
         controllers=tuple(args.controllers),
-        sigmas=tuple(args.sigmas),
+        sigmas=tuple(DEFAULT_SIGMAS if args.sigmas is None else args.sigmas),
         scenarios=args.scenarios,
         first_seed=args.first_seed,
-        predictor=args.predictor,
+        predictor=args.predictor or DEFAULT_PREDICTOR,
         num_cars=args.cars,
         max_time=args.max_time,
     )
-    bar, update = _progress(pending_tasks(settings, args.out))
-    command = " ".join(["marl-highway", *sys.argv[1:]]) if args.record_command else None
+    _check_folder("--out", args.out)
+    argv = args.argv
+    total = len(settings.tasks) if args.overwrite else pending_tasks(settings, args.out)
+    if args.retry_errors and not args.overwrite:
+        total = pending_tasks(settings, args.out, retry_errors=True)
+    progress = Progress(total)
+    command = shlex.join(["marl-highway", *argv]) if args.record_command else None
     try:
         summary = run_sweep(
             settings,
@@ -90,11 +274,28 @@ def _evaluate(args: argparse.Namespace) -> int:
             address=args.address,
             figures=args.figures,
             command=command,
-            progress=update,
+            progress=progress,
+            overwrite=args.overwrite,
+            retry_errors=args.retry_errors,
         )
+    except SettingsMismatch as error:
+        raise UsageError(
+            f"argument --out: {args.out} holds a run with other settings "
+            f"({'; '.join(error.differences)}); use a new --out, or add --overwrite to "
+            "discard it"
+        ) from None
+    except Interrupted as stop:
+        progress.close()
+        name = "SIGINT" if stop.exit_code == 130 else "SIGTERM"
+        print(
+            f"marl-highway: interrupted by {name}: {stop.recorded} of {stop.total} episodes "
+            f"recorded in {args.out}; resume with: {_resume_command(argv)}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return stop.exit_code
     finally:
-        if bar is not None:
-            bar.close()
+        progress.close()
     run = summary["run"]
     print(summary["table"], end="")
     print(
@@ -103,8 +304,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     if summary["errors"]:
         print(
-            f"marl-highway: error: {summary['errors']} episode(s) raised (see above and "
-            f"{args.out}/summary.json)",
+            f"marl-highway: error: {summary['errors']} episode(s) raised (listed above and in "
+            f"{args.out}/summary.json; rerun them with --retry-errors)",
             file=sys.stderr,
         )
         return 1
@@ -118,18 +319,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="run one episode and print a summary")
-    run.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
-    run.add_argument("--cars", type=int, default=10, help="number of cars (default 10)")
-    run.add_argument("--lanes", type=int, default=3, help="number of lanes (default 3)")
-    run.add_argument("--max-time", type=float, default=30.0, help="episode length in s")
+    run.add_argument("--seed", type=_integer(0), default=0, help="scenario seed (default 0)")
+    run.add_argument("--cars", type=_integer(0), default=10, help="number of cars (default 10)")
+    run.add_argument("--lanes", type=_integer(1), default=3, help="number of lanes (default 3)")
+    run.add_argument("--max-time", type=_positive_number, default=30.0, help="episode length in s")
     run.add_argument(
         "--controller", default="pp-dmpc", choices=CONTROLLERS, help="the truck's policy"
     )
     run.add_argument(
-        "--predictor", default="model", choices=PREDICTORS, help="what the truck predicts with"
+        "--predictor",
+        default=None,
+        choices=PREDICTORS,
+        help=f"what the truck predicts with (default {DEFAULT_PREDICTOR})",
     )
     run.add_argument(
-        "--sigma", type=float, default=0.1, help="model predictor noise, m/s^2 (default 0.1)"
+        "--sigma",
+        type=_non_negative_number,
+        default=None,
+        help=f"model predictor noise, m/s^2 (default {DEFAULT_SIGMA})",
     )
     run.add_argument("--gif", default=None, help="write the episode to this GIF file")
     run.add_argument("--json", action="store_true", help="print one JSON object instead")
@@ -138,10 +345,15 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = commands.add_parser(
         "evaluate", help="run a paired sweep of episodes and write Table I (resumable)"
     )
-    sweep.add_argument("--scenarios", type=int, default=100, help="scenario seeds (default 100)")
-    sweep.add_argument("--first-seed", type=int, default=0, help="first scenario seed")
     sweep.add_argument(
-        "--sigmas", type=_numbers, default=[0.1, 0.5, 1.0], help="predictor noise, m/s^2"
+        "--scenarios", type=_integer(1), default=100, help="scenario seeds (default 100)"
+    )
+    sweep.add_argument("--first-seed", type=_integer(0), default=0, help="first scenario seed")
+    sweep.add_argument(
+        "--sigmas",
+        type=_numbers,
+        default=None,
+        help="predictor noise, m/s^2, comma separated (default 0.1,0.5,1.0)",
     )
     sweep.add_argument(
         "--controllers",
@@ -149,13 +361,25 @@ def build_parser() -> argparse.ArgumentParser:
         default=["dc-mpc", "dc-mpc-previous-plan", "pp-dmpc"],
         help="comma separated",
     )
-    sweep.add_argument("--predictor", default="model", choices=PREDICTORS)
-    sweep.add_argument("--cars", type=int, default=10, help="number of cars (default 10)")
-    sweep.add_argument("--max-time", type=float, default=30.0, help="episode length in s")
-    sweep.add_argument("--workers", type=int, default=1, help="parallel episodes (default 1)")
+    sweep.add_argument(
+        "--predictor", default=None, choices=PREDICTORS, help=f"default {DEFAULT_PREDICTOR}"
+    )
+    sweep.add_argument("--cars", type=_integer(0), default=10, help="number of cars (default 10)")
+    sweep.add_argument(
+        "--max-time", type=_positive_number, default=30.0, help="episode length in s"
+    )
+    sweep.add_argument(
+        "--workers", type=_integer(1), default=1, help="parallel episodes (default 1)"
+    )
     sweep.add_argument("--backend", default="local", choices=("local", "ray"))
     sweep.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
     sweep.add_argument("--out", default="results", help="output folder (default results/)")
+    sweep.add_argument(
+        "--overwrite", action="store_true", help="discard what --out holds and start afresh"
+    )
+    sweep.add_argument(
+        "--retry-errors", action="store_true", help="rerun the episodes recorded as errors"
+    )
     sweep.add_argument("--figures", action="store_true", help="also write the figures")
     sweep.add_argument(
         "--no-record-command",
@@ -170,11 +394,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     try:
         return args.handler(args)
-    except ValueError as error:
+    except UsageError as error:
         print(f"marl-highway: error: {error}", file=sys.stderr)
+        return 2
+    except ValueError as error:
+        print(f"marl-highway: error: {_with_flag(str(error))}", file=sys.stderr)
         return 2
 
 

@@ -244,6 +244,11 @@ class RewardConfig:
         check_numbers(self, tuple(f.name for f in fields(self)), positive=False)
 
 
+LANE_CLEARANCE = 0.25
+"""m a lane must leave on each side of the widest vehicle: below it vehicles in adjacent
+lanes touch as soon as they sway."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Everything that defines an episode of the highway env. See ``HighwayEnv``."""
@@ -289,6 +294,16 @@ class EnvConfig:
             "expected None (the whole roster) or an integer >= 1",
         )
         check_choice("EnvConfig", "render_mode", self.render_mode, (None, "rgb_array", "human"))
+        widest = max(self.truck.width, self.car.width)
+        narrowest = widest + 2.0 * LANE_CLEARANCE
+        require(
+            self.road.lane_width >= narrowest,
+            "RoadConfig",
+            "lane_width",
+            self.road.lane_width,
+            f"expected at least {narrowest:g} m: the widest vehicle ({widest:g} m) plus "
+            f"{LANE_CLEARANCE:g} m on each side",
+        )
         require(
             self.scenario.platoon_gap[1] < self.truck.length,
             "ScenarioConfig",

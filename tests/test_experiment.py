@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from coupling.experiment import (
-    TIMING_FIELDS,
+    MEASURED_FIELDS,
     SweepTask,
     TableIEpisode,
     format_table,
@@ -18,14 +18,14 @@ from coupling.experiment import (
     sweep_tasks,
     task_rows,
 )
-from marl_highway.evaluation import evaluate, run_task
+from marl_highway.evaluation import evaluate, read_rows, run_task
 
 SMALL = sweep_tasks(["dc-mpc", "pp-dmpc"], [0.1, 1.0], range(3))
 FAST_EPISODE = TableIEpisode({"num_cars": 6, "max_time": 3.0})
 
 
 def comparable(rows):
-    return [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in rows]
+    return [{k: v for k, v in row.items() if k not in MEASURED_FIELDS} for row in rows]
 
 
 @pytest.fixture(scope="module")
@@ -137,11 +137,13 @@ def test_an_errored_episode_is_listed_and_makes_evaluate_fail(tmp_path, monkeypa
     from coupling.experiment import SweepSettings
 
     monkeypatch.setattr(
-        SweepSettings, "episode", property(lambda self: ExplodingEpisode(FAST_EPISODE.env_options))
+        SweepSettings,
+        "episode",
+        property(lambda self: ExplodingEpisode({"num_cars": self.num_cars, "max_time": 3.0})),
     )
     out = tmp_path / "sweep"
     argv = ["evaluate", "--scenarios", "2", "--sigmas", "0.5", "--controllers", "dc-mpc",
-            "--out", str(out)]  # fmt: skip
+            "--cars", "6", "--max-time", "3", "--out", str(out)]  # fmt: skip
     assert main(argv) == 1
     summary = json.loads((out / "summary.json").read_text())
     assert summary["errors"] == 1
@@ -150,6 +152,15 @@ def test_an_errored_episode_is_listed_and_makes_evaluate_fail(tmp_path, monkeypa
     ]
     assert "dc-mpc/0.5/1: RuntimeError" in (out / "table.md").read_text()
     assert "1 episode(s) raised" in capsys.readouterr().err
+    error_row = next(r for r in read_rows(out) if r["error"] is not None)
+    assert "Traceback" in error_row["traceback"] and "exploded" in error_row["traceback"]
+
+    monkeypatch.undo()  # the cause is fixed: --retry-errors reruns only the error row
+    assert main(argv) == 1  # a plain resume keeps the recorded error
+    assert main([*argv, "--retry-errors"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["errors"] == 0 and summary["run"]["episodes_run_now"] == 1
+    assert [r["key"] for r in read_rows(out)] == ["dc-mpc/0.5/0", "dc-mpc/0.5/1"]
 
 
 def test_the_figures_rerun_episodes_chosen_by_their_stated_rules():

@@ -96,3 +96,38 @@ def test_bad_arguments_are_named():
         evaluate(TASKS[:1], draw, workers=0)
     with pytest.raises(ValueError, match="draw/1"):
         evaluate([Draw(1), Draw(1)], draw)
+
+
+def test_a_run_is_its_manifest(tmp_path):
+    from marl_highway.evaluation import SettingsMismatch
+
+    evaluate(TASKS[:2], draw, out_dir=tmp_path, manifest={"noise": {"scale": 1.0}})
+    ran = []
+    with pytest.raises(SettingsMismatch, match=r"noise.scale: 1.0 -> 2.0") as error:
+        evaluate(
+            TASKS, draw, out_dir=tmp_path, manifest={"noise": {"scale": 2.0}}, progress=ran.append
+        )
+    assert ran == [] and error.value.differences == ["noise.scale: 1.0 -> 2.0"]
+    rows = evaluate(
+        TASKS[:3], draw, out_dir=tmp_path, manifest={"noise": {"scale": 1.0}}, progress=ran.append
+    )
+    assert [row["seed"] for row in ran] == [2]
+    assert len({row["manifest_hash"] for row in rows}) == 1
+    with pytest.raises(SettingsMismatch, match="rows recorded under other settings"):
+        evaluate(TASKS[:3], draw, out_dir=tmp_path)  # rows of a manifest, asked without one
+    rows = evaluate(TASKS[:1], draw, out_dir=tmp_path, manifest={"x": 1}, overwrite=True)
+    assert [row["key"] for row in read_rows(tmp_path)] == ["draw/0"]
+
+
+def test_a_worker_that_dies_becomes_an_error_row(tmp_path):
+    rows = evaluate([Draw(0), Draw(99), Draw(2)], die_on_99, out_dir=tmp_path, workers=2)
+    assert rows[1]["error"].startswith("WorkerDied") and rows[1]["key"] == "draw/99"
+    assert rows[0]["error"] is None and rows[2]["error"] is None
+
+
+def die_on_99(task: Draw) -> dict:
+    if task.seed == 99:
+        import os
+
+        os._exit(3)  # a crash inside native code looks like this to the parent
+    return draw(task)

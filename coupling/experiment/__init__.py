@@ -4,6 +4,7 @@ aggregates and the table (``summary``), the whole sweep on disk (``sweep``) and 
 """
 
 from coupling.experiment.episodes import (
+    MEASURED_FIELDS,
     ROW_FIELDS,
     TIMING_FIELDS,
     SweepTask,
@@ -22,6 +23,7 @@ from coupling.experiment.summary import (
 from coupling.experiment.sweep import SweepSettings, pending_tasks, run_sweep
 
 __all__ = [
+    "MEASURED_FIELDS",
     "ROW_FIELDS",
     "TIMING_FIELDS",
     "SweepSettings",

@@ -5,6 +5,9 @@ here.
 
 from __future__ import annotations
 
+import os
+import resource
+import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -13,31 +16,41 @@ from typing import Any
 import numpy as np
 
 import marl_highway
-from coupling.registry import make_policies
+from coupling.registry import USES_PREDICTOR, make_policies
 
 
-@dataclass(frozen=True, order=True)
+@dataclass(frozen=True)
 class SweepTask:
-    """One episode of a sweep: a controller on a scenario seed at a predictor noise level."""
+    """One episode of a sweep: a controller on a scenario seed at a predictor noise level
+    ``sigma`` (m/s^2; None for a controller that uses no predictor)."""
 
     controller: str
-    sigma: float
+    sigma: float | None
     seed: int
 
     @property
     def key(self) -> str:
-        """``controller/sigma/seed``, with sigma written so that it reads back exactly."""
-        return f"{self.controller}/{float(self.sigma)!r}/{self.seed}"
+        """``controller/sigma/seed``, with sigma written so that it reads back exactly
+        (``-`` when there is none)."""
+        sigma = "-" if self.sigma is None else repr(float(self.sigma))
+        return f"{self.controller}/{sigma}/{self.seed}"
 
 
 def sweep_tasks(
     controllers: Sequence[str], sigmas: Sequence[float], seeds: Iterable[int]
 ) -> list[SweepTask]:
     """The paired design: every controller and sigma on the same seeds, seed by seed, so
-    that any prefix of the sweep is a complete paired design over its first seeds."""
-    return [
-        SweepTask(c, float(s), int(seed)) for seed in seeds for c in controllers for s in sigmas
-    ]
+    that any prefix of the sweep is a complete paired design over its first seeds. A
+    controller that uses no predictor (not in ``USES_PREDICTOR``) runs once per seed, with
+    sigma None: its episode does not depend on sigma."""
+    tasks = []
+    for seed in seeds:
+        for controller in controllers:
+            if controller in USES_PREDICTOR:
+                tasks += [SweepTask(controller, float(s), int(seed)) for s in sigmas]
+            else:
+                tasks.append(SweepTask(controller, None, int(seed)))
+    return tasks
 
 
 TIMING_FIELDS = (
@@ -48,7 +61,11 @@ TIMING_FIELDS = (
     "step_compute_ms_median",
     "step_compute_ms_p90",
 )
-"""Row fields measured in wall-clock time: the only ones that differ between runs."""
+"""Row fields measured in wall-clock time."""
+
+MEASURED_FIELDS = (*TIMING_FIELDS, "process")
+"""Row fields that differ between runs of the same episode: the wall-clock times and the
+worker process's id and peak memory (``process_usage``)."""
 
 ROW_FIELDS = (
     "controller",
@@ -103,6 +120,15 @@ def planner_metrics(result: marl_highway.EpisodeResult, policies: dict) -> dict:
     return metrics
 
 
+def process_usage() -> dict[str, float | int]:
+    """The calling process's id and peak resident memory in MB so far (Linux reports
+    ``ru_maxrss`` in kB, macOS in bytes): per worker, the largest value over its rows is its
+    peak."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    scale = 1e-6 if sys.platform == "darwin" else 1e-3
+    return {"pid": os.getpid(), "peak_rss_mb": peak * scale}
+
+
 @dataclass(frozen=True)
 class TableIEpisode:
     """The row function of the sweep (picklable): the forced lane change with the env
@@ -147,6 +173,7 @@ class TableIEpisode:
             elapsed = time.perf_counter() - start
             row["simulation_s"] = elapsed - row["planner_s"] - row["prediction_s"]
         del row["wall_s"], row["error"]  # the harness's
+        row["process"] = process_usage()
         return row
 
 

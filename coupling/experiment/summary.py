@@ -33,6 +33,19 @@ def task_rows(tasks: Sequence[SweepTask], rows: Sequence[dict]) -> list[dict]:
     return complete
 
 
+def every_sigma(rows: Sequence[dict], sigmas: Sequence[float]) -> list[dict]:
+    """The rows with each row of a controller that uses no predictor (sigma None) repeated
+    for every sigma, marked ``sigma_independent``: its episode is the same at every sigma,
+    so it ran once per seed."""
+    expanded = []
+    for row in rows:
+        if row["sigma"] is not None:
+            expanded.append(row)
+            continue
+        expanded += [{**row, "sigma": float(s), "sigma_independent": True} for s in sigmas]
+    return expanded
+
+
 def _cell(value: Any) -> str:
     if value is None:
         return ""
@@ -88,6 +101,8 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
     means.
     """
     valid = [r for r in rows if r["outcome"] != "error"]
+    # one entry per episode, also for a sigma-independent row repeated for every sigma
+    errors = {r.get("key"): r.get("error") for r in rows if r["outcome"] == "error"}
     sigmas = sorted({r["sigma"] for r in valid})
     controllers = sorted({r["controller"] for r in valid})
     runs: dict[tuple[str, float], dict[str, list]] = defaultdict(lambda: defaultdict(list))
@@ -107,10 +122,9 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
         "sigmas": sigmas,
         "controllers": controllers,
         "reference": {"controller": reference, "sigma": sigmas[-1] if sigmas else None},
-        "errors": sum(1 for r in rows if r["outcome"] == "error"),
-        "error_rows": [
-            {"key": r.get("key"), "error": r.get("error")} for r in rows if r["outcome"] == "error"
-        ],
+        "errors": len(errors),
+        "error_rows": [{"key": key, "error": error} for key, error in errors.items()],
+        "sigma_independent": sorted({r["controller"] for r in valid if r.get("sigma_independent")}),
         "results": {},
     }
     for controller in controllers:
@@ -203,6 +217,13 @@ def format_table(
             cells.append(_joined(values, digits))
         name = CONTROLLER_NAMES.get(controller, controller)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if summary.get("sigma_independent"):
+        names = ", ".join(CONTROLLER_NAMES.get(c, c) for c in summary["sigma_independent"])
+        lines += [
+            "",
+            f"{names}: no predictor, so each episode ran once per seed and its result is "
+            "reported under every sigma_a.",
+        ]
     if summary.get("errors"):
         lines += ["", f"{summary['errors']} episode(s) raised and are left out of the table:"]
         lines += [f"- {r['key']}: {r['error']}" for r in summary.get("error_rows", [])]

@@ -10,26 +10,35 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import marl_highway
+from coupling.dmpc import DMPCConfig
 from coupling.experiment.episodes import SweepTask, TableIEpisode, sweep_tasks
 from coupling.experiment.summary import (
     EPISODES_FILE,
+    every_sigma,
     format_table,
     summarize,
     task_rows,
     write_episodes_csv,
 )
-from marl_highway.evaluation import evaluate, read_rows
+from coupling.registry import CONTROLLERS, PREDICTORS
+from marl_highway.config import make_config
+from marl_highway.evaluation import evaluate, manifest_hash, read_rows
+from marl_highway.validation import check_choice, check_integer, check_number, require
+from policies.idm import IDMConfig
+from policies.mpc import MPCConfig
+from policies.truck import DecisionConfig
 
 TIMING_TOTALS = ("wall_s", "planner_s", "prediction_s", "simulation_s")
 
 
 @dataclass(frozen=True)
 class SweepSettings:
-    """Everything that defines a sweep (SI units)."""
+    """Everything that defines a sweep (SI units); validated on construction."""
 
     controllers: tuple[str, ...] = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
     sigmas: tuple[float, ...] = (0.1, 0.5, 1.0)
@@ -41,6 +50,45 @@ class SweepSettings:
     max_time: float = 30.0
     """s."""
 
+    def __post_init__(self) -> None:
+        require(
+            len(self.controllers) > 0,
+            "SweepSettings",
+            "controllers",
+            self.controllers,
+            f"expected one or more of {', '.join(CONTROLLERS)}",
+        )
+        for controller in self.controllers:
+            check_choice("SweepSettings", "controllers", controller, CONTROLLERS)
+        require(
+            len(set(self.controllers)) == len(self.controllers),
+            "SweepSettings",
+            "controllers",
+            self.controllers,
+            "expected each controller once",
+        )
+        require(
+            len(self.sigmas) > 0,
+            "SweepSettings",
+            "sigmas",
+            self.sigmas,
+            "expected one or more finite numbers >= 0",
+        )
+        for sigma in self.sigmas:
+            check_number("SweepSettings", "sigmas", sigma, minimum=0.0)
+        require(
+            len(set(self.sigmas)) == len(self.sigmas),
+            "SweepSettings",
+            "sigmas",
+            self.sigmas,
+            "expected each sigma once",
+        )
+        check_integer("SweepSettings", "scenarios", self.scenarios, 1)
+        check_integer("SweepSettings", "first_seed", self.first_seed, 0)
+        check_choice("SweepSettings", "predictor", self.predictor, PREDICTORS)
+        check_integer("SweepSettings", "num_cars", self.num_cars, 0)
+        check_number("SweepSettings", "max_time", self.max_time, minimum=0.0, strict=True)
+
     @property
     def tasks(self) -> list[SweepTask]:
         seeds = range(self.first_seed, self.first_seed + self.scenarios)
@@ -51,10 +99,51 @@ class SweepSettings:
         return TableIEpisode({"num_cars": self.num_cars, "max_time": self.max_time}, self.predictor)
 
 
-def pending_tasks(settings: SweepSettings, out_dir: str | Path) -> int:
+def code_defaults() -> dict[str, Any]:
+    """The planner's, predictor's and cars' configuration defaults, which every episode of
+    a sweep uses: a change to any of them changes rows."""
+    return {
+        "mpc": asdict(MPCConfig()),
+        "decision": asdict(DecisionConfig()),
+        "dmpc": asdict(DMPCConfig()),
+        "idm": asdict(IDMConfig()),
+    }
+
+
+def sweep_manifest(settings: SweepSettings) -> dict[str, Any]:
+    """Every setting that changes a row of the sweep: the sweep's own settings, the env's
+    full configuration, the code's configuration defaults (and their hash) and the package
+    version. Building it validates the env configuration."""
+    env = make_config(**settings.episode.env_options)
+    defaults = code_defaults()
+    return {
+        "experiment": "table-i",
+        "settings": asdict(settings),
+        "env": asdict(env),
+        "defaults": defaults,
+        "defaults_hash": manifest_hash(defaults),
+        "package_version": marl_highway.__version__,
+    }
+
+
+def pending_tasks(settings: SweepSettings, out_dir: str | Path, retry_errors: bool = False) -> int:
     """How many of the sweep's episodes are not yet recorded in ``out_dir``."""
-    recorded = {row["key"] for row in read_rows(out_dir)}
+    recorded = {
+        row["key"]
+        for row in read_rows(out_dir)
+        if not (retry_errors and row.get("error") is not None)
+    }
     return sum(task.key not in recorded for task in settings.tasks)
+
+
+def peak_memory(rows: Sequence[dict]) -> list[float]:
+    """Peak resident memory in MB of each process that ran rows (largest first)."""
+    peaks: dict[int, float] = {}
+    for row in rows:
+        usage = row.get("process") or {}
+        if "pid" in usage:
+            peaks[usage["pid"]] = max(peaks.get(usage["pid"], 0.0), usage["peak_rss_mb"])
+    return sorted(peaks.values(), reverse=True)
 
 
 def run_sweep(
@@ -67,10 +156,19 @@ def run_sweep(
     figures: bool = False,
     command: str | None = None,
     progress: Callable[[dict], None] | None = None,
+    overwrite: bool = False,
+    retry_errors: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) the sweep into ``out_dir``; returns the summary, which also holds
-    the Markdown table under ``"table"``. ``command`` is recorded in ``summary.json``."""
+    the Markdown table under ``"table"``. ``command`` is recorded in ``summary.json``.
+
+    ``out_dir`` holds one experiment (``sweep_manifest``): resuming it with other settings
+    raises ``SettingsMismatch`` before any episode runs, unless ``overwrite``;
+    ``retry_errors`` reruns the episodes recorded as errors. SIGINT/SIGTERM raise
+    ``Interrupted`` with every finished episode kept.
+    """
     out = Path(out_dir)
+    manifest = sweep_manifest(settings)
     tasks = settings.tasks
     ran: list[dict] = []
 
@@ -80,31 +178,34 @@ def run_sweep(
             progress(row)
 
     start = time.perf_counter()
-    rows = task_rows(
+    recorded = evaluate(
         tasks,
-        evaluate(
-            tasks,
-            settings.episode,
-            out_dir=out,
-            workers=workers,
-            backend=backend,
-            address=address,
-            progress=on_row,
-        ),
+        settings.episode,
+        out_dir=out,
+        workers=workers,
+        backend=backend,
+        address=address,
+        progress=on_row,
+        manifest=manifest,
+        overwrite=overwrite,
+        retry_errors=retry_errors,
     )
     wall = time.perf_counter() - start
+    rows = every_sigma(task_rows(tasks, recorded), settings.sigmas)
     summary = summarize(rows)
     summary["run"] = {
         "command": command,
-        "episodes": len(rows),
+        "episodes": len(recorded),
         "episodes_run_now": len(ran),
         "wall_time_s": wall,
         "episodes_per_minute": 60.0 * len(ran) / wall if wall > 0 else None,
         "workers": workers,
         "backend": backend,
+        "peak_memory_mb_per_worker": peak_memory(ran),
         "episode_time_s": {
-            name: float(sum(r[name] or 0.0 for r in rows)) for name in TIMING_TOTALS
+            name: float(sum(r.get(name) or 0.0 for r in recorded)) for name in TIMING_TOTALS
         },
+        "manifest_hash": manifest_hash(manifest),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_episodes_csv(rows, out / EPISODES_FILE)
