@@ -29,7 +29,7 @@ while env.agents:
     for agent, reward in rewards.items():
         total_reward[agent] += reward
 
-episode = infos["truck"]["episode"]
+episode = infos["truck"]["episode_summary"]
 print(f"outcome: {episode['outcome']} after {episode['time_s']:.1f} s")
 print(
     f"truck return {total_reward['truck']:.1f}, mean car return "

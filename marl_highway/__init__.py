@@ -22,6 +22,7 @@ from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
 from marl_highway.render import render_frame, save_gif
 from marl_highway.runner import EpisodeResult, run_episode
 from marl_highway.scenario import sample_scenario
+from marl_highway.vector import FixedRosterEnv, HoldPolicy, vector_env
 from marl_highway.world import (
     OBS,
     OBSERVATION_FIELDS,
@@ -51,8 +52,10 @@ __all__ = [
     "DriverParams",
     "EnvConfig",
     "EpisodeResult",
+    "FixedRosterEnv",
     "Footprint",
     "HighwayEnv",
+    "HoldPolicy",
     "Policy",
     "ReportingPolicy",
     "RewardConfig",
@@ -73,6 +76,7 @@ __all__ = [
     "save_gif",
     "stage_cost",
     "step_world",
+    "vector_env",
     "world_from_observation",
 ]
 

@@ -272,6 +272,9 @@ class EnvConfig:
     truck_observes_drivers: bool = True
     """Whether the truck's observation carries the other cars' driver parameters, as the
     paper's model-based predictor (which uses the ground-truth traffic model) needs."""
+    collision_ends_episode: bool = False
+    """Whether any vehicle's crash (collision or leaving the road) ends the episode for every
+    agent; by default only the truck's does, and a crashed car leaves the episode alone."""
     render_mode: str | None = None
     """``None``, ``"rgb_array"`` or ``"human"``."""
 
@@ -294,6 +297,9 @@ class EnvConfig:
             "expected None (the whole roster) or an integer >= 1",
         )
         check_choice("EnvConfig", "render_mode", self.render_mode, (None, "rgb_array", "human"))
+        check_choice(
+            "EnvConfig", "collision_ends_episode", self.collision_ends_episode, (False, True)
+        )
         widest = max(self.truck.width, self.car.width)
         narrowest = widest + 2.0 * LANE_CLEARANCE
         require(

@@ -50,6 +50,7 @@ class HighwayEnv(ParallelEnv):
             K nearest vehicles.
         truck_observes_drivers (bool, True): the truck also sees the cars' driver parameters
             (the paper's model-based predictor uses the true traffic model).
+        collision_ends_episode (bool, False): any vehicle's crash ends the episode for all.
         render_mode (None, "rgb_array" or "human").
         road, truck, car, drivers, scenario, cost, reward: the nested config dataclasses
             (``marl_highway.config``) for everything else.
@@ -86,16 +87,19 @@ class HighwayEnv(ParallelEnv):
     centre before the truck's front passes the exit), a collision involving the truck, the
     truck leaving the road, or the truck's front passing the exit without success (missed
     exit) end the episode for every agent. A car that collides with another car or leaves
-    the road is terminated alone and leaves the road. Truncation: every agent at
-    ``max_time``.
+    the road is terminated alone and leaves the road, unless ``collision_ends_episode``
+    (default False), with which any crash ends the episode for every agent. Truncation:
+    every agent at ``max_time``. ``step`` after the episode has ended (no agents left)
+    raises ``RuntimeError``: call ``reset``.
 
     Infos per agent, every step: ``lane`` (int), ``collision`` (bool, this step),
     ``off_road`` (bool), ``time_s`` (float); the truck's also ``success`` (bool),
     ``distance_to_exit`` (m) and ``stage_cost``. When the episode ends, every agent's info
-    also has ``episode``: ``success``, ``collision``, ``off_road``, ``missed_exit``,
+    also has ``episode_summary``: ``success``, ``collision``, ``off_road``, ``missed_exit``,
     ``time_s``, ``steps``, ``total_cost`` (sum of the truck's stage costs) and
-    ``outcome`` (``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"`` or
-    ``"timeout"``).
+    ``outcome`` (``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"``,
+    ``"car_crash"`` (with ``collision_ends_episode``) or ``"timeout"``). The key ``episode``
+    is left to wrappers (Gymnasium's and Stable-Baselines3's ``{"r", "l", "t"}``).
 
     The rules behind rewards, terminations and the outcome are the pure functions of
     ``marl_highway.rules``. ``applied_controls`` is the ``(V, 2)`` array of the controls the
@@ -192,6 +196,10 @@ class HighwayEnv(ParallelEnv):
         dict[str, dict],
     ]:
         previous = self.world
+        if not self.agents:
+            raise RuntimeError(
+                f"the episode ended after {self._steps} steps (no agents left); call reset()"
+            )
         action_array = self._action_array(actions)  # validates before anything changes
         world = step_world(previous, action_array, self.config.dt)
         self._world = world
@@ -295,7 +303,7 @@ class HighwayEnv(ParallelEnv):
                 "total_cost": self._total_cost,
             }
             for info in infos.values():
-                info["episode"] = dict(summary)
+                info["episode_summary"] = dict(summary)
         return infos
 
     # -- centralised state and rendering ------------------------------------------------------

@@ -303,6 +303,13 @@ class _LocalWorkers:
             connection.close()
 
 
+def _ray_task(task: Task, run: RowFunction) -> dict:
+    # As in the local workers: the terminal's Ctrl-C is for the driver, which decides.
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return run_task(task, run)
+
+
 class _RayWorkers:
     """Ray tasks, one per harness task; a Ray instance started here is shut down at the end."""
 
@@ -323,12 +330,13 @@ class _RayWorkers:
 
     def results(self, tasks: Sequence[Task], check: Callable[[], None]) -> Iterator[dict]:
         ray = self.ray
-        remote_task = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        remote_task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         shared = ray.put(self.run)
         self.pending = [remote_task.remote(task, shared) for task in tasks]
         while self.pending:
             check()
             done, self.pending = ray.wait(self.pending, num_returns=1, timeout=0.5)
+            check()  # a row that finished after a signal may have been interrupted by it
             for reference in done:
                 yield ray.get(reference)
 
@@ -350,7 +358,10 @@ class _InProcess:
     def results(self, tasks: Sequence[Task], check: Callable[[], None]) -> Iterator[dict]:
         for task in tasks:
             check()
-            yield run_task(task, self.run)
+            row = run_task(task, self.run)
+            # a signal during the task interrupted it somewhere inside: never record its row
+            check()
+            yield row
 
     def kill(self) -> None:
         pass

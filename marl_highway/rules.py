@@ -13,7 +13,7 @@ from marl_highway.costs import stage_cost
 from marl_highway.drivers import DRIVER
 from marl_highway.world import TRUCK, World
 
-OUTCOMES = ("success", "collision", "off_road", "missed_exit", "timeout")
+OUTCOMES = ("success", "collision", "off_road", "missed_exit", "car_crash", "timeout")
 """How an episode can end, as ``outcome`` reports it."""
 
 
@@ -26,7 +26,8 @@ class StepJudgement:
         crashed: ``(V,)`` bool, collided or left the road on this step.
         success: the truck completed the lane change on this step.
         missed_exit: the truck's front passed the exit without success.
-        over: the episode ends for every agent (success, missed exit or the truck crashed).
+        over: the episode ends for every agent (success, missed exit, the truck crashed, or
+            any car crashed with ``collision_ends_episode``).
         timeout: ``max_time`` reached without the episode being over.
         outcome: one of ``OUTCOMES`` when the episode ends on this step, else None.
     """
@@ -81,7 +82,8 @@ def judge_step(
         and front <= road.exit_position
     )
     missed_exit = bool(not success and not crashed[TRUCK] and front > road.exit_position)
-    over = success or missed_exit or bool(crashed[TRUCK])
+    car_crash = bool(config.collision_ends_episode and crashed[1:].any())
+    over = success or missed_exit or bool(crashed[TRUCK]) or car_crash
     timeout = steps >= config.max_steps and not over
     outcome = None
     if success:
@@ -92,6 +94,8 @@ def judge_step(
         outcome = "off_road"
     elif missed_exit:
         outcome = "missed_exit"
+    elif car_crash:
+        outcome = "car_crash"
     elif timeout:
         outcome = "timeout"
     return StepJudgement(

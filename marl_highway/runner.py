@@ -143,8 +143,8 @@ def run_episode(
         for agent, reward in rewards.items():
             returns[agent] += reward
         for info in infos.values():
-            if "episode" in info:
-                summary = info["episode"]
+            if "episode_summary" in info:
+                summary = info["episode_summary"]
                 break
         if record:
             frames.append(env.render())

@@ -6,7 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test, render_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import marl_highway
@@ -16,6 +16,7 @@ CONFIGURATIONS = [
     {"num_lanes": 3, "num_cars": 10},
     {"num_lanes": 4, "num_cars": 30},
     {"num_lanes": 3, "num_cars": 10, "observation_neighbours": 4},
+    {"num_lanes": 3, "num_cars": 10, "lane_width": 3.5},
 ]
 
 
@@ -39,7 +40,12 @@ def test_aec_api_checks_bounds_and_dtypes(config):
     api_test(marl_highway.env(**config), num_cycles=50)
 
 
-@pytest.mark.parametrize("config", CONFIGURATIONS[:3], ids=str)
+@pytest.mark.parametrize("config", CONFIGURATIONS, ids=str)
+def test_parallel_seed(config):
+    parallel_seed_test(lambda: marl_highway.parallel_env(**config), num_cycles=100)
+
+
+@pytest.mark.parametrize("config", [*CONFIGURATIONS[:3], CONFIGURATIONS[-1]], ids=str)
 def test_render(config):
     def make(render_mode=None):
         return marl_highway.env(render_mode=render_mode, **config)
@@ -92,7 +98,8 @@ def test_every_lane_line_is_drawn_at_every_scale(lane_width, pixels_per_metre):
 
 
 class _OpenRoad:
-    """``marl_highway``'s two factories on a road without cars, for ``max_cycles_test``.
+    """``marl_highway``'s two factories on a road without cars (and ``road`` keywords), for
+    ``max_cycles_test``.
 
     PettingZoo's test samples unseeded random actions and requires the episode to last
     exactly ``max_cycles`` steps. In the default blocking scenario cars start within 2 m of
@@ -100,20 +107,24 @@ class _OpenRoad:
     a ``max_cycles`` bug, and a flaky test. Without cars nothing can crash in four steps.
     """
 
-    @staticmethod
-    def parallel_env(**keywords):
-        return marl_highway.parallel_env(num_cars=0, **keywords)
+    def __init__(self, **road) -> None:
+        self.road = road
 
-    @staticmethod
-    def env(**keywords):
-        return marl_highway.env(num_cars=0, **keywords)
+    def parallel_env(self, **keywords):
+        return marl_highway.parallel_env(num_cars=0, **self.road, **keywords)
+
+    def env(self, **keywords):
+        return marl_highway.env(num_cars=0, **self.road, **keywords)
 
 
-def test_max_cycles_and_the_state_space_follow_pettingzoo():
+@pytest.mark.parametrize(
+    "road", [{}, {"num_lanes": 2}, {"num_lanes": 4}, {"lane_width": 3.5}], ids=str
+)
+def test_max_cycles_and_the_state_space_follow_pettingzoo(road):
     from pettingzoo.test import max_cycles_test
 
-    max_cycles_test(_OpenRoad)
-    env = marl_highway.parallel_env(max_cycles=4)
+    max_cycles_test(_OpenRoad(**road))
+    env = marl_highway.parallel_env(max_cycles=4, **road)
     env.reset(seed=0)
     for step in range(1, 5):
         assert env.agents, f"the episode ended after {step - 1} of 4 steps"
@@ -122,7 +133,13 @@ def test_max_cycles_and_the_state_space_follow_pettingzoo():
         )
     assert not any(terminations.values())
     assert all(truncations.values()) and not env.agents
-    env = marl_highway.parallel_env(num_cars=4, max_cycles=7)
+    before = env.world
+    with pytest.raises(RuntimeError, match=r"ended after 4 steps .* call reset\(\)"):
+        env.step({})
+    assert env.world is before  # the error leaves the env as it was
+    env.reset(seed=1)
+    assert env.agents
+    env = marl_highway.parallel_env(num_cars=4, max_cycles=7, **road)
     assert env.config.max_steps == 7
     with pytest.raises(ValueError, match="max_cycles"):
         marl_highway.parallel_env(max_cycles=0)

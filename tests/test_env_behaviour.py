@@ -171,7 +171,7 @@ def test_success_when_the_truck_reaches_the_right_lane():
     env._world = replace(world, state=state)  # place the truck by hand for this test
     _, rewards, terminations, _, infos = env.step({"truck": np.zeros(2)})
     assert terminations["truck"] and infos["truck"]["success"]
-    assert infos["truck"]["episode"]["outcome"] == "success"
+    assert infos["truck"]["episode_summary"]["outcome"] == "success"
     assert rewards["truck"] > 50
     assert env.agents == []
 
@@ -186,7 +186,7 @@ def test_truck_collision_ends_the_episode_for_everyone_and_is_penalised():
     env._world = replace(world, state=state)
     _, rewards, terminations, _, infos = env.step({a: np.zeros(2) for a in env.agents})
     assert all(terminations.values())
-    assert infos["car_2"]["episode"]["outcome"] == "collision"
+    assert infos["car_2"]["episode_summary"]["outcome"] == "collision"
     assert rewards["truck"] < -50 and rewards["car_0"] < -50
 
 
@@ -282,3 +282,28 @@ def test_an_episode_with_a_car_car_crash_runs_to_its_end():
     assert crashed_at.size and crashed_at[0] < result.steps  # car_0 crashed mid-episode
     assert result.outcome == "timeout" and result.steps == env.config.max_steps
     assert result.alive[-1, 0]  # the truck drove on
+
+
+def test_a_car_crash_ends_the_episode_only_when_asked():
+    from dataclasses import replace
+
+    def crash_two_cars(env):
+        env.reset(seed=0)
+        world = env.world
+        state = world.state.copy()
+        state[2, :2] = state[1, :2] + [1.0, 0.0]  # car_1 inside car_0, far from the truck
+        state[1, 0] = state[2, 0] = world.state[0, 0] + 60.0
+        env._world = replace(world, state=state)
+        return env.step({a: np.zeros(2) for a in env.agents})
+
+    _, _, terminations, _, infos = crash_two_cars(marl_highway.parallel_env(num_cars=4))
+    assert terminations["car_0"] and terminations["car_1"] and not terminations["truck"]
+    assert "episode_summary" not in infos["truck"]
+
+    ends_all = marl_highway.parallel_env(num_cars=4, collision_ends_episode=True)
+    _, _, terminations, _, infos = crash_two_cars(ends_all)
+    assert all(terminations.values()) and not ends_all.agents
+    assert infos["truck"]["episode_summary"]["outcome"] == "car_crash"
+    assert "episode" not in infos["truck"]  # the key Gymnasium and SB3 wrappers own
+    with pytest.raises(ValueError, match="collision_ends_episode"):
+        marl_highway.parallel_env(collision_ends_episode="yes")

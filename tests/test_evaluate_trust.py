@@ -125,7 +125,8 @@ def test_an_interrupted_sweep_resumes_to_the_rows_of_an_uninterrupted_one(
     assert f"{len(recorded)} of 8 episodes recorded in {tmp_path}" in message
     assert "resume with: marl-highway evaluate" in message and "Traceback" not in finished.stderr
     assert 2 <= len(recorded) < 8, "interrupt after the first rows, before the last"
-    subprocess.run(command(tmp_path), check=True, capture_output=True, timeout=300)
+    resumed = subprocess.run(command(tmp_path), capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
     assert comparable(tmp_path) == uninterrupted
 
 
@@ -156,9 +157,10 @@ def test_ray_interrupted_and_resumed_gives_the_same_rows(tmp_path, uninterrupted
     assert elapsed < 10
     assert finished.returncode == 130, finished.stderr
     assert "resume with:" in finished.stderr
-    subprocess.run(
-        command(tmp_path, "--backend", "ray"), check=True, capture_output=True, timeout=300
+    resumed = subprocess.run(
+        command(tmp_path, "--backend", "ray"), capture_output=True, text=True, timeout=300
     )
+    assert resumed.returncode == 0, resumed.stderr
     assert comparable(tmp_path) == uninterrupted
 
 

@@ -17,6 +17,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
         ("parallel_loop.py", "outcome: "),
         ("swap_predictors.py", "black-box lambda"),
         ("custom_policy.py", "outcome: "),
+        ("vector_env.py", "episode ends seen by the cars"),
     ],
 )
 def test_example_runs(script, expected):
