@@ -22,6 +22,7 @@ from pathlib import Path
 
 from coupling.experiment import SweepSettings, SweepTask, TableIEpisode, run_summary
 from coupling.experiment.sweep import pending_tasks, run_sweep
+from coupling.overlays import OVERLAY_KINDS
 from coupling.registry import CONTROLLERS, PREDICTORS, USES_PREDICTOR
 from marl_highway.evaluation import Interrupted, SettingsMismatch
 
@@ -96,6 +97,16 @@ def _names(text: str) -> list[str]:
     if len(set(names)) != len(names):
         raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each name once")
     return names
+
+
+def _overlays(text: str) -> tuple[str, ...]:
+    kinds = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [k for k in kinds if k not in OVERLAY_KINDS]
+    if not kinds or unknown:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; expected some of {', '.join(OVERLAY_KINDS)}"
+        )
+    return kinds
 
 
 # -- output paths: checked before anything runs, and nothing is left behind by the check ----------
@@ -175,7 +186,10 @@ def _run(args: argparse.Namespace) -> int:
         {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time},
         predictor or DEFAULT_PREDICTOR,
     )
-    summary = run_summary(episode, SweepTask(args.controller, sigma, args.seed), args.gif)
+    if args.overlay and args.gif is None:
+        raise UsageError("argument --overlay: draws on the GIF; expected --gif FILE with it")
+    task = SweepTask(args.controller, sigma, args.seed)
+    summary = run_summary(episode, task, args.gif, overlays=args.overlay)
     summary.update(predictor=predictor, sigma=sigma)
     if args.json:
         print(json.dumps(summary))
@@ -339,6 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"model predictor noise, m/s^2 (default {DEFAULT_SIGMA})",
     )
     run.add_argument("--gif", default=None, help="write the episode to this GIF file")
+    run.add_argument(
+        "--overlay",
+        type=_overlays,
+        default=(),
+        help=f"draw on the GIF, comma separated: {', '.join(OVERLAY_KINDS)}",
+    )
     run.add_argument("--json", action="store_true", help="print one JSON object instead")
     run.set_defaults(handler=_run)
 

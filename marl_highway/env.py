@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
@@ -310,13 +311,18 @@ class HighwayEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         return observation_table(self.world).astype(np.float32)
 
-    def render(self) -> np.ndarray | None:
+    def frame(self, overlays: Sequence[Any] = ()) -> np.ndarray:
+        """The current frame as uint8 ``(H, W, 3)``, whatever the ``render_mode``, with
+        ``overlays`` (``marl_highway.render.Overlay``: plans, predictions) drawn on it."""
         from marl_highway.render import render_frame
 
+        return render_frame(self.world, overlays=overlays)
+
+    def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             logger.warning("render() called with render_mode=None; nothing to render")
             return None
-        frame = render_frame(self.world)
+        frame = self.frame()
         if self.render_mode == "rgb_array":
             return frame
         self._figure = _show(frame, self._figure)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -113,11 +113,14 @@ def run_episode(
     seed: int | None = None,
     *,
     record_frames: bool = False,
+    overlays: Callable[[], Sequence[Any]] | None = None,
 ) -> EpisodeResult:
     """Run one episode of ``env`` with ``policies`` (agent id -> ``Policy``) from ``seed``.
 
     Every distinct policy object is reset once with a seed derived from ``seed``. Frames are
-    recorded when ``record_frames`` and the env renders ``"rgb_array"``.
+    recorded when ``record_frames`` and the env renders ``"rgb_array"``; ``overlays()``,
+    called after every step, gives the ``marl_highway.render.Overlay`` lines drawn on that
+    step's frame (e.g. the truck's plans, from its policy).
     """
     reset_policies(env, policies, seed)
     observations, infos = env.reset(seed=seed)
@@ -147,7 +150,7 @@ def run_episode(
                 summary = info["episode_summary"]
                 break
         if record:
-            frames.append(env.render())
+            frames.append(env.frame(overlays()) if overlays is not None else env.render())
     return EpisodeResult(
         seed=seed,
         outcome=summary.get("outcome", "timeout"),

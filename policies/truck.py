@@ -127,6 +127,10 @@ class MPCTruckPolicy:
     ``StepDiagnostics`` of the last step). If every controller fails the first input of the
     shifted plan of the last decision is applied (zero steering, gentle braking without
     one). Picklable: the solvers are rebuilt in the process that unpickles it.
+
+    After each ``act``, for pictures and analysis: ``plans`` maps each controller of the
+    step to its ``Solution`` (the shifted previous plan where a solve failed) and
+    ``predictions`` to the ``Prediction`` its final plan was made against.
     """
 
     def __init__(
@@ -158,6 +162,9 @@ class MPCTruckPolicy:
         del seed  # the planner is deterministic
         self.history: deque[np.ndarray] = deque(maxlen=self.history_length)
         self.solutions: dict[Maneuver, Solution] = {}
+        self.plans: dict[Maneuver, Solution] = {}
+        self.predictions: dict[Maneuver, Prediction | None] = {}
+        self.latest_prediction: Prediction | None = None
         self.decisions: list[int] = []
         self.previous_input = np.zeros(2)
         self.last_decision: Maneuver | None = None
@@ -172,8 +179,11 @@ class MPCTruckPolicy:
 
     def prediction_for(self, history: np.ndarray, plan: EgoPlan) -> Prediction:
         if self.predict is None:
-            return constant_velocity_prediction(history, plan, self.env.dt)
-        return self.predict(history, plan)
+            prediction = constant_velocity_prediction(history, plan, self.env.dt)
+        else:
+            prediction = self.predict(history, plan)
+        self.latest_prediction = prediction
+        return prediction
 
     def plan(
         self,
@@ -220,6 +230,7 @@ class MPCTruckPolicy:
 
         self.begin_step(history, x0)
         solutions: dict[Maneuver, Solution] = {}
+        predictions: dict[Maneuver, Prediction | None] = {}
         extras: dict[str, Any] = {}
         failures = 0
         solve_time = 0.0
@@ -231,7 +242,9 @@ class MPCTruckPolicy:
                 # a new lane is a new problem (other references and constraints): the shifted
                 # plan is still a good primal guess, its multipliers are not
                 guess = replace(guess, lam_x=None, lam_g=None)
+            self.latest_prediction = None
             solution, extra = self.plan(controller, x0, lane, history, guess)
+            predictions[maneuver] = self.latest_prediction
             solve_time += extra.get("solve_time", solution.solve_time)
             if extra:
                 extras[maneuver.value] = extra
@@ -261,6 +274,7 @@ class MPCTruckPolicy:
         else:
             action = np.array([0.0, -1.0])
         self.solutions = {m: s for m, s in solutions.items() if s.lam_x is not None}
+        self.plans, self.predictions = solutions, predictions
         self.decisions.append(lane + chosen.lane_offset)
         self.last_decision = chosen
         self.lane = lane

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 import marl_highway
+from coupling.overlays import check_overlays, truck_overlays
 from coupling.registry import USES_PREDICTOR, make_policies
 
 
@@ -142,13 +143,22 @@ class TableIEpisode:
         return marl_highway.parallel_env(**self.env_options, render_mode=render_mode)
 
     def play(
-        self, task: SweepTask, record_frames: bool = False
+        self, task: SweepTask, record_frames: bool = False, overlays: Sequence[str] = ()
     ) -> tuple[marl_highway.EpisodeResult, dict, marl_highway.HighwayEnv]:
-        """Run the episode of ``task``; returns the result, the policies and the env."""
+        """Run the episode of ``task``; returns the result, the policies and the env. With
+        ``record_frames`` the frames carry the truck's ``overlays`` (``coupling.overlays``)."""
+        kinds = check_overlays(overlays)
         env = self.make_env("rgb_array" if record_frames else None)
         policies = make_policies(env.config, task.controller, self.predictor, task.sigma)
+        truck = policies[marl_highway.TRUCK_AGENT]
+        if "iterates" in kinds and hasattr(truck, "keep_iterates"):
+            truck.keep_iterates = True  # pictures only: the iterates cost memory, not results
         result = marl_highway.run_episode(
-            env, policies, seed=task.seed, record_frames=record_frames
+            env,
+            policies,
+            seed=task.seed,
+            record_frames=record_frames,
+            overlays=(lambda: truck_overlays(truck, kinds)) if kinds else None,
         )
         return result, policies, env
 
@@ -187,10 +197,13 @@ RUN_METRICS = (
 """The planner metrics that ``marl-highway run --json`` reports."""
 
 
-def run_summary(episode: TableIEpisode, task: SweepTask, gif: str | None = None) -> dict:
+def run_summary(
+    episode: TableIEpisode, task: SweepTask, gif: str | None = None, overlays: Sequence[str] = ()
+) -> dict:
     """One episode's JSON-ready summary (``EpisodeResult.summary`` plus the controller and
-    ``RUN_METRICS``); with ``gif`` the episode is also written to that file."""
-    result, policies, env = episode.play(task, record_frames=gif is not None)
+    ``RUN_METRICS``); with ``gif`` the episode is also written to that file, with the
+    truck's ``overlays`` drawn on it."""
+    result, policies, env = episode.play(task, record_frames=gif is not None, overlays=overlays)
     summary = result.summary()
     summary["controller"] = task.controller
     metrics = planner_metrics(result, policies)

@@ -114,7 +114,16 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
     return _save(figure, path)
 
 
-def episode_gif(path: str | Path, episode: TableIEpisode, task: SweepTask) -> Path:
-    """A GIF of the sweep's episode ``task``."""
-    result, _, env = episode.play(task, record_frames=True)
+GIF_OVERLAYS = ("plan", "plans", "predictions")
+"""What the sweep's GIF draws over the road (``coupling.overlays``)."""
+
+
+def episode_gif(
+    path: str | Path,
+    episode: TableIEpisode,
+    task: SweepTask,
+    overlays: tuple[str, ...] = GIF_OVERLAYS,
+) -> Path:
+    """A GIF of the sweep's episode ``task`` with the truck's ``overlays``."""
+    result, _, env = episode.play(task, record_frames=True, overlays=overlays)
     return marl_highway.save_gif(result.frames, path, fps=env.metadata["render_fps"])
