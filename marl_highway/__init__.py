@@ -79,17 +79,3 @@ __all__ = [
     "vector_env",
     "world_from_observation",
 ]
-
-
-def _register() -> None:
-    """Make ``pettingzoo.make`` know the env, on pettingzoo versions that have a registry."""
-    import pettingzoo
-
-    register = getattr(pettingzoo, "register", None)
-    if register is None:
-        return
-    register("parallel", "marl_highway/Highway-v0", entry_point="marl_highway:parallel_env")
-    register("aec", "marl_highway/Highway-v0", entry_point="marl_highway:env")
-
-
-_register()

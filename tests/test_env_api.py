@@ -64,15 +64,6 @@ def test_rgb_frame_shows_the_road_and_the_vehicles():
     assert {ASPHALT, TRACTOR, TRAILER} <= colours
 
 
-def test_registered_with_pettingzoo():
-    import pettingzoo
-
-    if not hasattr(pettingzoo, "make"):
-        pytest.skip("this pettingzoo has no registry")
-    env = pettingzoo.make("parallel", "marl_highway/Highway-v0", num_cars=3)
-    assert env.possible_agents == ["truck", "car_0", "car_1", "car_2"]
-
-
 def test_spaces_are_the_same_for_every_agent_and_observations_fit():
     env = marl_highway.parallel_env(num_cars=5)
     observations, _ = env.reset(seed=1)
