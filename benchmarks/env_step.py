@@ -19,7 +19,7 @@ import marl_highway
 from marl_highway.world import step_world
 from policies import CooperativeIDMPolicy, keep_lane_truck_policy, world_controls
 
-SIZES = (10, 25, 50, 100, 200)
+SIZES = (10, 25, 50, 100, 200, 400)
 
 
 def make_env(vehicles: int) -> marl_highway.HighwayEnv:
