@@ -17,7 +17,7 @@ import numpy as np
 
 import marl_highway
 from marl_highway.world import step_world
-from policies import CooperativeIDMPolicy, keep_lane_truck_policy, world_controls
+from policies import CooperativeIDMPolicy, keep_lane_truck_policy
 
 SIZES = (10, 25, 50, 100, 200, 400)
 
@@ -50,11 +50,12 @@ def world_rate(vehicles: int, steps: int, repeats: int) -> float:
     drivers[0] = truck.driver.as_array()
     everyone = np.arange(vehicles)
     dt = env.config.dt
+    policy = CooperativeIDMPolicy(road=initial.road)  # built once, as the env's cars have it
 
     def run(count: int) -> None:
         world = initial
         for _ in range(count):
-            world = step_world(world, world_controls(world, everyone, driver=drivers), dt)
+            world = step_world(world, policy.act_world(world, everyone, drivers), dt)
 
     return best_rate(run, steps, repeats)
 

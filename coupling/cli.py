@@ -225,6 +225,8 @@ class Progress:
                 unit="episode",
                 file=self.stream,
                 ncols=width if width > 0 else PROGRESS_WIDTH,
+                mininterval=0,  # one update per episode: draw each
+                miniters=1,
             )
 
     def __call__(self, row: dict) -> None:

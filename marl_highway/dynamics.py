@@ -114,10 +114,9 @@ _scalar_derivatives = numba.njit(cache=True)(derivatives_for(math))
 
 
 @numba.njit(cache=True)
-def _rk4_one(x, delta, accel, l1, l2, dt, out):
-    """One RK4 step of one tractor-trailer state ``x (5,)`` into ``out (5,)``."""
-    k = np.empty((4, 5))
-    stage = np.empty(5)
+def _rk4_one(x, delta, accel, l1, l2, dt, out, k, stage):
+    """One RK4 step of one tractor-trailer state ``x (5,)`` into ``out (5,)``; ``k (4, 5)``
+    and ``stage (5,)`` are scratch space, so that a loop over vehicles allocates nothing."""
     for s in range(4):
         scale = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
         for c in range(5):
@@ -147,9 +146,18 @@ def rk4_vehicles(
     """
     num = state.shape[0]
     out = np.empty((num, 5))
+    k, stage = np.empty((4, 5)), np.empty(5)
     for i in range(num):
         _rk4_one(
-            state[i], controls[i, 0], controls[i, 1], wheelbase[i], trailer_wheelbase[i], dt, out[i]
+            state[i],
+            controls[i, 0],
+            controls[i, 1],
+            wheelbase[i],
+            trailer_wheelbase[i],
+            dt,
+            out[i],
+            k,
+            stage,
         )
         if out[i, 2] < 0.0:
             out[i, 2] = 0.0
@@ -164,6 +172,7 @@ def rk4_rollout(x0: np.ndarray, inputs: np.ndarray, l1: float, l2: float, dt: fl
     ``x0 (5,)``, RK4 steps of ``dt`` s (the planner's model: no speed floor)."""
     states = np.empty((inputs.shape[0] + 1, 5))
     states[0] = x0
+    scratch, stage = np.empty((4, 5)), np.empty(5)
     for k in range(inputs.shape[0]):
-        _rk4_one(states[k], inputs[k, 0], inputs[k, 1], l1, l2, dt, states[k + 1])
+        _rk4_one(states[k], inputs[k, 0], inputs[k, 1], l1, l2, dt, states[k + 1], scratch, stage)
     return states

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 
@@ -172,3 +173,98 @@ def off_road_vehicles(
 ) -> np.ndarray:
     """True where any corner lies beyond the outer lane edges ``y = 0`` or ``y = road_width``."""
     return (y_min < -tolerance) | (y_max > road_width + tolerance)
+
+
+# -- the compiled contact test --------------------------------------------------------------------
+@numba.njit(cache=True)
+def _part(p_x, p_y, theta_1, theta_2, front_length, rear_length, width, vehicle, rear):
+    """Centre, unit axes and half sizes of one part, as ``part_rectangles`` computes them."""
+    if rear:
+        heading, along, half_length = (
+            theta_2[vehicle],
+            -0.5 * rear_length[vehicle],
+            0.5 * rear_length[vehicle],
+        )
+    else:
+        heading, along, half_length = (
+            theta_1[vehicle],
+            0.5 * front_length[vehicle],
+            0.5 * front_length[vehicle],
+        )
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    centre_x = p_x[vehicle] + along * cos_h
+    centre_y = p_y[vehicle] + along * sin_h
+    return centre_x, centre_y, cos_h, sin_h, half_length, 0.5 * width[vehicle]
+
+
+@numba.njit(cache=True)
+def _parts_touch(a, b, tolerance):
+    """The separating-axis test of ``rectangles_overlap`` for one pair of parts."""
+    ax, ay, ac, as_, ah0, ah1 = a
+    bx, by, bc, bs, bh0, bh1 = b
+    dx, dy = bx - ax, by - ay
+    # the four candidate axes: each rectangle's heading and left normal
+    axes = ((ac, as_), (-as_, ac), (bc, bs), (-bs, bc))
+    for n0, n1 in axes:
+        radius_a = abs(n0 * ac + n1 * as_) * ah0 + abs(n0 * -as_ + n1 * ac) * ah1
+        radius_b = abs(n0 * bc + n1 * bs) * bh0 + abs(n0 * -bs + n1 * bc) * bh1
+        if abs(n0 * dx + n1 * dy) > radius_a + radius_b + tolerance:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def contacts_kernel(
+    p_x, p_y, theta_1, theta_2, front_length, rear_length, width, active, road_width, tolerance
+):
+    """Compiled ``colliding_vehicles`` and ``off_road_vehicles`` in one pass: ``(V,)`` arrays
+    in, ``(collided, off_road)`` ``(V,)`` bool out (off road only for ``active`` vehicles).
+
+    The same sweep over the axis-aligned bounds (``vehicle_extents``' formulas, stable sort)
+    and the same separating-axis test per pair of parts as the numpy functions, which stay
+    the reference it is tested against.
+    """
+    num = p_x.shape[0]
+    x_min, x_max = np.empty(num), np.empty(num)
+    y_min, y_max = np.empty(num), np.empty(num)
+    off_road = np.zeros(num, dtype=np.bool_)
+    for i in range(num):
+        half_w = 0.5 * width[i]
+        cos_1, sin_1 = np.cos(theta_1[i]), np.sin(theta_1[i])
+        cos_2, sin_2 = np.cos(theta_2[i]), np.sin(theta_2[i])
+        front_x = p_x[i] + front_length[i] * cos_1
+        front_y = p_y[i] + front_length[i] * sin_1
+        rear_x = p_x[i] - rear_length[i] * cos_2
+        rear_y = p_y[i] - rear_length[i] * sin_2
+        wx1, wy1 = half_w * abs(sin_1), half_w * abs(cos_1)
+        wx2, wy2 = half_w * abs(sin_2), half_w * abs(cos_2)
+        x_min[i] = min(min(front_x, p_x[i]) - wx1, min(rear_x, p_x[i]) - wx2)
+        x_max[i] = max(max(front_x, p_x[i]) + wx1, max(rear_x, p_x[i]) + wx2)
+        y_min[i] = min(min(front_y, p_y[i]) - wy1, min(rear_y, p_y[i]) - wy2)
+        y_max[i] = max(max(front_y, p_y[i]) + wy1, max(rear_y, p_y[i]) + wy2)
+        off_road[i] = active[i] and (y_min[i] < -tolerance or y_max[i] > road_width + tolerance)
+    hit = np.zeros(num, dtype=np.bool_)
+    key = np.where(active, x_min, np.inf)
+    order = np.argsort(key, kind="mergesort")
+    for first in range(num):
+        i = order[first]
+        if not active[i]:
+            break  # the inactive vehicles sort last
+        for second in range(first + 1, num):
+            j = order[second]
+            if key[j] > x_max[i]:
+                break
+            if not (y_min[i] <= y_max[j] and y_min[j] <= y_max[i]):
+                continue
+            for rear_i in (False, True):
+                part_i = _part(
+                    p_x, p_y, theta_1, theta_2, front_length, rear_length, width, i, rear_i
+                )
+                for rear_j in (False, True):
+                    part_j = _part(
+                        p_x, p_y, theta_1, theta_2, front_length, rear_length, width, j, rear_j
+                    )
+                    if _parts_touch(part_i, part_j, tolerance):
+                        hit[i] = True
+                        hit[j] = True
+    return hit, off_road

@@ -18,6 +18,7 @@ from marl_highway.dynamics import rk4_vehicles
 from marl_highway.geometry import (
     Footprint,
     colliding_vehicles,
+    contacts_kernel,
     off_road_vehicles,
     vehicle_extents,
 )
@@ -124,6 +125,32 @@ def clip_actions(world: World, actions: np.ndarray) -> np.ndarray:
     return np.minimum(np.maximum(actions, -limits), limits)
 
 
+def contacts(
+    world: World, state: np.ndarray, active: np.ndarray, reference: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(collided, off_road)`` ``(V,)`` bool of the ``active`` vehicles at ``state (V, 5)``:
+    touching another active vehicle, or a corner beyond the road's outer edges. Compiled
+    (``geometry.contacts_kernel``); ``reference=True`` runs the numpy functions it is checked
+    against (``colliding_vehicles``, ``off_road_vehicles``)."""
+    if reference:
+        footprint = world.footprint(state)
+        x_min, x_max, y_min, y_max = vehicle_extents(footprint)
+        collided = colliding_vehicles(footprint, active, extents=(x_min, x_max, y_min, y_max))
+        return collided, active & off_road_vehicles(y_min, y_max, world.road.width)
+    return contacts_kernel(
+        np.ascontiguousarray(state[:, 0]),
+        np.ascontiguousarray(state[:, 1]),
+        np.ascontiguousarray(state[:, 3]),
+        np.ascontiguousarray(state[:, 4]),
+        world.front_length,
+        world.rear_length,
+        world.width,
+        active,
+        float(world.road.width),
+        1e-9,
+    )
+
+
 def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = True) -> World:
     """Advance the world by ``dt`` s under ``actions (V, 2)`` ``[delta (rad), a (m/s^2)]``.
 
@@ -140,10 +167,7 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
     moved = rk4_vehicles(world.state, controls, world.wheelbase, world.rear_length, float(dt))
     new_state = np.where(alive[:, None], moved, world.state)
     if detect:
-        footprint = world.footprint(moved)
-        x_min, x_max, y_min, y_max = vehicle_extents(footprint)
-        collided = colliding_vehicles(footprint, alive, extents=(x_min, x_max, y_min, y_max))
-        off_road = alive & off_road_vehicles(y_min, y_max, world.road.width)
+        collided, off_road = contacts(world, moved, alive)
         alive = alive & ~collided & ~off_road
     else:
         collided = np.zeros_like(alive)

@@ -218,6 +218,24 @@ def idm_kernel(
             extents[k, 1, j] = max(max(front_x, row[_PX]) + wx1, max(rear_x, row[_PX]) + wx2)
             extents[k, 2, j] = min(min(front_y, row[_PY]) - wy1, min(rear_y, row[_PY]) - wy2)
             extents[k, 3, j] = max(max(front_y, row[_PY]) + wy1, max(rear_y, row[_PY]) + wy2)
+    # Rows in the order of their rear ends, per scene, with the two first trucks: a leader
+    # search then starts near the acting vehicle and stops once no row can be nearer.
+    # Stable, so that among equal gaps the first row wins, as in a scan in row order.
+    order = np.empty((num_scenes, num_rows), dtype=np.int64)
+    sorted_rear = np.empty((num_scenes, num_rows))
+    trucks = np.full((num_scenes, 2), -1, dtype=np.int64)
+    longest = np.zeros(num_scenes)
+    for k in range(num_scenes):
+        order[k] = np.argsort(extents[k, 0], kind="mergesort")
+        sorted_rear[k] = extents[k, 0][order[k]]
+        for j in range(num_rows):
+            if scene[k, j, _PRESENT] > 0.5:
+                longest[k] = max(longest[k], extents[k, 1, j] - extents[k, 0, j])
+                if scene[k, j, _IS_TRUCK] > 0.5:
+                    if trucks[k, 0] < 0:
+                        trucks[k, 0] = j
+                    elif trucks[k, 1] < 0:
+                        trucks[k, 1] = j
     controls = np.empty((batch, 2))
     for b in range(batch):
         k = 0 if num_scenes == 1 else b
@@ -232,17 +250,21 @@ def idm_kernel(
         lane_high = lane_low + lane_width
         gap = np.inf
         leader = 0
-        truck = -1
-        for j in range(num_rows):
+        truck = trucks[k, 1] if trucks[k, 0] == me else trucks[k, 0]
+        # a row whose middle is ahead of ours has its rear beyond our middle less half the
+        # longest footprint (1 m of slack for rounding)
+        lowest = own_middle - 0.5 * longest[k] - 1.0
+        start = np.searchsorted(sorted_rear[k], lowest)
+        for position in range(start, num_rows):
+            j = order[k, position]
+            if x_min[j] - own_front >= gap:
+                break  # every later row starts at least as far ahead
             other = scene[k, j]
             if j == me or not other[_PRESENT] > 0.5:
                 continue
-            is_truck = other[_IS_TRUCK] > 0.5
-            if is_truck and truck < 0:
-                truck = j
             if not (y_max[j] > lane_low and y_min[j] < lane_high):
                 continue
-            if is_truck and not (
+            if other[_IS_TRUCK] > 0.5 and not (
                 _lane_of(other[_PY], lane_width, num_lanes) == lane or x_min[j] > own_front
             ):
                 continue

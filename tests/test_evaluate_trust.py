@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -299,6 +300,15 @@ def test_progress_on_a_zero_width_terminal_draws_a_bar():
         assert progress.bar is not None and progress.bar.ncols == PROGRESS_WIDTH
         progress({"key": "task/0", "error": None})
         progress.close()
-    output = os.read(leader, 4096).decode()
+    chunks = []
+    while select.select([leader], [], [], 0.2)[0]:  # a pty hands its output over in pieces
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the follower end is closed and everything was read
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
     os.close(leader)
+    output = b"".join(chunks).decode()
     assert "1/4" in output

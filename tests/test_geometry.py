@@ -165,3 +165,29 @@ def test_off_road_is_any_corner_beyond_the_outer_edges():
     _, _, y_min, y_max = vehicle_extents(vehicles(rows))
     off = off_road_vehicles(y_min, y_max, road_width)
     assert off.tolist() == [False, True, False, False]
+
+
+def test_the_compiled_contact_test_equals_the_numpy_reference():
+    import marl_highway
+    from marl_highway.world import contacts
+
+    env = marl_highway.parallel_env(num_cars=30, num_lanes=4)
+    env.reset(seed=0)
+    world = env.world
+    rng = np.random.default_rng(7)
+    touching = 0
+    for trial in range(300):
+        state = world.state.copy()
+        # packed and turned: many bounding boxes overlap, some parts touch, some leave the road
+        state[:, 0] = rng.uniform(0.0, 40.0 + trial / 3, world.num_vehicles)
+        state[:, 1] = rng.uniform(-1.0, world.road.width + 1.0, world.num_vehicles)
+        state[:, 3] = rng.normal(0.0, 0.3, world.num_vehicles)
+        state[:, 4] = state[:, 3] + rng.normal(0.0, 0.2, world.num_vehicles)
+        state[1:, 4] = state[1:, 3]
+        active = rng.random(world.num_vehicles) < 0.9
+        compiled = contacts(world, state, active)
+        reference = contacts(world, state, active, reference=True)
+        np.testing.assert_array_equal(compiled[0], reference[0])
+        np.testing.assert_array_equal(compiled[1], reference[1])
+        touching += int(compiled[0].sum())
+    assert touching > 300  # the test saw plenty of contacts, not only clear roads

@@ -211,3 +211,37 @@ def test_the_compiled_law_equals_the_numpy_reference():
                     rtol=0,
                     atol=1e-9,
                 )
+
+
+def test_the_sorted_leader_search_equals_the_reference_in_dense_and_tied_traffic():
+    from marl_highway.world import observation_table
+    from policies import cooperative_idm_controls
+
+    env = marl_highway.parallel_env(num_cars=59, num_lanes=4, observation_neighbours=8)
+    rng = np.random.default_rng(3)
+    for seed in range(30):
+        env.reset(seed=seed)
+        world = env.world
+        state = world.state.copy()
+        state[:, 0] = rng.uniform(0.0, 150.0, world.num_vehicles)
+        state[rng.integers(1, world.num_vehicles, 10), 0] = state[1, 0]  # equal gaps: ties
+        state[:, 1] = rng.uniform(0.8, world.road.width - 0.8, world.num_vehicles)
+        state[:, 3] = rng.normal(0.0, 0.05, world.num_vehicles)
+        state[1:, 4] = state[1:, 3]
+        alive = rng.random(world.num_vehicles) < 0.9
+        alive[0] = True
+        world = replace(world, state=state, alive=alive)
+        slots = np.flatnonzero(world.alive)
+        shared = observation_table(world)[None]
+        own = observe_all(world, 8)[slots].astype(np.float64)  # K nearest, absent rows zero
+        for scene, index, driver in (
+            (shared, slots, world.driver[slots]),
+            (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
+        ):
+            arguments = (scene, index, driver, world.road, IDMConfig(), True)
+            np.testing.assert_allclose(
+                cooperative_idm_controls(*arguments),
+                cooperative_idm_controls(*arguments, reference=True),
+                rtol=0,
+                atol=1e-9,
+            )
