@@ -132,6 +132,22 @@ def test_the_committed_table_one_run_is_reproduced_by_this_code():
     assert comparable([{k: row[k] for k in old}]) == comparable([old])
 
 
+def test_the_committed_run_was_made_with_the_codes_settings():
+    """docs/results/manifest.json names every setting behind the committed rows; if the
+    code's configuration defaults change, the committed Table I is stale (rerun it)."""
+    from coupling.experiment.sweep import SweepSettings, sweep_manifest
+    from marl_highway.evaluation import manifest_differences, manifest_hash
+
+    results = Path(__file__).resolve().parent.parent / "docs" / "results"
+    stored = json.loads((results / "manifest.json").read_text())
+    settings = SweepSettings(
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in stored["settings"].items()}
+    )
+    assert manifest_differences(stored, sweep_manifest(settings)) == []
+    hashes = {row["manifest_hash"] for row in read_rows(results)}
+    assert hashes == {manifest_hash(stored)}
+
+
 def test_an_errored_episode_is_listed_and_makes_evaluate_fail(tmp_path, monkeypatch, capsys):
     from coupling.cli import main
     from coupling.experiment import SweepSettings
