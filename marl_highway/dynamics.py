@@ -167,6 +167,34 @@ def rk4_vehicles(
 
 
 @numba.njit(cache=True)
+def advance_vehicles(
+    state: np.ndarray,
+    actions: np.ndarray,
+    max_steer: np.ndarray,
+    max_accel: np.ndarray,
+    wheelbase: np.ndarray,
+    trailer_wheelbase: np.ndarray,
+    alive: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The world's motion in one compiled call: ``actions (V, 2)`` clipped to each vehicle's
+    limits, ``rk4_vehicles`` under them, and the vehicles that are not ``alive`` left where
+    they are. Returns ``(controls (V, 2), moved (V, 5), new_state (V, 5))``: the clipped
+    controls, every vehicle moved (for the contact test) and the world's next state."""
+    num = state.shape[0]
+    controls = np.empty((num, 2))
+    for i in range(num):
+        controls[i, 0] = min(max(actions[i, 0], -max_steer[i]), max_steer[i])
+        controls[i, 1] = min(max(actions[i, 1], -max_accel[i]), max_accel[i])
+    moved = rk4_vehicles(state, controls, wheelbase, trailer_wheelbase, dt)
+    new_state = moved.copy()
+    for i in range(num):
+        if not alive[i]:
+            new_state[i] = state[i]
+    return controls, moved, new_state
+
+
+@numba.njit(cache=True)
 def rk4_rollout(x0: np.ndarray, inputs: np.ndarray, l1: float, l2: float, dt: float) -> np.ndarray:
     """States ``(N + 1, 5)`` of the tractor-trailer model driven by ``inputs (N, 2)`` from
     ``x0 (5,)``, RK4 steps of ``dt`` s (the planner's model: no speed floor)."""

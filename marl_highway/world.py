@@ -14,7 +14,7 @@ import numpy as np
 
 from marl_highway.config import EnvConfig, RoadConfig
 from marl_highway.drivers import DRIVER_FIELDS
-from marl_highway.dynamics import rk4_vehicles
+from marl_highway.dynamics import advance_vehicles
 from marl_highway.geometry import (
     Footprint,
     colliding_vehicles,
@@ -117,14 +117,6 @@ class World:
         return self.road.lane_of(self.state[:, 1])
 
 
-def clip_actions(world: World, actions: np.ndarray) -> np.ndarray:
-    """Clip ``actions (V, 2)`` ``[delta, a]`` to each vehicle's steering and acceleration limits."""
-    limits = np.empty((world.num_vehicles, 2))
-    limits[:, 0] = world.max_steer
-    limits[:, 1] = world.max_accel
-    return np.minimum(np.maximum(actions, -limits), limits)
-
-
 def contacts(
     world: World, state: np.ndarray, active: np.ndarray, reference: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -161,11 +153,18 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
     ``collided`` / ``off_road`` and leave the road; predictors rolling the world forward may
     pass ``detect=False`` to skip that.
     """
-    controls = clip_actions(world, np.asarray(actions, dtype=np.float64))
     alive = world.alive
     # l_2 is the truck's rear length; any positive value serves for the cars
-    moved = rk4_vehicles(world.state, controls, world.wheelbase, world.rear_length, float(dt))
-    new_state = np.where(alive[:, None], moved, world.state)
+    controls, moved, new_state = advance_vehicles(
+        world.state,
+        np.ascontiguousarray(actions, dtype=np.float64),
+        world.max_steer,
+        world.max_accel,
+        world.wheelbase,
+        world.rear_length,
+        alive,
+        float(dt),
+    )
     if detect:
         collided, off_road = contacts(world, moved, alive)
         alive = alive & ~collided & ~off_road
