@@ -276,9 +276,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     _check_folder("--out", args.out)
     argv = args.argv
-    total = len(settings.tasks) if args.overwrite else pending_tasks(settings, args.out)
-    if args.retry_errors and not args.overwrite:
-        total = pending_tasks(settings, args.out, retry_errors=True)
+    if args.overwrite:
+        total = len(settings.tasks)
+    else:
+        total = pending_tasks(settings, args.out, retry_errors=args.retry_errors)
     progress = Progress(total)
     command = shlex.join(["marl-highway", *argv]) if args.record_command else None
     try:

@@ -194,10 +194,10 @@ class _RowFile:
 
 
 def _prepare(
-    out_dir: Path, manifest: dict | None, overwrite: bool, keys: set[str]
+    out_dir: Path, manifest: dict | None, overwrite: bool
 ) -> tuple[dict[str, dict], str | None]:
     """Check ``out_dir`` against ``manifest`` (before anything runs) and return the rows
-    recorded for ``keys`` under it, and the manifest's hash."""
+    recorded under it (by key) and the manifest's hash."""
     manifest_path = out_dir / MANIFEST_FILE
     if overwrite:
         for name in (ROWS_FILE, MANIFEST_FILE):
@@ -453,7 +453,7 @@ def evaluate(
     recorded: dict[str, dict] = {}
     run_hash = manifest_hash(manifest) if manifest is not None else None
     if out is not None:
-        recorded, run_hash = _prepare(out, manifest, overwrite, set(keys))
+        recorded, run_hash = _prepare(out, manifest, overwrite)
     if retry_errors:
         recorded = {key: row for key, row in recorded.items() if row.get("error") is None}
     todo = [task for task in tasks if task.key not in recorded]

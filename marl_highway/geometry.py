@@ -10,6 +10,7 @@ as a collision.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba
@@ -177,23 +178,39 @@ def off_road_vehicles(
 
 # -- the compiled contact test --------------------------------------------------------------------
 @numba.njit(cache=True)
-def _part(p_x, p_y, theta_1, theta_2, front_length, rear_length, width, vehicle, rear):
+def footprint_extent(p_x, p_y, theta_1, theta_2, front_length, rear_length, width):
+    """``vehicle_extents`` of one vehicle in compiled code (scalars in, ``(x_min, x_max,
+    y_min, y_max)`` in m out): the one compiled copy, shared by the contact test and the IDM
+    kernel."""
+    half_w = 0.5 * width
+    cos_1, sin_1 = math.cos(theta_1), math.sin(theta_1)
+    cos_2, sin_2 = math.cos(theta_2), math.sin(theta_2)
+    front_x = p_x + front_length * cos_1
+    front_y = p_y + front_length * sin_1
+    rear_x = p_x - rear_length * cos_2
+    rear_y = p_y - rear_length * sin_2
+    wx1, wy1 = half_w * abs(sin_1), half_w * abs(cos_1)
+    wx2, wy2 = half_w * abs(sin_2), half_w * abs(cos_2)
+    return (
+        min(min(front_x, p_x) - wx1, min(rear_x, p_x) - wx2),
+        max(max(front_x, p_x) + wx1, max(rear_x, p_x) + wx2),
+        min(min(front_y, p_y) - wy1, min(rear_y, p_y) - wy2),
+        max(max(front_y, p_y) + wy1, max(rear_y, p_y) + wy2),
+    )
+
+
+@numba.njit(cache=True)
+def _part(state, front_length, rear_length, width, vehicle, rear):
     """Centre, unit axes and half sizes of one part, as ``part_rectangles`` computes them."""
     if rear:
-        heading, along, half_length = (
-            theta_2[vehicle],
-            -0.5 * rear_length[vehicle],
-            0.5 * rear_length[vehicle],
-        )
+        heading = state[vehicle, 4]
+        along, half_length = -0.5 * rear_length[vehicle], 0.5 * rear_length[vehicle]
     else:
-        heading, along, half_length = (
-            theta_1[vehicle],
-            0.5 * front_length[vehicle],
-            0.5 * front_length[vehicle],
-        )
-    cos_h, sin_h = np.cos(heading), np.sin(heading)
-    centre_x = p_x[vehicle] + along * cos_h
-    centre_y = p_y[vehicle] + along * sin_h
+        heading = state[vehicle, 3]
+        along, half_length = 0.5 * front_length[vehicle], 0.5 * front_length[vehicle]
+    cos_h, sin_h = math.cos(heading), math.sin(heading)
+    centre_x = state[vehicle, 0] + along * cos_h
+    centre_y = state[vehicle, 1] + along * sin_h
     return centre_x, centre_y, cos_h, sin_h, half_length, 0.5 * width[vehicle]
 
 
@@ -214,34 +231,29 @@ def _parts_touch(a, b, tolerance):
 
 
 @numba.njit(cache=True)
-def contacts_kernel(
-    p_x, p_y, theta_1, theta_2, front_length, rear_length, width, active, road_width, tolerance
-):
-    """Compiled ``colliding_vehicles`` and ``off_road_vehicles`` in one pass: ``(V,)`` arrays
-    in, ``(collided, off_road)`` ``(V,)`` bool out (off road only for ``active`` vehicles).
+def contacts_kernel(state, front_length, rear_length, width, active, road_width, tolerance):
+    """Compiled ``colliding_vehicles`` and ``off_road_vehicles`` in one pass: the world's
+    ``state (V, 5)`` and ``(V,)`` sizes in, ``(collided, off_road)`` ``(V,)`` bool out (off
+    road only for ``active`` vehicles).
 
-    The same sweep over the axis-aligned bounds (``vehicle_extents``' formulas, stable sort)
-    and the same separating-axis test per pair of parts as the numpy functions, which stay
-    the reference it is tested against.
+    The same sweep over the axis-aligned bounds (``footprint_extent``, stable sort) and the
+    same separating-axis test per pair of parts as the numpy functions, which stay the
+    reference it is tested against.
     """
-    num = p_x.shape[0]
+    num = state.shape[0]
     x_min, x_max = np.empty(num), np.empty(num)
     y_min, y_max = np.empty(num), np.empty(num)
     off_road = np.zeros(num, dtype=np.bool_)
     for i in range(num):
-        half_w = 0.5 * width[i]
-        cos_1, sin_1 = np.cos(theta_1[i]), np.sin(theta_1[i])
-        cos_2, sin_2 = np.cos(theta_2[i]), np.sin(theta_2[i])
-        front_x = p_x[i] + front_length[i] * cos_1
-        front_y = p_y[i] + front_length[i] * sin_1
-        rear_x = p_x[i] - rear_length[i] * cos_2
-        rear_y = p_y[i] - rear_length[i] * sin_2
-        wx1, wy1 = half_w * abs(sin_1), half_w * abs(cos_1)
-        wx2, wy2 = half_w * abs(sin_2), half_w * abs(cos_2)
-        x_min[i] = min(min(front_x, p_x[i]) - wx1, min(rear_x, p_x[i]) - wx2)
-        x_max[i] = max(max(front_x, p_x[i]) + wx1, max(rear_x, p_x[i]) + wx2)
-        y_min[i] = min(min(front_y, p_y[i]) - wy1, min(rear_y, p_y[i]) - wy2)
-        y_max[i] = max(max(front_y, p_y[i]) + wy1, max(rear_y, p_y[i]) + wy2)
+        x_min[i], x_max[i], y_min[i], y_max[i] = footprint_extent(
+            state[i, 0],
+            state[i, 1],
+            state[i, 3],
+            state[i, 4],
+            front_length[i],
+            rear_length[i],
+            width[i],
+        )
         off_road[i] = active[i] and (y_min[i] < -tolerance or y_max[i] > road_width + tolerance)
     hit = np.zeros(num, dtype=np.bool_)
     key = np.where(active, x_min, np.inf)
@@ -257,13 +269,9 @@ def contacts_kernel(
             if not (y_min[i] <= y_max[j] and y_min[j] <= y_max[i]):
                 continue
             for rear_i in (False, True):
-                part_i = _part(
-                    p_x, p_y, theta_1, theta_2, front_length, rear_length, width, i, rear_i
-                )
+                part_i = _part(state, front_length, rear_length, width, i, rear_i)
                 for rear_j in (False, True):
-                    part_j = _part(
-                        p_x, p_y, theta_1, theta_2, front_length, rear_length, width, j, rear_j
-                    )
+                    part_j = _part(state, front_length, rear_length, width, j, rear_j)
                     if _parts_touch(part_i, part_j, tolerance):
                         hit[i] = True
                         hit[j] = True

@@ -130,10 +130,7 @@ def contacts(
         collided = colliding_vehicles(footprint, active, extents=(x_min, x_max, y_min, y_max))
         return collided, active & off_road_vehicles(y_min, y_max, world.road.width)
     return contacts_kernel(
-        np.ascontiguousarray(state[:, 0]),
-        np.ascontiguousarray(state[:, 1]),
-        np.ascontiguousarray(state[:, 3]),
-        np.ascontiguousarray(state[:, 4]),
+        np.ascontiguousarray(state, dtype=np.float64),
         world.front_length,
         world.rear_length,
         world.width,

@@ -50,7 +50,7 @@ import numpy as np
 from marl_highway.config import RoadConfig
 from marl_highway.drivers import DRIVER, DRIVER_FIELDS, DriverParams
 from marl_highway.dynamics import rk4_vehicles
-from marl_highway.geometry import Footprint, vehicle_extents
+from marl_highway.geometry import Footprint, footprint_extent, vehicle_extents
 from marl_highway.validation import check_numbers
 from marl_highway.world import OBS, World, observation_table
 
@@ -205,19 +205,11 @@ def idm_kernel(
     for k in range(num_scenes):
         for j in range(num_rows):
             row = scene[k, j]
-            half_w = 0.5 * row[_WIDTH]
-            c1, s1 = math.cos(row[_TH1]), math.sin(row[_TH1])
-            c2, s2 = math.cos(row[_TH2]), math.sin(row[_TH2])
-            front_x = row[_PX] + row[_FRONT] * c1
-            front_y = row[_PY] + row[_FRONT] * s1
-            rear_x = row[_PX] - row[_REAR] * c2
-            rear_y = row[_PY] - row[_REAR] * s2
-            wx1, wy1 = half_w * abs(s1), half_w * abs(c1)
-            wx2, wy2 = half_w * abs(s2), half_w * abs(c2)
-            extents[k, 0, j] = min(min(front_x, row[_PX]) - wx1, min(rear_x, row[_PX]) - wx2)
-            extents[k, 1, j] = max(max(front_x, row[_PX]) + wx1, max(rear_x, row[_PX]) + wx2)
-            extents[k, 2, j] = min(min(front_y, row[_PY]) - wy1, min(rear_y, row[_PY]) - wy2)
-            extents[k, 3, j] = max(max(front_y, row[_PY]) + wy1, max(rear_y, row[_PY]) + wy2)
+            extent = footprint_extent(
+                row[_PX], row[_PY], row[_TH1], row[_TH2], row[_FRONT], row[_REAR], row[_WIDTH]
+            )
+            for side in range(4):
+                extents[k, side, j] = extent[side]
     # Rows in the order of their rear ends, per scene, with the two first trucks: a leader
     # search then starts near the acting vehicle and stops once no row can be nearer.
     # Stable, so that among equal gaps the first row wins, as in a scan in row order.

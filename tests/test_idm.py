@@ -183,9 +183,21 @@ def test_bad_idm_config_names_the_field():
         IDMConfig(reaction_band=-1.0)
 
 
+def assert_kernel_is_reference(scene, index, driver, road, cooperative):
+    """The compiled law gives the numpy reference's controls to 1e-9 on these arguments."""
+    from policies import cooperative_idm_controls
+
+    arguments = (scene, index, driver, road, IDMConfig(), cooperative)
+    np.testing.assert_allclose(
+        cooperative_idm_controls(*arguments),
+        cooperative_idm_controls(*arguments, reference=True),
+        rtol=0,
+        atol=1e-9,
+    )
+
+
 def test_the_compiled_law_equals_the_numpy_reference():
     from marl_highway.world import observation_table
-    from policies import cooperative_idm_controls
 
     env = marl_highway.parallel_env(num_cars=12)
     rng = np.random.default_rng(0)
@@ -204,18 +216,11 @@ def test_the_compiled_law_equals_the_numpy_reference():
             (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
         ):
             for cooperative in (True, False):
-                arguments = (scene, index, driver, world.road, IDMConfig(), cooperative)
-                np.testing.assert_allclose(
-                    cooperative_idm_controls(*arguments),
-                    cooperative_idm_controls(*arguments, reference=True),
-                    rtol=0,
-                    atol=1e-9,
-                )
+                assert_kernel_is_reference(scene, index, driver, world.road, cooperative)
 
 
 def test_the_sorted_leader_search_equals_the_reference_in_dense_and_tied_traffic():
     from marl_highway.world import observation_table
-    from policies import cooperative_idm_controls
 
     env = marl_highway.parallel_env(num_cars=59, num_lanes=4, observation_neighbours=8)
     rng = np.random.default_rng(3)
@@ -238,10 +243,4 @@ def test_the_sorted_leader_search_equals_the_reference_in_dense_and_tied_traffic
             (shared, slots, world.driver[slots]),
             (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
         ):
-            arguments = (scene, index, driver, world.road, IDMConfig(), True)
-            np.testing.assert_allclose(
-                cooperative_idm_controls(*arguments),
-                cooperative_idm_controls(*arguments, reference=True),
-                rtol=0,
-                atol=1e-9,
-            )
+            assert_kernel_is_reference(scene, index, driver, world.road, True)
