@@ -1,14 +1,17 @@
 """Coupling prediction and planning: the predictor protocol (Pi), the predictors, the DMPC
-iteration of Algorithm 1, the PP-DMPC and DC-MPC trucks, the registry and the command line.
+iteration of Algorithm 1, the PP-DMPC and DC-MPC trucks, the plan exchange between several
+trucks, the registry and the command line.
 """
 
 from coupling.dmpc import DMPCConfig, DMPCResult, predict_and_plan
+from coupling.exchange import TRUCK_PREDICTIONS, OtherTrucks, PlanExchange
 from coupling.predictors import (
     ConstantVelocityPredictor,
     ModelPredictor,
     PolicyPredictor,
     Predictor,
     PredictorAdapter,
+    TruckAwarePredictor,
     as_predictor,
 )
 from coupling.registry import (
@@ -23,15 +26,19 @@ from coupling.trucks import DCMPCPolicy, PPDMPCPolicy
 __all__ = [
     "CONTROLLERS",
     "PREDICTORS",
+    "TRUCK_PREDICTIONS",
     "ConstantVelocityPredictor",
     "DCMPCPolicy",
     "DMPCConfig",
     "DMPCResult",
     "ModelPredictor",
+    "OtherTrucks",
     "PPDMPCPolicy",
+    "PlanExchange",
     "PolicyPredictor",
     "Predictor",
     "PredictorAdapter",
+    "TruckAwarePredictor",
     "as_predictor",
     "make_policies",
     "make_predictor",

@@ -20,15 +20,19 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment import SweepSettings, SweepTask, TableIEpisode, run_summary
 from coupling.experiment.sweep import pending_tasks, run_sweep
 from coupling.overlays import OVERLAY_KINDS
 from coupling.registry import CONTROLLERS, PREDICTORS, USES_PREDICTOR
+from marl_highway.config import MAX_TRUCKS
 from marl_highway.evaluation import Interrupted, SettingsMismatch
 
 DEFAULT_PREDICTOR = "model"
 DEFAULT_SIGMA = 0.1
 DEFAULT_SIGMAS = (0.1, 0.5, 1.0)
+DEFAULT_EXCHANGE = "broadcast"
+DEFAULT_EXCHANGES = ("constant-velocity", "broadcast")
 PROGRESS_WIDTH = 100
 """Columns of the progress bar when the terminal reports no width."""
 
@@ -38,21 +42,21 @@ class UsageError(Exception):
 
 
 # -- argument types: argparse turns their errors into "argument --flag: ..." and exit code 2 ------
-def _integer(minimum: int) -> Callable[[str], int]:
+def _integer(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    rule = (
+        f"an integer >= {minimum}" if maximum is None else f"an integer from {minimum} to {maximum}"
+    )
+
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{text!r} is not allowed; expected an integer >= {minimum}"
-            ) from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(
-                f"{value} is not allowed; expected an integer >= {minimum}"
-            )
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected {rule}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(f"{value} is not allowed; expected {rule}")
         return value
 
-    parse.__name__ = f"integer >= {minimum}"
+    parse.__name__ = rule
     return parse
 
 
@@ -87,16 +91,26 @@ def _numbers(text: str) -> list[float]:
     return values
 
 
-def _names(text: str) -> list[str]:
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    unknown = [n for n in names if n not in CONTROLLERS]
-    if not names or unknown:
-        raise argparse.ArgumentTypeError(
-            f"unknown controller(s) {unknown or text!r}; allowed: {', '.join(CONTROLLERS)}"
-        )
-    if len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each name once")
-    return names
+def _name_list(allowed: Sequence[str], what: str) -> Callable[[str], list[str]]:
+    """A parser of comma separated names, each one of ``allowed`` and each once."""
+
+    def parse(text: str) -> list[str]:
+        names = [part.strip() for part in text.split(",") if part.strip()]
+        unknown = [n for n in names if n not in allowed]
+        if not names or unknown:
+            raise argparse.ArgumentTypeError(
+                f"unknown {what}(s) {unknown or text!r}; allowed: {', '.join(allowed)}"
+            )
+        if len(set(names)) != len(names):
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each name once")
+        return names
+
+    parse.__name__ = f"{what} names"
+    return parse
+
+
+_names = _name_list(CONTROLLERS, "controller")
+_exchanges = _name_list(TRUCK_PREDICTIONS, "exchange")
 
 
 def _overlays(text: str) -> tuple[str, ...]:
@@ -182,22 +196,34 @@ def _run(args: argparse.Namespace) -> int:
         _warn(f"controller {args.controller!r} uses no predictor; --predictor/--sigma ignored")
     predictor = (args.predictor or DEFAULT_PREDICTOR) if uses_predictor else None
     sigma = (DEFAULT_SIGMA if args.sigma is None else args.sigma) if uses_predictor else None
-    episode = TableIEpisode(
-        {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time},
-        predictor or DEFAULT_PREDICTOR,
-    )
+    options: dict = {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time}
+    exchange = None
+    if args.trucks > 1:
+        options["num_trucks"] = args.trucks
+        exchange = args.exchange or DEFAULT_EXCHANGE
+    elif args.exchange is not None:
+        _warn("one truck has no other truck to predict; --exchange ignored")
+    episode = TableIEpisode(options, predictor or DEFAULT_PREDICTOR)
     if args.overlay and args.gif is None:
         raise UsageError("argument --overlay: draws on the GIF; expected --gif FILE with it")
-    task = SweepTask(args.controller, sigma, args.seed)
+    task = SweepTask(args.controller, sigma, args.seed, exchange)
     summary = run_summary(episode, task, args.gif, overlays=args.overlay)
     summary.update(predictor=predictor, sigma=sigma)
     if args.json:
         print(json.dumps(summary))
     else:
+        trucks = summary.get("trucks") or [
+            {"agent": "truck", "outcome": summary["outcome"], "time_s": summary["time_s"],
+             "total_cost": summary["total_cost"]}
+        ]  # fmt: skip
+        results = "; ".join(
+            f"{t['agent']} {t['outcome']} after {t['time_s']:.1f} s, total cost "
+            f"{t['total_cost']:.1f}"
+            for t in trucks
+        )
         print(
-            f"seed {summary['seed']}: {summary['outcome']} after {summary['time_s']:.1f} s "
-            f"({summary['steps']} steps), truck total cost {summary['total_cost']:.1f}"
-            + (f", GIF written to {args.gif}" if args.gif else "")
+            f"seed {summary['seed']} ({summary['steps']} steps): {results}"
+            + (f"; GIF written to {args.gif}" if args.gif else "")
         )
     return 0
 
@@ -265,6 +291,11 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"controller(s) {', '.join(args.controllers)} use no predictor; "
             "--predictor/--sigmas ignored"
         )
+    exchanges: list[str] = []
+    if args.trucks > 1:
+        exchanges = args.exchange or list(DEFAULT_EXCHANGES)
+    elif args.exchange is not None:
+        _warn("one truck has no other truck to predict; --exchange ignored")
     settings = SweepSettings(
         controllers=tuple(args.controllers),
         sigmas=tuple(DEFAULT_SIGMAS if args.sigmas is None else args.sigmas),
@@ -273,6 +304,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         predictor=args.predictor or DEFAULT_PREDICTOR,
         num_cars=args.cars,
         max_time=args.max_time,
+        num_trucks=args.trucks,
+        exchanges=tuple(exchanges),
     )
     _check_folder("--out", args.out)
     argv = args.argv
@@ -355,6 +388,18 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"model predictor noise, m/s^2 (default {DEFAULT_SIGMA})",
     )
+    run.add_argument(
+        "--trucks",
+        type=_integer(1, MAX_TRUCKS),
+        default=1,
+        help=f"planning trucks, 1 to {MAX_TRUCKS} (default 1)",
+    )
+    run.add_argument(
+        "--exchange",
+        default=None,
+        choices=TRUCK_PREDICTIONS,
+        help=f"how each truck predicts the others (default {DEFAULT_EXCHANGE})",
+    )
     run.add_argument("--gif", default=None, help="write the episode to this GIF file")
     run.add_argument(
         "--overlay",
@@ -390,6 +435,20 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--cars", type=_integer(0), default=10, help="number of cars (default 10)")
     sweep.add_argument(
         "--max-time", type=_positive_number, default=30.0, help="episode length in s"
+    )
+    sweep.add_argument(
+        "--trucks",
+        type=_integer(1, MAX_TRUCKS),
+        default=1,
+        help=f"planning trucks per episode, 1 to {MAX_TRUCKS}; more than one is the "
+        "multi-ego experiment (default 1: Table I)",
+    )
+    sweep.add_argument(
+        "--exchange",
+        type=_exchanges,
+        default=None,
+        help="with --trucks > 1, how each truck predicts the others, comma separated, each "
+        f"swept: {', '.join(TRUCK_PREDICTIONS)} (default {','.join(DEFAULT_EXCHANGES)})",
     )
     sweep.add_argument(
         "--workers", type=_integer(1), default=1, help="parallel episodes (default 1)"

@@ -107,14 +107,31 @@ def blend_predictions(new: Prediction, old: Prediction, weight: float) -> Predic
         )
     new_states, new_inputs = _masked(new)
     old_states, old_inputs = _masked(old)
+
+    # The other trucks' rows (articulated) come from outside the iteration (their broadcast
+    # plans) and do not depend on this plan: where they are unchanged they pass through
+    # exactly, since w x + (1 - w) x can miss x by a rounding. Cars blend as in the paper.
+    fixed = np.zeros(new.num_vehicles, dtype=bool) if new.articulated is None else new.articulated
+
+    def blend(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        mixed = weight * a + (1.0 - weight) * b
+        if fixed.any():
+            mixed[:, fixed] = np.where(a == b, a, mixed)[:, fixed]
+        return mixed
+
+    trailer_heading = None
+    if new.trailer_heading is not None and old.trailer_heading is not None:
+        trailer_heading = blend(new.trailer_heading, old.trailer_heading)
     return Prediction(
-        states=weight * new_states + (1.0 - weight) * old_states,
+        states=blend(new_states, old_states),
         valid=new.valid & old.valid,
         slots=new.slots,
         front_length=new.front_length,
         rear_length=new.rear_length,
         width=new.width,
-        inputs=weight * new_inputs + (1.0 - weight) * old_inputs,
+        inputs=blend(new_inputs, old_inputs),
+        articulated=new.articulated if trailer_heading is not None else None,
+        trailer_heading=trailer_heading,
     )
 
 

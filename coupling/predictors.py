@@ -19,6 +19,7 @@ black boxes that return bare arrays: positions ``(N + 1, M, 2)`` or states ``(N 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -27,7 +28,6 @@ from marl_highway.config import EnvConfig
 from marl_highway.validation import check_number
 from marl_highway.world import (
     OBS,
-    TRUCK,
     World,
     agent_name,
     observe_all,
@@ -37,6 +37,7 @@ from marl_highway.world import (
 from policies import CooperativeIDMPolicy, EgoPlan, Prediction
 from policies.prediction import (
     constant_velocity_prediction,
+    constant_velocity_states,
     prediction_from_rows,
     surrounding_rows,
 )
@@ -109,7 +110,8 @@ class PredictorAdapter:
 def as_predictor(predictor: Any, dt: float) -> PredictorAdapter | Any:
     """``predictor`` ready for the planners: known predictors as they are, anything else
     callable wrapped in ``PredictorAdapter``."""
-    if isinstance(predictor, (PolicyPredictor, ConstantVelocityPredictor, PredictorAdapter)):
+    known = (PolicyPredictor, ConstantVelocityPredictor, PredictorAdapter, TruckAwarePredictor)
+    if isinstance(predictor, known):
         return predictor
     if not callable(predictor):
         raise ValueError(
@@ -122,7 +124,8 @@ class PolicyPredictor:
     """Roll the other agents' own policies forward along the ego plan.
 
     The world is rebuilt from the truck's newest observation (``world_from_observation``);
-    for ``N`` steps the truck is put on the ego plan's states and every car acts with its
+    for ``N`` steps the truck (the observer, row 0) is put on the ego plan's states and every
+    car acts with its
     policy from ``policies`` (agent id -> ``Policy``; agents not in it, or all when None,
     drive cooperative IDM) on the observation it would get in that world, then the world
     steps. Policies with ``act_world(world, slots)`` (cooperative IDM) are called on the world
@@ -150,7 +153,7 @@ class PolicyPredictor:
         """Stateless apart from subclasses' noise."""
 
     def policy_for(self, slot: int) -> Any:
-        return self.policies.get(agent_name(slot), self.default_policy)
+        return self.policies.get(agent_name(slot, self.config.num_trucks), self.default_policy)
 
     def noise(self, horizon: int, count: int) -> np.ndarray:
         """``(horizon, count)`` additive noise on the cars' accelerations, m/s^2 (none
@@ -189,40 +192,77 @@ class PolicyPredictor:
         return controls
 
     def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
+        return self.predict_around(history, ego_plan, {})
+
+    def predict_around(
+        self,
+        history: np.ndarray,
+        ego_plan: EgoPlan,
+        pinned: Mapping[int, np.ndarray],
+    ) -> Prediction:
+        """The prediction with the vehicles of ``pinned`` (roster slot -> trajectory ``(N +
+        1, 5)``, e.g. other trucks' plans) put on their trajectories like the ego, and
+        reported along them; the other vehicles are rolled forward by their policies."""
         observation = np.asarray(history)[-1]
         rows = surrounding_rows(observation)
         world = world_from_observation(observation, self.config)
-        slots = rows[:, OBS["slot"]].astype(np.int64)
+        all_slots = rows[:, OBS["slot"]].astype(np.int64)
         horizon = ego_plan.horizon
+        # other trucks are planners, not cars: without a trajectory for them, they keep
+        # their speed and heading
+        trucks = np.flatnonzero(
+            (rows[:, OBS["is_truck"]] > 0.5) & ~np.isin(all_slots, list(pinned))
+        )
+        if trucks.size:
+            driving_on = constant_velocity_states(rows[trucks], horizon, self.config.dt)
+            pinned = {
+                **pinned,
+                **{int(all_slots[t]): driving_on[:, n] for n, t in enumerate(trucks)},
+            }
+        rolled = ~np.isin(all_slots, np.fromiter(pinned, dtype=np.int64, count=len(pinned)))
+        slots = all_slots[rolled]
         # the truck is where the plan puts it, not where its inputs would take it: the
         # plans of Algorithm 1 are convex combinations, not model rollouts
-        truck_states = ego_plan.states[:horizon]
+        ego = int(observation[0, OBS["slot"]])
+        pinned_slots = np.array([ego, *pinned], dtype=np.int64)
+        pinned_states = np.stack(
+            [ego_plan.states[:horizon], *(np.asarray(t)[:horizon] for t in pinned.values())],
+            axis=1,
+        )
         noise = self.noise(horizon, slots.size)
         groups = self.groups(slots)
         if not self.reference and len(groups) == 1 and hasattr(groups[0][0], "rollout"):
-            states, inputs = groups[0][0].rollout(world, slots, truck_states, noise, self.config.dt)
+            states, inputs = groups[0][0].rollout(
+                world, slots, pinned_slots, pinned_states, noise, self.config.dt
+            )
         else:
-            states, inputs = self.rollout_reference(world, slots, truck_states, noise, groups)
-        return prediction_from_rows(rows, states, inputs)
+            states, inputs = self.rollout_reference(
+                world, slots, pinned_slots, pinned_states, noise, groups
+            )
+        if not pinned:
+            return prediction_from_rows(rows, states, inputs)
+        states, inputs = with_pinned(states, inputs, rolled, all_slots, pinned)
+        return with_trucks(prediction_from_rows(rows, states, inputs), rows, pinned)
 
     def rollout_reference(
         self,
         world: World,
         slots: np.ndarray,
-        truck_states: np.ndarray,
+        pinned_slots: np.ndarray,
+        pinned_states: np.ndarray,
         noise: np.ndarray,
         groups: list[tuple[Any, np.ndarray, np.ndarray]],
     ) -> tuple[np.ndarray, np.ndarray]:
         """The rollout one step at a time in Python: for policies without a compiled
         ``rollout``, and the reference the compiled path is checked against."""
-        horizon = truck_states.shape[0]
+        horizon = pinned_states.shape[0]
         states = np.empty((horizon + 1, slots.size, 4))
         inputs = np.zeros((horizon, slots.size, 2))
         states[0] = world.state[slots, :4]
         actions = np.zeros((world.num_vehicles, 2))
         limits = world.max_accel[slots]
         for k in range(horizon):
-            world.state[TRUCK] = truck_states[k]
+            world.state[pinned_slots] = pinned_states[k]
             controls = self.car_controls(world, slots, groups)
             controls[:, 1] += noise[k]
             controls[:, 1] = np.minimum(np.maximum(controls[:, 1], -limits), limits)
@@ -231,6 +271,39 @@ class PolicyPredictor:
             world = step_world(world, actions, self.config.dt, detect=False)
             states[k + 1] = world.state[slots, :4]
         return states, inputs
+
+
+def with_trucks(
+    prediction: Prediction, rows: np.ndarray, trajectories: Mapping[int, np.ndarray]
+) -> Prediction:
+    """``prediction`` with the other trucks among ``rows (M, F)`` marked articulated and their
+    trailer headings taken from ``trajectories`` (slot -> ``(N + 1, 5)``)."""
+    articulated = rows[:, OBS["is_truck"]] > 0.5
+    trailer_heading = prediction.states[..., 3].copy()
+    for row in np.flatnonzero(articulated):
+        slot = int(prediction.slots[row])
+        if slot in trajectories:
+            trailer_heading[:, row] = np.asarray(trajectories[slot])[: prediction.horizon + 1, 4]
+    return replace(prediction, articulated=articulated, trailer_heading=trailer_heading)
+
+
+def with_pinned(
+    states: np.ndarray,
+    inputs: np.ndarray,
+    rolled: np.ndarray,
+    slots: np.ndarray,
+    pinned: Mapping[int, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Prediction arrays over all ``slots (M,)``: the ``rolled`` rows from ``states (N + 1,
+    R, 4)`` / ``inputs (N, R, 2)``, the pinned ones from their trajectories (zero inputs)."""
+    horizon = inputs.shape[0]
+    full_states = np.empty((horizon + 1, slots.size, 4))
+    full_inputs = np.zeros((horizon, slots.size, 2))
+    full_states[:, rolled] = states
+    full_inputs[:, rolled] = inputs
+    for row in np.flatnonzero(~rolled):
+        full_states[:, row] = np.asarray(pinned[int(slots[row])])[: horizon + 1, :4]
+    return full_states, full_inputs
 
 
 class ModelPredictor(PolicyPredictor):
@@ -267,3 +340,49 @@ class ModelPredictor(PolicyPredictor):
         if self.sigma > 0:
             return self.rng.normal(0.0, self.sigma, size=(horizon, count))
         return np.zeros((horizon, count))
+
+
+class TruckAwarePredictor:
+    """A truck's predictor among several trucks: ``cars`` (any predictor) for the cars, the
+    other trucks along ``other_trucks.trajectories`` (a ``coupling.exchange.OtherTrucks``,
+    which the truck's policy updates at the start of each step).
+
+    Predictors with ``predict_around`` (``ModelPredictor``, ``PolicyPredictor``) roll the
+    cars with the other trucks on those trajectories, so the cars react to them; for any
+    other predictor its rows of the other trucks are replaced by the trajectories. Either
+    way the other trucks are marked articulated, so the planner bounds their tractor and
+    trailer.
+    """
+
+    def __init__(self, cars: Any, other_trucks: Any) -> None:
+        self.cars = as_predictor(cars, other_trucks.config.dt)
+        self.other_trucks = other_trucks
+
+    def reset(self, seed: int | None = None) -> None:
+        self.other_trucks.reset()
+        reset = getattr(self.cars, "reset", None)
+        if callable(reset):
+            reset(seed=seed)
+
+    def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
+        trajectories = self.other_trucks.trajectories
+        if hasattr(self.cars, "predict_around"):
+            return self.cars.predict_around(history, ego_plan, trajectories)
+        prediction = self.cars(history, ego_plan)
+        if not trajectories:
+            return prediction
+        states = prediction.states.copy()
+        rows = surrounding_rows(np.asarray(history)[-1])
+        for row, slot in enumerate(prediction.slots.tolist()):
+            if slot in trajectories:
+                states[:, row] = trajectories[slot][: prediction.horizon + 1, :4]
+        prediction = Prediction(
+            states=states,
+            valid=prediction.valid,
+            slots=prediction.slots,
+            front_length=prediction.front_length,
+            rear_length=prediction.rear_length,
+            width=prediction.width,
+            inputs=prediction.inputs,
+        )
+        return with_trucks(prediction, rows, trajectories)

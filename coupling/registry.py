@@ -4,12 +4,18 @@ from __future__ import annotations
 
 from typing import Any
 
-from coupling.predictors import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor
+from coupling.exchange import TRUCK_PREDICTIONS, OtherTrucks, PlanExchange
+from coupling.predictors import (
+    ConstantVelocityPredictor,
+    ModelPredictor,
+    PolicyPredictor,
+    TruckAwarePredictor,
+)
 from coupling.trucks import DCMPCPolicy, PPDMPCPolicy
 from marl_highway.config import EnvConfig
 from marl_highway.validation import check_choice
-from marl_highway.world import TRUCK_AGENT, agent_name
-from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
+from marl_highway.world import agent_name, truck_agents
+from policies import CooperativeIDMPolicy, MPCConfig, MPCTruckPolicy, keep_lane_truck_policy
 
 CONTROLLERS = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan", "mpc", "keep-lane")
 """``pp-dmpc``: Algorithm 1 around the three MPCs; ``dc-mpc``: the same planner and
@@ -48,20 +54,29 @@ def make_truck_policy(
     predictor: str = "model",
     sigma: float = 0.1,
     car_policies: dict[str, Any] | None = None,
+    agent: str | None = None,
+    exchange: PlanExchange | None = None,
+    other_trucks: str = "constant-velocity",
 ):
     """The truck's policy called ``name`` (see ``CONTROLLERS``) for the env ``config``;
-    every planner and predictor takes ``dt``, limits and costs from ``config``."""
+    every planner and predictor takes ``dt``, limits and costs from ``config``. Among several
+    trucks, ``agent`` names this one, ``exchange`` is the run's ``PlanExchange`` and
+    ``other_trucks`` (``TRUCK_PREDICTIONS``) says how it predicts the others."""
     check_choice("", "controller", name, CONTROLLERS)
     if name == "keep-lane":
         return keep_lane_truck_policy(config.road, config.truck.reference_speed)
     if name == "mpc":
         return MPCTruckPolicy(config)
     chosen = make_predictor(predictor, config, sigma, car_policies)
+    if config.num_trucks > 1:
+        view = OtherTrucks(other_trucks, config, MPCConfig().horizon, exchange)
+        chosen = TruckAwarePredictor(chosen, view)
+    coupling = {"agent": agent, "exchange": exchange}
     if name == "dc-mpc":
-        return DCMPCPolicy(chosen, config)
+        return DCMPCPolicy(chosen, config, **coupling)
     if name == "dc-mpc-previous-plan":
-        return DCMPCPolicy(chosen, config, conditioning="previous-plan")
-    return PPDMPCPolicy(chosen, config)
+        return DCMPCPolicy(chosen, config, conditioning="previous-plan", **coupling)
+    return PPDMPCPolicy(chosen, config, **coupling)
 
 
 def make_policies(
@@ -69,10 +84,35 @@ def make_policies(
     controller: str = "pp-dmpc",
     predictor: str = "model",
     sigma: float = 0.1,
+    other_trucks: str = "constant-velocity",
+    exchange: PlanExchange | None = None,
 ) -> dict[str, Any]:
-    """Every agent's policy: all cars on one shared cooperative IDM, the truck on
-    ``controller`` (whose ``policy`` predictor, if chosen, rolls that very car policy)."""
+    """Every agent's policy: all cars on one shared cooperative IDM, every truck on its own
+    ``controller`` (whose ``policy`` predictor, if chosen, rolls that very car policy).
+
+    With several trucks, each predicts the others by ``other_trucks`` (``TRUCK_PREDICTIONS``)
+    and they share ``exchange`` (default: a new ``PlanExchange`` with one step of delay), on
+    which each publishes its plans and registers its policy."""
+    check_choice("", "other_trucks", other_trucks, TRUCK_PREDICTIONS)
     cars = CooperativeIDMPolicy(road=config.road)
-    policies: dict[str, Any] = {agent_name(slot): cars for slot in range(1, config.num_vehicles)}
-    policies[TRUCK_AGENT] = make_truck_policy(controller, config, predictor, sigma, policies)
+    num_trucks = config.num_trucks
+    policies: dict[str, Any] = {
+        agent_name(slot, num_trucks): cars for slot in range(num_trucks, config.num_vehicles)
+    }
+    if num_trucks > 1 and exchange is None:
+        exchange = PlanExchange(dt=config.dt)
+    car_policies = dict(policies)
+    for agent in truck_agents(num_trucks):
+        policies[agent] = make_truck_policy(
+            controller,
+            config,
+            predictor,
+            sigma,
+            car_policies,
+            agent=agent if num_trucks > 1 else None,
+            exchange=exchange if num_trucks > 1 else None,
+            other_trucks=other_trucks,
+        )
+        if exchange is not None:
+            exchange.register(agent, policies[agent])
     return policies

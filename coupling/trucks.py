@@ -6,14 +6,16 @@ only in how the prediction and the plan meet (paper Sec. VI-B).
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
 
 from coupling.dmpc import DMPCConfig, predict_and_plan
+from coupling.exchange import PlanExchange
 from coupling.predictors import as_predictor
 from marl_highway.config import EnvConfig
-from marl_highway.validation import check_choice
+from marl_highway.validation import check_choice, require
 from policies import (
     DecisionConfig,
     LaneController,
@@ -34,7 +36,14 @@ first plan)."""
 class PredictingTruckPolicy(MPCTruckPolicy):
     """The MPC truck with a predictor (``coupling.Predictor`` or a black box that
     ``as_predictor`` accepts); ``reset(seed)`` reseeds the predictor. The rest as
-    ``policies.MPCTruckPolicy``: ``env`` is the env's ``EnvConfig``."""
+    ``policies.MPCTruckPolicy``: ``env`` is the env's ``EnvConfig``.
+
+    Among several trucks (``coupling.exchange``): ``agent`` is this truck's agent id and
+    ``exchange`` the run's ``PlanExchange``; after each step the chosen plan is published on
+    it. A ``TruckAwarePredictor`` learns the other trucks' trajectories at the start of each
+    step; ``diagnostics.extra["other_trucks"]`` then reports ``reads``, ``fallbacks`` and
+    ``policy_time_s`` so far in the episode.
+    """
 
     def __init__(
         self,
@@ -43,15 +52,50 @@ class PredictingTruckPolicy(MPCTruckPolicy):
         config: MPCConfig | None = None,
         decision: DecisionConfig | None = None,
         history_length: int = 10,
+        agent: str | None = None,
+        exchange: PlanExchange | None = None,
     ) -> None:
         self.predictor = as_predictor(predictor, env.dt)
+        self.agent = agent
+        self.exchange = exchange
+        require(
+            exchange is None or agent is not None,
+            type(self).__name__,
+            "agent",
+            agent,
+            "expected the truck's agent id when it publishes on an exchange",
+        )
         super().__init__(env, config, decision, self.predictor, history_length)
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
+        self.step_index = 0
         reset = getattr(getattr(self, "predictor", None), "reset", None)
         if callable(reset):
             reset(seed=seed)
+        if getattr(self, "exchange", None) is not None:
+            self.exchange.reset()  # every truck resets it before any step: idempotent
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        other_trucks = getattr(self.predictor, "other_trucks", None)
+        if other_trucks is not None:
+            other_trucks.update(observation, self.step_index)
+        looked = time.perf_counter() - start
+        action = super().act(observation)
+        if self.exchange is not None:
+            plan = self.plans[self.last_decision]
+            self.exchange.publish(self.agent, self.step_index, plan.states, plan.inputs)
+        self.step_index += 1
+        if other_trucks is not None and self.diagnostics is not None:
+            self.diagnostics.step_time += looked
+            self.diagnostics.extra["other_trucks"] = {
+                "mode": other_trucks.mode,
+                "reads": other_trucks.reads,
+                "fallbacks": other_trucks.fallbacks,
+                "policy_time_s": other_trucks.policy_time_s,
+            }
+        return action
 
 
 class DCMPCPolicy(PredictingTruckPolicy):
@@ -68,11 +112,13 @@ class DCMPCPolicy(PredictingTruckPolicy):
         decision: DecisionConfig | None = None,
         history_length: int = 10,
         conditioning: str = "keep-lane",
+        agent: str | None = None,
+        exchange: PlanExchange | None = None,
     ) -> None:
         check_choice(type(self).__name__, "conditioning", conditioning, CONDITIONINGS)
         self.conditioning = conditioning
         self.step_prediction: Prediction | None = None
-        super().__init__(predictor, env, config, decision, history_length)
+        super().__init__(predictor, env, config, decision, history_length, agent, exchange)
 
     def begin_step(self, history: np.ndarray, x0: np.ndarray) -> None:
         if self.conditioning == "keep-lane":
@@ -115,11 +161,13 @@ class PPDMPCPolicy(PredictingTruckPolicy):
         dmpc: DMPCConfig | None = None,
         history_length: int = 10,
         keep_iterates: bool = False,
+        agent: str | None = None,
+        exchange: PlanExchange | None = None,
     ) -> None:
         self.dmpc = DMPCConfig() if dmpc is None else dmpc
         self.keep_iterates = keep_iterates
         self.last_results: dict[str, Any] = {}
-        super().__init__(predictor, env, config, decision, history_length)
+        super().__init__(predictor, env, config, decision, history_length, agent, exchange)
 
     def plan(
         self,

@@ -33,6 +33,7 @@ from marl_highway.world import (
     observe,
     observe_all,
     step_world,
+    truck_agents,
     world_from_observation,
 )
 
@@ -76,6 +77,7 @@ __all__ = [
     "save_gif",
     "stage_cost",
     "step_world",
+    "truck_agents",
     "vector_env",
     "world_from_observation",
 ]

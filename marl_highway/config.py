@@ -174,6 +174,10 @@ class ScenarioConfig:
     feasible_cooperativeness: float = 0.6
     """At least one car within reach, other than the one beside the truck, has at least this
     cooperativeness (the feasibility rule)."""
+    truck_offset: float = 25.0
+    """m between the joints of consecutive trucks when ``EnvConfig.num_trucks > 1``: truck
+    ``k`` starts ``k * truck_offset`` behind the first, in the next lane to the left (wrapping
+    back to ``truck_lane``), so that the trucks compete for the same gaps in the exit lane."""
 
     def __post_init__(self) -> None:
         check_integer("ScenarioConfig", "num_cars", self.num_cars, 0, 400)
@@ -198,6 +202,7 @@ class ScenarioConfig:
             f"expected at most 1 - target_lane_share = {1.0 - self.target_lane_share:g}",
         )
         check_number("ScenarioConfig", "reach", self.reach, minimum=0)
+        check_number("ScenarioConfig", "truck_offset", self.truck_offset, minimum=0, strict=True)
 
 
 @dataclass(frozen=True)
@@ -244,6 +249,12 @@ class RewardConfig:
         check_numbers(self, tuple(f.name for f in fields(self)), positive=False)
 
 
+TRUCK_START_GAP = 5.0
+"""m of bumper gap, at least, between trucks that start in one lane."""
+
+MAX_TRUCKS = 4
+"""Most trucks an env holds (``EnvConfig.num_trucks``)."""
+
 LANE_CLEARANCE = 0.25
 """m a lane must leave on each side of the widest vehicle: below it vehicles in adjacent
 lanes touch as soon as they sway."""
@@ -277,9 +288,14 @@ class EnvConfig:
     agent; by default only the truck's does, and a crashed car leaves the episode alone."""
     render_mode: str | None = None
     """``None``, ``"rgb_array"`` or ``"human"``."""
+    num_trucks: int = 1
+    """Trucks on the road, 1 to 4, each an agent that must take the exit; placed by
+    ``marl_highway.scenario.truck_placement``. With one, its agent is ``"truck"``; with more,
+    ``"truck_0"`` .. ``"truck_{K-1}"``."""
 
     def __post_init__(self) -> None:
         check_numbers(self, ("dt", "max_time", "success_tolerance"))
+        check_integer("EnvConfig", "num_trucks", self.num_trucks, 1, MAX_TRUCKS)
         require(self.dt <= 1.0, "EnvConfig", "dt", self.dt, "expected at most 1.0 s")
         require(
             self.max_time >= self.dt,
@@ -325,6 +341,19 @@ class EnvConfig:
             self.scenario.truck_lane,
             f"expected a lane index below num_lanes = {self.road.num_lanes}",
         )
+        # Trucks that share a lane start ``lanes * truck_offset`` apart: they must not overlap.
+        lanes_for_trucks = self.road.num_lanes - lane
+        if self.num_trucks > lanes_for_trucks:
+            spacing = lanes_for_trucks * self.scenario.truck_offset
+            require(
+                spacing >= self.truck.length + TRUCK_START_GAP,
+                "ScenarioConfig",
+                "truck_offset",
+                self.scenario.truck_offset,
+                f"expected at least {(self.truck.length + TRUCK_START_GAP) / lanes_for_trucks:g}"
+                f" m: {self.num_trucks} trucks share {lanes_for_trucks} lane(s), and trucks in "
+                f"one lane must start at least a truck length plus {TRUCK_START_GAP:g} m apart",
+            )
 
     @property
     def truck_lane(self) -> int:
@@ -335,8 +364,8 @@ class EnvConfig:
 
     @property
     def num_vehicles(self) -> int:
-        """Size of the roster: the truck and the cars."""
-        return 1 + self.scenario.num_cars
+        """Size of the roster: the trucks and the cars."""
+        return self.num_trucks + self.scenario.num_cars
 
     @property
     def max_steps(self) -> int:

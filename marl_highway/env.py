@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import gymnasium
@@ -11,18 +12,17 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from marl_highway.config import EnvConfig, make_config
-from marl_highway.rules import judge_step, step_rewards, step_terminations
+from marl_highway.rules import StepJudgement, judge_step, step_rewards, step_terminations
 from marl_highway.scenario import sample_scenario
 from marl_highway.world import (
     OBS,
     OBSERVATION_FIELDS,
-    TRUCK,
-    TRUCK_AGENT,
     World,
     agent_name,
     observation_table,
     observe_all,
     step_world,
+    truck_agents,
 )
 
 logger = logging.getLogger(__name__)
@@ -38,8 +38,16 @@ class HighwayEnv(ParallelEnv):
     change"). Lanes are numbered from the right, ``y`` grows to the left, lane ``k``'s centre is
     at ``(k + 0.5) * lane_width``.
 
+    Several trucks (``num_trucks = K > 1``): the agents are ``"truck_0"`` .. ``"truck_{K-1}"``
+    (slots 0 .. K-1) and the cars after them; ``truck_agents`` lists the trucks. Truck ``k``
+    starts ``k * truck_offset`` (25 m) behind the first, in the next lane to the left (two
+    trucks on three lanes: the middle and the left lane), and every truck must reach lane 0,
+    so they compete for the same gaps (``marl_highway.scenario.truck_placement``). Each truck
+    is judged, rewarded and terminated on its own (below); cars yield to every truck.
+
     Arguments (keywords of ``parallel_env``/``env``, or one ``EnvConfig``):
         num_cars (int, 10): cars around the truck, 0 to 400.
+        num_trucks (int, 1): planning trucks, 1 to 4.
         num_lanes (int, 3): lanes, 2 to 6.
         lane_width (float, 3.75): m.
         exit_position (float, 250.0): m, where the exit leaves lane 0.
@@ -77,8 +85,8 @@ class HighwayEnv(ParallelEnv):
     being the joint. ``world_from_observation`` rebuilds a world from the truck's view.
 
     Rewards per step:
-        truck: ``-stage_cost`` (paper eq. 13 with ``cost`` weights) towards the right lane's
-            centre and ``v_ref``, with the clipped action and the previous one for the
+        truck (each): ``-stage_cost`` (paper eq. 13 with ``cost`` weights) towards the right
+            lane's centre and ``v_ref``, with the clipped action and the previous one for the
             comfort terms; ``- collision_penalty`` on a collision or leaving the road;
             ``+ success_bonus`` on success.
         car: ``-((v - v0) / v0)^2`` (speed tracking), ``- collision_penalty`` on a collision
@@ -87,20 +95,28 @@ class HighwayEnv(ParallelEnv):
     Terminations: success (the truck's joint within ``success_tolerance`` m of lane 0's
     centre before the truck's front passes the exit), a collision involving the truck, the
     truck leaving the road, or the truck's front passing the exit without success (missed
-    exit) end the episode for every agent. A car that collides with another car or leaves
+    exit) end the episode for every agent. With several trucks each of these ends only that
+    truck (a truck that succeeds or misses the exit leaves the road through or past it, one
+    that crashes leaves it as a crashed car does), and the episode ends for every agent once
+    every truck has finished. A car that collides with another car or leaves
     the road is terminated alone and leaves the road, unless ``collision_ends_episode``
     (default False), with which any crash ends the episode for every agent. Truncation:
     every agent at ``max_time``. ``step`` after the episode has ended (no agents left)
     raises ``RuntimeError``: call ``reset``.
 
     Infos per agent, every step: ``lane`` (int), ``collision`` (bool, this step),
-    ``off_road`` (bool), ``time_s`` (float); the truck's also ``success`` (bool),
+    ``off_road`` (bool), ``time_s`` (float); each truck's also ``success`` (bool),
     ``distance_to_exit`` (m) and ``stage_cost``. When the episode ends, every agent's info
     also has ``episode_summary``: ``success``, ``collision``, ``off_road``, ``missed_exit``,
     ``time_s``, ``steps``, ``total_cost`` (sum of the truck's stage costs) and
     ``outcome`` (``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"``,
     ``"car_crash"`` (with ``collision_ends_episode``) or ``"timeout"``). The key ``episode``
-    is left to wrappers (Gymnasium's and Stable-Baselines3's ``{"r", "l", "t"}``).
+    is left to wrappers (Gymnasium's and Stable-Baselines3's ``{"r", "l", "t"}``). With
+    several trucks the summary is the episode's (``outcome`` is ``"success"`` when every
+    truck succeeded, else the outcome of the first truck that did not; ``collision`` any
+    truck's; ``total_cost`` the trucks' sum) and ``trucks`` lists each truck's ``agent``,
+    ``outcome``, ``success``, ``collision``, ``off_road``, ``missed_exit``, ``hit_truck`` and
+    ``hit_car`` (what it collided with), ``time_s``, ``steps`` and ``total_cost``.
 
     The rules behind rewards, terminations and the outcome are the pure functions of
     ``marl_highway.rules``. ``applied_controls`` is the ``(V, 2)`` array of the controls the
@@ -128,11 +144,15 @@ class HighwayEnv(ParallelEnv):
         }
         self.render_mode = self.config.render_mode
         num_cars = self.config.scenario.num_cars
-        self.possible_agents = [agent_name(slot) for slot in range(self.config.num_vehicles)]
+        num_trucks = self.config.num_trucks
+        self.possible_agents = [
+            agent_name(slot, num_trucks) for slot in range(self.config.num_vehicles)
+        ]
+        self.truck_agents = truck_agents(num_trucks)
         self.agent_slot = {agent: slot for slot, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         rows = 1 + (
-            num_cars
+            num_cars + num_trucks - 1
             if self.config.observation_neighbours is None
             else self.config.observation_neighbours
         )
@@ -154,7 +174,8 @@ class HighwayEnv(ParallelEnv):
         self._rng: np.random.Generator | None = None
         self._world: World | None = None
         self._steps = 0
-        self._total_cost = 0.0
+        self._truck_costs = np.zeros(self.config.num_trucks)
+        self._truck_records: list[dict[str, Any] | None] = [None] * self.config.num_trucks
         self._figure: Any = None
 
     # -- spaces -------------------------------------------------------------------------------
@@ -181,10 +202,11 @@ class HighwayEnv(ParallelEnv):
             self._rng = np.random.default_rng(seed)
         self._world = sample_scenario(self.config, self._rng)
         self._steps = 0
-        self._total_cost = 0.0
+        self._truck_costs = np.zeros(self.config.num_trucks)
+        self._truck_records = [None] * self.config.num_trucks
         self.agents = list(self.possible_agents)
         observations = self._observations()
-        infos = self._infos(None, None)
+        infos = self._infos(None)
         return observations, infos
 
     def step(
@@ -203,18 +225,26 @@ class HighwayEnv(ParallelEnv):
             )
         action_array = self._action_array(actions)  # validates before anything changes
         world = step_world(previous, action_array, self.config.dt)
-        self._world = world
         self._steps += 1
-        judgement = judge_step(world, previous.controls, self._steps, self.config)
-        self._total_cost += judgement.cost
+        earlier = [None if r is None else r["outcome"] for r in self._truck_records]
+        judgement = judge_step(world, previous, self._steps, self.config, earlier)
+        self._truck_costs += judgement.truck_costs
+        self._record_trucks(world, judgement)
         reward_array = step_rewards(world, judgement, self.config)
         terminated = step_terminations(judgement)
+        if not (judgement.over or judgement.timeout):
+            # a truck that finished takes the exit (or drives on past it): it leaves the road
+            finished = np.zeros(world.num_vehicles, dtype=bool)
+            finished[: world.num_trucks] = judgement.truck_success | judgement.truck_missed_exit
+            if finished.any():
+                world = replace(world, alive=world.alive & ~finished)
+        self._world = world
         slots = {agent: self.agent_slot[agent] for agent in self.agents}
         rewards = {agent: float(reward_array[slot]) for agent, slot in slots.items()}
         terminations = {agent: bool(terminated[slot]) for agent, slot in slots.items()}
         truncations = dict.fromkeys(self.agents, bool(judgement.timeout))
         observations = self._observations()
-        infos = self._infos(judgement.outcome, judgement.cost, judgement.success)
+        infos = self._infos(judgement)
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         if self.render_mode == "human":
             self.render()
@@ -229,10 +259,33 @@ class HighwayEnv(ParallelEnv):
     # -- helpers ------------------------------------------------------------------------------
     def _check_agent_name(self, agent: str) -> None:
         if agent not in self.agent_slot:
-            raise ValueError(
-                f"unknown agent {agent!r}; agents are 'truck' and 'car_0' .. "
-                f"'car_{len(self.possible_agents) - 2}'"
+            trucks = self.truck_agents
+            truck_names = (
+                repr(trucks[0]) if len(trucks) == 1 else f"{trucks[0]!r} .. {trucks[-1]!r}"
             )
+            raise ValueError(
+                f"unknown agent {agent!r}; agents are {truck_names} and 'car_0' .. "
+                f"'car_{self.config.scenario.num_cars - 1}'"
+            )
+
+    def _record_trucks(self, world: World, judgement: StepJudgement) -> None:
+        """Keep each truck's result from the step it finishes on."""
+        for truck, outcome in enumerate(judgement.truck_outcomes):
+            if outcome is None or self._truck_records[truck] is not None:
+                continue
+            self._truck_records[truck] = {
+                "agent": self.truck_agents[truck],
+                "outcome": outcome,
+                "success": outcome == "success",
+                "collision": outcome == "collision",
+                "off_road": outcome == "off_road",
+                "missed_exit": outcome == "missed_exit",
+                "hit_truck": bool(judgement.truck_hit_truck[truck]),
+                "hit_car": bool(judgement.truck_hit_car[truck]),
+                "time_s": float(world.time),
+                "steps": self._steps,
+                "total_cost": float(self._truck_costs[truck]),
+            }
 
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
         if not isinstance(actions, dict):
@@ -268,12 +321,7 @@ class HighwayEnv(ParallelEnv):
         )
         return {agent: all_observations[self.agent_slot[agent]] for agent in self.agents}
 
-    def _infos(
-        self,
-        outcome: str | None,
-        cost: float | None,
-        success: bool = False,
-    ) -> dict[str, dict]:
+    def _infos(self, judgement: StepJudgement | None) -> dict[str, dict]:
         world = self.world
         lanes = world.lanes()
         infos: dict[str, dict] = {}
@@ -285,27 +333,38 @@ class HighwayEnv(ParallelEnv):
                 "off_road": bool(world.off_road[slot]),
                 "time_s": float(world.time),
             }
-        if TRUCK_AGENT in infos:
-            truck_info = infos[TRUCK_AGENT]
-            truck_info["success"] = success
-            truck_info["distance_to_exit"] = float(
-                self.config.road.exit_position - world.state[TRUCK, 0]
+        exit_position = self.config.road.exit_position
+        for truck, agent in enumerate(self.truck_agents):
+            if agent not in infos:
+                continue
+            truck_info = infos[agent]
+            truck_info["success"] = bool(judgement is not None and judgement.truck_success[truck])
+            truck_info["distance_to_exit"] = float(exit_position - world.state[truck, 0])
+            truck_info["stage_cost"] = (
+                0.0 if judgement is None else float(judgement.truck_costs[truck])
             )
-            truck_info["stage_cost"] = 0.0 if cost is None else cost
-        if outcome is not None:
-            summary = {
-                "outcome": outcome,
-                "success": outcome == "success",
-                "collision": outcome == "collision",
-                "off_road": outcome == "off_road",
-                "missed_exit": outcome == "missed_exit",
-                "time_s": float(world.time),
-                "steps": self._steps,
-                "total_cost": self._total_cost,
-            }
+        if judgement is not None and judgement.outcome is not None:
+            summary = self._episode_summary(judgement.outcome)
             for info in infos.values():
                 info["episode_summary"] = dict(summary)
         return infos
+
+    def _episode_summary(self, outcome: str) -> dict[str, Any]:
+        records = [dict(record) for record in self._truck_records if record is not None]
+        summary: dict[str, Any] = {
+            "outcome": outcome,
+            "success": outcome == "success",
+            "collision": outcome == "collision",
+            "off_road": outcome == "off_road",
+            "missed_exit": outcome == "missed_exit",
+            "time_s": float(self.world.time),
+            "steps": self._steps,
+            "total_cost": float(self._truck_costs.sum()),
+        }
+        if self.config.num_trucks > 1:
+            summary["collision"] = any(record["collision"] for record in records)
+            summary["trucks"] = records
+        return summary
 
     # -- centralised state and rendering ------------------------------------------------------
     def state(self) -> np.ndarray:

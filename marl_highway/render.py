@@ -55,9 +55,15 @@ def vehicle_colours(world: World) -> np.ndarray:
     cooperativeness = np.clip(world.driver[:, DRIVER["cooperativeness"]], 0.0, 1.0)[:, None]
     cars = (1.0 - cooperativeness) * UNCOOPERATIVE + cooperativeness * COOPERATIVE
     colours = np.repeat(cars, 2, axis=0)
-    colours[2 * TRUCK] = TRACTOR
-    colours[2 * TRUCK + 1] = TRAILER
+    colours[0 : 2 * world.num_trucks : 2] = TRACTOR
+    colours[1 : 2 * world.num_trucks : 2] = TRAILER
     return colours.astype(np.uint8)
+
+
+def followed_truck(world: World) -> int:
+    """The slot the camera follows: the first truck still on the road (truck 0 if none)."""
+    on_road = np.flatnonzero(world.alive[: world.num_trucks])
+    return int(on_road[0]) if on_road.size else TRUCK
 
 
 class _View:
@@ -65,7 +71,7 @@ class _View:
 
     def __init__(self, world: World, scale: float, behind: float, ahead: float, verge: float):
         self.scale = scale
-        self.x_start = float(world.state[TRUCK, 0]) - behind
+        self.x_start = float(world.state[followed_truck(world), 0]) - behind
         self.top_y = world.road.width + verge
         self.width = round((behind + ahead) * scale)
         self.height = round((world.road.width + 2 * verge) * scale)
@@ -147,12 +153,17 @@ def _draw_panel(
     road, top = world.road, view.height
     font = ImageFont.load_default()
     draw.rectangle((0, top, view.width - 1, top + PANEL_HEIGHT - 1), fill=PANEL)
-    state = world.state[TRUCK]
+    followed = followed_truck(world)
+    state = world.state[followed]
     lane = int(road.lane_of(state[1]))
     to_exit = road.exit_position - float(state[0])
-    label = f"t = {world.time:4.1f} s   truck {3.6 * state[2]:4.1f} km/h, lane {lane}   " + (
+    name = "truck" if world.num_trucks == 1 else f"truck {followed}"
+    label = f"t = {world.time:4.1f} s   {name} {3.6 * state[2]:4.1f} km/h, lane {lane}   " + (
         f"exit in {to_exit:.0f} m" if to_exit > 0 else "past the exit"
     )
+    others = [t for t in range(world.num_trucks) if t != followed and world.alive[t]]
+    for truck in others:
+        label += f"   truck {truck} lane {int(road.lane_of(world.state[truck, 1]))}"
     draw.text((4, top + 3), label, fill=TEXT, font=font)
     exit_column = view.column(road.exit_position)
     if exit_column >= view.width:  # out of view ahead: an arrow at the exit lane's edge

@@ -4,6 +4,7 @@ termination, truncation, rewards and the outcome. ``HighwayEnv.step`` calls them
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,7 +12,8 @@ import numpy as np
 from marl_highway.config import EnvConfig
 from marl_highway.costs import stage_cost
 from marl_highway.drivers import DRIVER
-from marl_highway.world import TRUCK, World
+from marl_highway.geometry import colliding_vehicles
+from marl_highway.world import World
 
 OUTCOMES = ("success", "collision", "off_road", "missed_exit", "car_crash", "timeout")
 """How an episode can end, as ``outcome`` reports it."""
@@ -19,93 +21,167 @@ OUTCOMES = ("success", "collision", "off_road", "missed_exit", "car_crash", "tim
 
 @dataclass(frozen=True, eq=False)
 class StepJudgement:
-    """What one step means for the episode.
+    """What one step means for the episode, for its ``K`` trucks and everyone.
 
     Attributes:
-        cost: the truck's stage cost of the step (paper eq. 13).
+        truck_costs: ``(K,)`` each truck's stage cost of the step (paper eq. 13); 0 for a
+            truck that was no longer driving.
         crashed: ``(V,)`` bool, collided or left the road on this step.
-        success: the truck completed the lane change on this step.
-        missed_exit: the truck's front passed the exit without success.
-        over: the episode ends for every agent (success, missed exit, the truck crashed, or
-            any car crashed with ``collision_ends_episode``).
+        truck_success: ``(K,)`` bool, the truck completed the lane change on this step.
+        truck_missed_exit: ``(K,)`` bool, its front passed the exit without success.
+        truck_outcomes: ``(K,)`` the outcome (one of ``OUTCOMES``) of each truck that
+            finished on this step, None for the others.
+        truck_hit_truck: ``(K,)`` bool, the truck collided with another truck on this step.
+        truck_hit_car: ``(K,)`` bool, the truck collided with a car on this step.
+        over: the episode ends for every agent (every truck has finished, or any vehicle
+            crashed with ``collision_ends_episode``).
         timeout: ``max_time`` reached without the episode being over.
-        outcome: one of ``OUTCOMES`` when the episode ends on this step, else None.
+        outcome: one of ``OUTCOMES`` when the episode ends on this step, else None:
+            ``"success"`` when every truck succeeded, else the outcome of the first truck (in
+            roster order) that did not.
     """
 
-    cost: float
+    truck_costs: np.ndarray
     crashed: np.ndarray
-    success: bool
-    missed_exit: bool
+    truck_success: np.ndarray
+    truck_missed_exit: np.ndarray
+    truck_outcomes: tuple[str | None, ...]
+    truck_hit_truck: np.ndarray
+    truck_hit_car: np.ndarray
     over: bool
     timeout: bool
     outcome: str | None
 
+    @property
+    def cost(self) -> float:
+        """The trucks' summed stage cost of the step (one truck: its cost)."""
+        return float(self.truck_costs.sum())
 
-def truck_stage_cost(world: World, previous_controls: np.ndarray, config: EnvConfig) -> float:
-    """The truck's stage cost for reaching ``world`` with ``world.controls`` after
+    @property
+    def success(self) -> bool:
+        """Some truck completed the lane change on this step."""
+        return bool(self.truck_success.any())
+
+
+def truck_stage_costs(world: World, previous_controls: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """Each truck's stage cost ``(K,)`` for reaching ``world`` with ``world.controls`` after
     ``previous_controls (V, 2)``: towards the right lane's centre and ``v_ref``."""
-    state, control, previous = world.state[TRUCK], world.controls[TRUCK], previous_controls[TRUCK]
-    return float(
-        stage_cost(
-            state[1],
-            state[2],
-            state[3],
-            state[4],
-            control[0],
-            control[1],
-            previous[0],
-            previous[1],
-            config.road.lane_centre(0),
-            config.truck.reference_speed,
-            config.cost,
-        )
+    trucks = slice(0, world.num_trucks)
+    state, control, previous = (
+        world.state[trucks],
+        world.controls[trucks],
+        previous_controls[trucks],
+    )
+    return stage_cost(
+        state[:, 1],
+        state[:, 2],
+        state[:, 3],
+        state[:, 4],
+        control[:, 0],
+        control[:, 1],
+        previous[:, 0],
+        previous[:, 1],
+        config.road.lane_centre(0),
+        config.truck.reference_speed,
+        config.cost,
     )
 
 
-def truck_front(world: World) -> float:
-    """Longitudinal position in m of the tractor's front axle point (``p_x + l_1 cos``)."""
-    state = world.state[TRUCK]
-    return float(state[0] + world.front_length[TRUCK] * np.cos(state[3]))
+def truck_fronts(world: World) -> np.ndarray:
+    """Longitudinal positions ``(K,)`` in m of the tractors' front axle points
+    (``p_x + l_1 cos theta_1``)."""
+    trucks = slice(0, world.num_trucks)
+    state = world.state[trucks]
+    return state[:, 0] + world.front_length[trucks] * np.cos(state[:, 3])
+
+
+def collision_partners(
+    world: World, active: np.ndarray, collided: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(hit_truck, hit_car)``, ``(K,)`` bool each: which trucks among the ``collided`` ones
+    touch another truck, which a car, at ``world.state`` among the ``active`` vehicles (those
+    alive before the step). Runs the exact contact test again, only when a truck collided."""
+    num_trucks = world.num_trucks
+    hit_truck = np.zeros(num_trucks, dtype=bool)
+    hit_car = np.zeros(num_trucks, dtype=bool)
+    if not collided[:num_trucks].any():
+        return hit_truck, hit_car
+    footprint = world.footprint()
+    is_truck = world.is_truck
+    if num_trucks > 1:
+        hit_truck = colliding_vehicles(footprint, active & is_truck)[:num_trucks]
+    for truck in np.flatnonzero(collided[:num_trucks]):
+        with_cars = active & (~is_truck | (np.arange(world.num_vehicles) == truck))
+        hit_car[truck] = colliding_vehicles(footprint, with_cars)[truck]
+    return hit_truck & collided[:num_trucks], hit_car
 
 
 def judge_step(
-    world: World, previous_controls: np.ndarray, steps: int, config: EnvConfig
+    world: World,
+    previous: World,
+    steps: int,
+    config: EnvConfig,
+    earlier_outcomes: Sequence[str | None] | None = None,
 ) -> StepJudgement:
-    """Judge the step that produced ``world`` (the ``steps``-th of the episode)."""
+    """Judge the step from ``previous`` to ``world`` (the ``steps``-th of the episode);
+    ``earlier_outcomes (K,)`` holds the outcome of each truck that finished on an earlier
+    step and None for those still driving (default: all driving).
+
+    A truck finishes on success (its joint within ``success_tolerance`` of lane 0's centre
+    before its front passes the exit), a collision, leaving the road, or missing the exit.
+    """
     road = config.road
+    num_trucks = world.num_trucks
+    earlier = [None] * num_trucks if earlier_outcomes is None else list(earlier_outcomes)
+    driving = np.array([outcome is None for outcome in earlier])
     crashed = world.collided | world.off_road
-    front = truck_front(world)
-    state = world.state[TRUCK]
-    success = bool(
-        not crashed[TRUCK]
-        and abs(state[1] - road.lane_centre(0)) <= config.success_tolerance
-        and front <= road.exit_position
-    )
-    missed_exit = bool(not success and not crashed[TRUCK] and front > road.exit_position)
-    car_crash = bool(config.collision_ends_episode and crashed[1:].any())
-    over = success or missed_exit or bool(crashed[TRUCK]) or car_crash
+    truck_crashed = crashed[:num_trucks]
+    fronts = truck_fronts(world)
+    lateral = np.abs(world.state[:num_trucks, 1] - road.lane_centre(0))
+    success = driving & ~truck_crashed & (lateral <= config.success_tolerance)
+    success &= fronts <= road.exit_position
+    missed_exit = driving & ~success & ~truck_crashed & (fronts > road.exit_position)
+    finished = success | missed_exit | (driving & truck_crashed)
+    car_crash = bool(config.collision_ends_episode and crashed.any())
+    over = bool(np.all(finished | ~driving)) or car_crash
     timeout = steps >= config.max_steps and not over
-    outcome = None
-    if success:
-        outcome = "success"
-    elif world.collided[TRUCK]:
-        outcome = "collision"
-    elif world.off_road[TRUCK]:
-        outcome = "off_road"
-    elif missed_exit:
-        outcome = "missed_exit"
-    elif car_crash:
-        outcome = "car_crash"
-    elif timeout:
-        outcome = "timeout"
+    outcomes: list[str | None] = []
+    for k in range(num_trucks):
+        outcome = None
+        if success[k]:
+            outcome = "success"
+        elif driving[k] and world.collided[k]:
+            outcome = "collision"
+        elif driving[k] and world.off_road[k]:
+            outcome = "off_road"
+        elif missed_exit[k]:
+            outcome = "missed_exit"
+        elif driving[k] and car_crash:
+            outcome = "car_crash"
+        elif driving[k] and timeout:
+            outcome = "timeout"
+        outcomes.append(outcome)
+    episode_outcome = None
+    if over or timeout:
+        final = [
+            now if now is not None else before
+            for now, before in zip(outcomes, earlier, strict=True)
+        ]
+        failed = [outcome for outcome in final if outcome != "success"]
+        episode_outcome = failed[0] if failed else "success"
+    hit_truck, hit_car = collision_partners(world, previous.alive, world.collided)
+    costs = np.where(driving, truck_stage_costs(world, previous.controls, config), 0.0)
     return StepJudgement(
-        cost=truck_stage_cost(world, previous_controls, config),
+        truck_costs=costs,
         crashed=crashed,
-        success=success,
-        missed_exit=missed_exit,
+        truck_success=success,
+        truck_missed_exit=missed_exit,
+        truck_outcomes=tuple(outcomes),
+        truck_hit_truck=hit_truck & driving,
+        truck_hit_car=hit_car & driving,
         over=over,
         timeout=timeout,
-        outcome=outcome,
+        outcome=episode_outcome,
     )
 
 
@@ -115,14 +191,19 @@ def step_rewards(world: World, judgement: StepJudgement, config: EnvConfig) -> n
     penalty = config.reward.collision_penalty
     v0 = np.maximum(world.driver[:, DRIVER["desired_speed"]], 1e-3)
     rewards = -(((world.state[:, 2] - v0) / v0) ** 2) - penalty * crashed
-    rewards[TRUCK] = (
-        -judgement.cost
-        - penalty * float(crashed[TRUCK])
-        + config.reward.success_bonus * float(judgement.success)
+    trucks = slice(0, world.num_trucks)
+    rewards[trucks] = (
+        -judgement.truck_costs
+        - penalty * crashed[trucks].astype(np.float64)
+        + config.reward.success_bonus * judgement.truck_success.astype(np.float64)
     )
     return rewards
 
 
 def step_terminations(judgement: StepJudgement) -> np.ndarray:
-    """``(V,)`` bool: every vehicle when the episode is over, else the crashed ones."""
-    return judgement.crashed | judgement.over
+    """``(V,)`` bool: every vehicle when the episode is over, else the crashed ones and the
+    trucks that finished."""
+    terminated = judgement.crashed | judgement.over
+    num_trucks = judgement.truck_success.shape[0]
+    terminated[:num_trucks] |= judgement.truck_success | judgement.truck_missed_exit
+    return terminated

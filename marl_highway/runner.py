@@ -11,7 +11,6 @@ import numpy as np
 from marl_highway.drivers import DRIVER
 from marl_highway.env import HighwayEnv
 from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
-from marl_highway.world import TRUCK_AGENT
 
 
 @dataclass(frozen=True, eq=False)
@@ -30,9 +29,14 @@ class EpisodeResult:
         actions: ``(T, V, 2)`` float64 applied (clipped) actions ``[delta, a]``.
         alive: ``(T + 1, V)`` bool.
         cooperativeness: ``(V,)`` each car's cooperativeness (0 for the truck).
-        diagnostics: per step, what the truck's policy reported after acting, when it is
-            a ``ReportingPolicy``.
+        diagnostics: per step, what the (first) truck's policy reported after acting, when
+            it is a ``ReportingPolicy``.
         frames: rendered ``(H, W, 3)`` uint8 frames when recorded.
+        trucks: with several trucks, each truck's result (``episode_summary["trucks"]``:
+            ``agent``, ``outcome``, ``success``, ``collision``, ``hit_truck``, ``hit_car``,
+            ``time_s``, ``steps``, ``total_cost``); empty with one.
+        truck_diagnostics: per truck agent whose policy is a ``ReportingPolicy``, its
+            reports of every step it acted on.
     """
 
     seed: int | None
@@ -47,6 +51,8 @@ class EpisodeResult:
     cooperativeness: np.ndarray
     diagnostics: list[Any] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
+    trucks: list[dict[str, Any]] = field(default_factory=list)
+    truck_diagnostics: dict[str, list[Any]] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -127,8 +133,13 @@ def run_episode(
     world = env.world
     states, alive, actions_taken, diagnostics, frames = [world.state], [world.alive], [], [], []
     returns = dict.fromkeys(env.possible_agents, 0.0)
-    truck_policy = policies[TRUCK_AGENT]
-    reports = isinstance(truck_policy, ReportingPolicy)
+    reporting = {
+        agent: policies[agent]
+        for agent in env.truck_agents
+        if isinstance(policies[agent], ReportingPolicy)
+    }
+    truck_diagnostics: dict[str, list[Any]] = {agent: [] for agent in reporting}
+    first_truck = env.truck_agents[0]
     record = record_frames and env.render_mode == "rgb_array"
     if record:
         frames.append(env.render())
@@ -136,8 +147,11 @@ def run_episode(
     while env.agents:
         # only the agents still in the episode act: a car that crashed has left the road
         actions = act_all(policies, {agent: observations[agent] for agent in env.agents})
-        if reports:
-            diagnostics.append(truck_policy.diagnostics)
+        for agent, policy in reporting.items():
+            if agent in actions:
+                truck_diagnostics[agent].append(policy.diagnostics)
+        if first_truck in reporting and first_truck in actions:
+            diagnostics.append(reporting[first_truck].diagnostics)
         observations, rewards, _, _, infos = env.step(actions)
         world = env.world
         actions_taken.append(env.applied_controls)
@@ -164,4 +178,6 @@ def run_episode(
         cooperativeness=world.driver[:, DRIVER["cooperativeness"]].copy(),
         diagnostics=diagnostics,
         frames=frames,
+        trucks=list(summary.get("trucks", [])),
+        truck_diagnostics=truck_diagnostics,
     )

@@ -16,6 +16,18 @@ def _platoon_centres(length: float, gaps: np.ndarray, anchor: float, middle: int
     return anchor - (spacing - spacing[middle])
 
 
+def truck_placement(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Initial lanes ``(K,)`` int and joint positions ``(K,)`` m of the ``K`` trucks; no
+    randomness. The first truck is in ``config.truck_lane`` at ``x = 0``; truck ``k`` is
+    ``k * truck_offset`` behind it, in lane ``truck_lane + k`` counted cyclically over the
+    lanes from ``truck_lane`` to the leftmost. Two trucks on three lanes: the middle lane at
+    0 m and the left lane 25 m behind; both must reach lane 0, through the same gaps."""
+    lanes_for_trucks = config.road.num_lanes - config.truck_lane
+    index = np.arange(config.num_trucks)
+    lanes = config.truck_lane + index % lanes_for_trucks
+    return lanes, 0.0 - config.scenario.truck_offset * index
+
+
 def lane_counts(config: EnvConfig) -> np.ndarray:
     """Cars per lane ``(L,)`` int: ``target_lane_share`` of them in the target lane (right of
     the truck; its left when the truck starts in lane 0), ``own_lane_share`` in the truck's,
@@ -44,14 +56,14 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
     ``rng``.
 
     The truck starts in ``config.truck_lane`` at ``x = 0`` with its reference speed and zero
-    angles. ``lane_counts`` says how many cars go in each lane. Cars in the truck's lane
-    alternate ahead of and behind it with ``own_lane_gap`` gaps; cars in any other lane form
-    a platoon around the truck with ``platoon_gap`` bumper gaps (shorter than the truck, so
-    that it cannot change lanes at t = 0), its middle car ``platoon_offset`` from the
-    truck's middle. Cars start centred in their lanes, heading straight, at
-    ``initial_speed_factor`` times the reference speed; drivers are drawn from
-    ``config.drivers`` (cooperativeness ``c ~ U(0, 1)`` by default). Nothing overlaps at
-    t = 0.
+    angles (several trucks: ``truck_placement``). ``lane_counts`` says how many cars go in
+    each lane. Cars in a lane with a truck alternate ahead of its first truck and behind its
+    last with ``own_lane_gap`` gaps; cars in any other lane form a platoon around the first
+    truck with ``platoon_gap`` bumper gaps (shorter than the truck, so that it cannot change
+    lanes at t = 0), its middle car ``platoon_offset`` from that truck's middle. Cars start
+    centred in their lanes, heading straight, at ``initial_speed_factor`` times the reference
+    speed; drivers are drawn from ``config.drivers`` (cooperativeness ``c ~ U(0, 1)`` by
+    default). Nothing overlaps at t = 0.
 
     Feasibility rule: among the target-lane cars within ``reach`` of the truck's middle,
     leaving out the one nearest the truck's middle (the car beside it), at least one has
@@ -61,9 +73,11 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
     """
     road, truck, car, scen = config.road, config.truck, config.car, config.scenario
     num_cars = scen.num_cars
-    num = 1 + num_cars
+    num_trucks = config.num_trucks
+    num = num_trucks + num_cars
     v_ref = truck.reference_speed
     truck_lane = config.truck_lane
+    truck_lanes, truck_x = truck_placement(config)
 
     counts = lane_counts(config)
     car_lanes = np.repeat(np.arange(road.num_lanes), counts)
@@ -77,14 +91,15 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
         members = np.flatnonzero(car_lanes == lane)
         if members.size == 0:
             continue
-        if lane == truck_lane:
+        if lane in truck_lanes:
+            in_lane = truck_x[truck_lanes == lane]
             gaps = rng.uniform(*scen.own_lane_gap, size=members.size)
             ahead = members[0::2]
             behind = members[1::2]
             front_step = np.cumsum(gaps[: ahead.size] + car.length) - car.length
-            centres[ahead] = truck_front + front_step + 0.5 * car.length
+            centres[ahead] = in_lane.max() + truck_front + front_step + 0.5 * car.length
             back_step = np.cumsum(gaps[ahead.size :] + car.length) - car.length
-            centres[behind] = truck_rear - back_step - 0.5 * car.length
+            centres[behind] = in_lane.min() + truck_rear - back_step - 0.5 * car.length
         else:
             gaps = rng.uniform(*scen.platoon_gap, size=members.size - 1)
             anchor = truck_middle + rng.uniform(*scen.platoon_offset)
@@ -103,17 +118,20 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
             drivers[chosen, cooperativeness] = rng.uniform(scen.feasible_cooperativeness, 1.0)
 
     state = np.zeros((num, 5))
-    state[TRUCK] = [0.0, road.lane_centre(truck_lane), v_ref, 0.0, 0.0]
-    state[1:, 0] = centres
-    state[1:, 1] = (car_lanes + 0.5) * road.lane_width
-    state[1:, 2] = speeds
+    trucks = slice(TRUCK, num_trucks)
+    state[trucks, 0] = truck_x
+    state[trucks, 1] = road.lane_centre(truck_lanes)
+    state[trucks, 2] = v_ref
+    state[num_trucks:, 0] = centres
+    state[num_trucks:, 1] = (car_lanes + 0.5) * road.lane_width
+    state[num_trucks:, 2] = speeds
     driver_table = np.zeros((num, len(DRIVER_FIELDS)))
-    driver_table[TRUCK, DRIVER["desired_speed"]] = v_ref
-    driver_table[1:] = drivers
+    driver_table[trucks, DRIVER["desired_speed"]] = v_ref
+    driver_table[num_trucks:] = drivers
 
     def per_vehicle(truck_value: float, car_value: float) -> np.ndarray:
         values = np.full(num, car_value, dtype=np.float64)
-        values[TRUCK] = truck_value
+        values[trucks] = truck_value
         return values
 
     return World(
@@ -130,4 +148,5 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
         collided=np.zeros(num, dtype=bool),
         off_road=np.zeros(num, dtype=bool),
         controls=np.zeros((num, 2)),
+        num_trucks=num_trucks,
     )

@@ -23,7 +23,6 @@ from pettingzoo import ParallelEnv
 from marl_highway.env import HighwayEnv
 from marl_highway.policy import Policy
 from marl_highway.validation import check_choice, check_integer
-from marl_highway.world import TRUCK_AGENT
 
 
 class HoldPolicy:
@@ -41,7 +40,7 @@ class HoldPolicy:
 class FixedRosterEnv(ParallelEnv):
     """``HighwayEnv`` with a fixed set of agents until the episode ends, for vector envs.
 
-    The agents are every vehicle, or with ``truck_policy`` the cars only: the truck is
+    The agents are every vehicle, or with ``truck_policy`` the cars only: every truck is
     then driven by ``truck_policy`` from its own observation, inside ``step``. An agent
     whose vehicle has crashed stays in ``agents`` with an all-zero observation, reward 0
     and an empty info, and its termination and truncation read False, until the episode
@@ -55,10 +54,10 @@ class FixedRosterEnv(ParallelEnv):
         self.truck_policy = truck_policy
         self.metadata = env.metadata
         self.render_mode = env.render_mode
-        driven = truck_policy is not None
-        self.possible_agents = [a for a in env.possible_agents if not (driven and a == TRUCK_AGENT)]
+        driven = set(env.truck_agents) if truck_policy is not None else set()
+        self.possible_agents = [a for a in env.possible_agents if a not in driven]
         self.agents: list[str] = []
-        self._truck_observation: np.ndarray | None = None
+        self._truck_observations: dict[str, np.ndarray] = {}
 
     def observation_space(self, agent: str):
         return self.env.observation_space(agent)
@@ -67,13 +66,13 @@ class FixedRosterEnv(ParallelEnv):
         return self.env.action_space(agent)
 
     def _blank(self) -> np.ndarray:
-        return np.zeros(self.env.observation_space(TRUCK_AGENT).shape, dtype=np.float32)
+        return np.zeros(self.env.observation_space(self.env.truck_agents[0]).shape, np.float32)
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         observations, infos = self.env.reset(seed=seed, options=options)
         if self.truck_policy is not None:
             self.truck_policy.reset(seed=seed)
-            self._truck_observation = observations[TRUCK_AGENT]
+            self._truck_observations = {a: observations[a] for a in self.env.truck_agents}
         self.agents = list(self.possible_agents)
         return (
             {a: observations[a] for a in self.agents},
@@ -84,11 +83,15 @@ class FixedRosterEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("the episode has ended; call reset()")
         live = {a: actions[a] for a in self.env.agents if a in actions}
-        if self.truck_policy is not None and TRUCK_AGENT in self.env.agents:
-            live[TRUCK_AGENT] = self.truck_policy.act(self._truck_observation)
+        if self.truck_policy is not None:
+            for truck in self.env.truck_agents:
+                if truck in self.env.agents:
+                    live[truck] = self.truck_policy.act(self._truck_observations[truck])
         observations, rewards, _, truncations, infos = self.env.step(live)
-        if TRUCK_AGENT in observations:
-            self._truck_observation = observations[TRUCK_AGENT]
+        if self.truck_policy is not None:
+            self._truck_observations.update(
+                {a: observations[a] for a in self.env.truck_agents if a in observations}
+            )
         over = not self.env.agents
         # the highway truncates every agent alike at max_time; any other end terminates
         truncated = over and bool(truncations) and all(truncations.values())

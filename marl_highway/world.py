@@ -1,8 +1,9 @@
 """The world as plain data, its transition and what each vehicle observes.
 
-A ``World`` holds fixed-roster arrays over all ``V`` vehicles: slot 0 is the truck, slots
-``1 .. V-1`` the cars. Vehicles leave the road (``alive`` becomes False) when they collide
-or drive off the carriageway; their slot stays, frozen. ``step_world`` and ``observe`` are
+A ``World`` holds fixed-roster arrays over all ``V`` vehicles: slots ``0 .. K-1`` are the
+trucks (``K = num_trucks``, usually 1), slots ``K .. V-1`` the cars. Vehicles leave the road
+(``alive`` becomes False) when they collide or drive off the carriageway; their slot stays,
+frozen. ``step_world`` and ``observe`` are
 pure functions: they never modify their inputs.
 """
 
@@ -24,15 +25,24 @@ from marl_highway.geometry import (
 )
 
 TRUCK = 0
-"""Roster slot of the truck."""
+"""Roster slot of the (first) truck."""
 
 TRUCK_AGENT = "truck"
-"""Agent id of the truck."""
+"""Agent id of the truck when there is one."""
 
 
-def agent_name(slot: int) -> str:
-    """Agent id of roster ``slot``: ``"truck"`` for slot 0, ``"car_{slot - 1}"`` after it."""
-    return TRUCK_AGENT if slot == TRUCK else f"car_{slot - 1}"
+def agent_name(slot: int, num_trucks: int = 1) -> str:
+    """Agent id of roster ``slot`` with ``num_trucks`` trucks in slots ``0 .. K-1``: one truck
+    is ``"truck"``, several are ``"truck_0"`` .. ``"truck_{K-1}"``; the cars after them are
+    ``"car_0"``, ``"car_1"``, ..."""
+    if slot < num_trucks:
+        return TRUCK_AGENT if num_trucks == 1 else f"truck_{slot}"
+    return f"car_{slot - num_trucks}"
+
+
+def truck_agents(num_trucks: int) -> list[str]:
+    """The trucks' agent ids, in roster order."""
+    return [agent_name(slot, num_trucks) for slot in range(num_trucks)]
 
 
 OBSERVATION_FIELDS = (
@@ -79,6 +89,7 @@ class World:
         collided: ``(V,)`` bool, collided on the last step.
         off_road: ``(V,)`` bool, left the road on the last step.
         time: simulated time in s.
+        num_trucks: ``K``, the trucks in slots ``0 .. K-1``.
     """
 
     road: RoadConfig
@@ -95,11 +106,17 @@ class World:
     off_road: np.ndarray
     controls: np.ndarray
     time: float = 0.0
+    num_trucks: int = 1
 
     @property
     def num_vehicles(self) -> int:
         """Roster size ``V``."""
         return self.state.shape[0]
+
+    @property
+    def is_truck(self) -> np.ndarray:
+        """``(V,)`` bool, the truck slots."""
+        return np.arange(self.num_vehicles) < self.num_trucks
 
     def footprint(self, state: np.ndarray | None = None) -> Footprint:
         """Every vehicle's ``(V,)`` footprint, at ``state (V, 5)`` (default: the world's)."""
@@ -185,7 +202,7 @@ def observation_table(world: World) -> np.ndarray:
     table = np.zeros((world.num_vehicles, len(OBSERVATION_FIELDS)))
     table[:, OBS["present"]] = world.alive
     table[:, OBS["slot"]] = np.arange(world.num_vehicles)
-    table[TRUCK, OBS["is_truck"]] = 1.0
+    table[: world.num_trucks, OBS["is_truck"]] = 1.0
     table[:, OBS["p_x"] : OBS["theta_2"] + 1] = world.state
     table[:, OBS["front_length"]] = world.front_length
     table[:, OBS["rear_length"]] = world.rear_length
@@ -210,8 +227,8 @@ def observe_all(
     Columns are ``OBSERVATION_FIELDS``: ``present`` (1.0 or 0.0), ``slot`` (roster index),
     ``is_truck``, the state ``p_x, p_y, v_x, theta_1, theta_2`` (world frame: m, m, m/s, rad,
     rad), the footprint ``front_length, rear_length, width`` and ``wheelbase`` (m), and the
-    driver parameters ``DRIVER_FIELDS``. A vehicle sees its own driver parameters; the
-    truck also sees the cars' when ``truck_observes_drivers``; otherwise they are zero.
+    driver parameters ``DRIVER_FIELDS``. A vehicle sees its own driver parameters; a
+    truck also sees the others' when ``truck_observes_drivers``; otherwise they are zero.
     Rows of vehicles that are absent (left the road, or padding) are all zero.
     """
     table = observation_table(world)
@@ -231,7 +248,7 @@ def observe_all(
     hidden = np.ones(observation.shape[:2], dtype=bool)
     hidden[:, 0] = False
     if truck_observes_drivers:
-        hidden[own == TRUCK] = False
+        hidden[own < world.num_trucks] = False
     drivers[hidden] = 0.0
     if neighbours is not None and neighbours > num - 1:
         pad = np.zeros((own.size, neighbours - (num - 1), table.shape[1]))
@@ -250,7 +267,7 @@ def observe(
 
 
 def world_from_observation(observation: np.ndarray, config: EnvConfig) -> World:
-    """Rebuild a ``World`` from one observation ``(K + 1, F)`` (e.g. the truck's).
+    """Rebuild a ``World`` from one observation ``(K + 1, F)`` (e.g. a truck's).
 
     The roster is the observed vehicles placed at their ``slot``; slots nobody observes are
     absent. Steering and acceleration limits come from ``config`` (the env's), like
@@ -273,7 +290,8 @@ def world_from_observation(observation: np.ndarray, config: EnvConfig) -> World:
     alive[slots] = True
     max_steer = np.full(num, config.car.max_steer)
     max_accel = np.full(num, config.car.max_accel)
-    max_steer[TRUCK], max_accel[TRUCK] = config.truck.max_steer, config.truck.max_accel
+    trucks = slice(0, config.num_trucks)
+    max_steer[trucks], max_accel[trucks] = config.truck.max_steer, config.truck.max_accel
     # Absent slots keep a harmless positive geometry so the models stay finite.
     lengths = {n: np.where(alive, column(n), 1.0) for n in ("front_length", "rear_length")}
     return World(
@@ -290,4 +308,5 @@ def world_from_observation(observation: np.ndarray, config: EnvConfig) -> World:
         collided=np.zeros(num, dtype=bool),
         off_road=np.zeros(num, dtype=bool),
         controls=np.zeros((num, 2)),
+        num_trucks=config.num_trucks,
     )

@@ -210,12 +210,13 @@ def idm_kernel(
             )
             for side in range(4):
                 extents[k, side, j] = extent[side]
-    # Rows in the order of their rear ends, per scene, with the two first trucks: a leader
+    # Rows in the order of their rear ends, per scene, and the trucks' rows: a leader
     # search then starts near the acting vehicle and stops once no row can be nearer.
     # Stable, so that among equal gaps the first row wins, as in a scan in row order.
     order = np.empty((num_scenes, num_rows), dtype=np.int64)
     sorted_rear = np.empty((num_scenes, num_rows))
-    trucks = np.full((num_scenes, 2), -1, dtype=np.int64)
+    trucks = np.full((num_scenes, num_rows), -1, dtype=np.int64)
+    num_trucks = np.zeros(num_scenes, dtype=np.int64)
     longest = np.zeros(num_scenes)
     for k in range(num_scenes):
         order[k] = np.argsort(extents[k, 0], kind="mergesort")
@@ -224,10 +225,8 @@ def idm_kernel(
             if scene[k, j, _PRESENT] > 0.5:
                 longest[k] = max(longest[k], extents[k, 1, j] - extents[k, 0, j])
                 if scene[k, j, _IS_TRUCK] > 0.5:
-                    if trucks[k, 0] < 0:
-                        trucks[k, 0] = j
-                    elif trucks[k, 1] < 0:
-                        trucks[k, 1] = j
+                    trucks[k, num_trucks[k]] = j
+                    num_trucks[k] += 1
     controls = np.empty((batch, 2))
     for b in range(batch):
         k = 0 if num_scenes == 1 else b
@@ -242,7 +241,6 @@ def idm_kernel(
         lane_high = lane_low + lane_width
         gap = np.inf
         leader = 0
-        truck = trucks[k, 1] if trucks[k, 0] == me else trucks[k, 0]
         # a row whose middle is ahead of ours has its rear beyond our middle less half the
         # longest footprint (1 m of slack for rounding)
         lowest = own_middle - 0.5 * longest[k] - 1.0
@@ -269,7 +267,10 @@ def idm_kernel(
             speed, max(gap, min_gap), scene[k, leader, _VX], has_leader,
             d[_V0], d[_T], d[_S0], d[_A], d[_B],
         )  # fmt: skip
-        if cooperative and truck >= 0:
+        for t in range(num_trucks[k] if cooperative else 0):
+            truck = trucks[k, t]
+            if truck == me:
+                continue
             truck_lane = _lane_of(scene[k, truck, _PY], lane_width, num_lanes)
             from_left = truck_lane == lane + 1.0
             from_right = truck_lane == lane - 1.0
@@ -354,11 +355,15 @@ def cooperative_idm_controls_reference(
         speed, np.maximum(gap, config.min_gap), leader_speed, has_leader, driver
     )
 
-    if cooperative:
-        truck_row = np.argmax(is_truck, axis=1)
-        has_truck = is_truck[rows, truck_row]
+    # the r-th other truck of each acting vehicle's scene, for r = 0, 1, ...: a car yields
+    # to every truck that signals, taking the smallest acceleration
+    truck_rank = np.cumsum(is_truck, axis=1) * is_truck
+    for rank in range(1, int(truck_rank.max(initial=0)) + 1 if cooperative else 1):
+        is_ranked = truck_rank == rank
+        truck_row = np.argmax(is_ranked, axis=1)
+        has_truck = is_ranked[rows, truck_row]
 
-        def truck(values: np.ndarray) -> np.ndarray:
+        def truck(values: np.ndarray, truck_row=truck_row) -> np.ndarray:
             return pick(values, truck_row)
 
         truck_lane = road.lane_of(truck(p_y))
@@ -443,14 +448,16 @@ class CooperativeIDMPolicy:
         self,
         world: World,
         slots: np.ndarray,
-        truck_states: np.ndarray,
+        pinned_slots: np.ndarray,
+        pinned_states: np.ndarray,
         noise: np.ndarray,
         dt: float,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The vehicles ``slots (M,)`` driven by this policy for ``N`` steps of ``dt`` s in
-        compiled code (``rollout_kernel``), the truck put on ``truck_states (N, 5)``, with
-        ``noise (N, M)`` added to the accelerations. Returns states ``(N + 1, M, 4)`` and
-        controls ``(N, M, 2)``; ``world`` is left unchanged."""
+        compiled code (``rollout_kernel``), the vehicles ``pinned_slots (P,)`` (the ego truck,
+        other trucks) put on ``pinned_states (N, P, 5)``, with ``noise (N, M)`` added to the
+        accelerations. Returns states ``(N + 1, M, 4)`` and controls ``(N, M, 2)``; ``world``
+        is left unchanged."""
         slots = np.ascontiguousarray(slots, dtype=np.int64)
         if self.driver is None:
             driver = world.driver[slots]
@@ -462,7 +469,8 @@ class CooperativeIDMPolicy:
             world.alive,
             slots,
             np.ascontiguousarray(driver, dtype=np.float64),
-            np.ascontiguousarray(truck_states, dtype=np.float64),
+            np.ascontiguousarray(pinned_slots, dtype=np.int64),
+            np.ascontiguousarray(pinned_states, dtype=np.float64),
             np.ascontiguousarray(noise, dtype=np.float64),
             world.max_steer,
             world.max_accel,
@@ -514,7 +522,8 @@ def rollout_kernel(
     alive,
     slots,
     driver,
-    truck_states,
+    pinned_slots,
+    pinned_states,
     noise,
     max_steer,
     max_accel,
@@ -531,8 +540,9 @@ def rollout_kernel(
     heading_gain,
     cooperative,
 ):
-    """Cooperative-IDM traffic rolled forward in compiled code along a given truck
-    trajectory: at each of the ``N`` steps the truck (slot 0) is put on ``truck_states[k]``,
+    """Cooperative-IDM traffic rolled forward in compiled code along given trajectories: at
+    each of the ``N`` steps the vehicles ``pinned_slots (P,)`` (the ego truck first) are put on
+    ``pinned_states[k] (P, 5)``,
     the cars ``slots (M,)`` act by ``idm_kernel`` on the world's table, ``noise[k] (M,)`` is
     added to their accelerations, which are then kept within their ``max_accel``, and every
     vehicle moves by ``rk4_vehicles`` (controls clipped to its limits; dead vehicles stay).
@@ -542,7 +552,7 @@ def rollout_kernel(
     controls ``(N, M, 2)``: the same numbers as stepping ``step_world(..., detect=False)``
     with ``cooperative_idm_controls`` in Python (to rounding).
     """
-    horizon, count = truck_states.shape[0], slots.shape[0]
+    horizon, count = pinned_states.shape[0], slots.shape[0]
     num = state.shape[0]
     states = np.empty((horizon + 1, count, 4))
     inputs = np.empty((horizon, count, 2))
@@ -552,8 +562,9 @@ def rollout_kernel(
     scene = table.reshape((1, table.shape[0], table.shape[1]))
     actions = np.zeros((num, 2))
     for k in range(horizon):
-        for c in range(5):
-            state[0, c] = truck_states[k, c]
+        for p in range(pinned_slots.shape[0]):
+            for c in range(5):
+                state[pinned_slots[p], c] = pinned_states[k, p, c]
         for i in range(num):
             if alive[i]:
                 for c in range(5):

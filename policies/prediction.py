@@ -44,6 +44,11 @@ class Prediction:
         rear_length: ``(M,)`` m behind it.
         width: ``(M,)`` m.
         inputs: ``(N, M, 2)`` float64 ``[delta, a]`` when the predictor has them, else None.
+        articulated: ``(M,)`` bool, the vehicles that are tractor-trailers (other trucks),
+            whose reference point is the joint; None: none is.
+        trailer_heading: ``(N + 1, M)`` rad, the trailers' headings (``theta`` for the other
+            vehicles) when ``articulated`` is given. The planner bounds an articulated
+            vehicle by the lateral extent of both its parts.
     """
 
     states: np.ndarray
@@ -53,6 +58,8 @@ class Prediction:
     rear_length: np.ndarray
     width: np.ndarray
     inputs: np.ndarray | None = None
+    articulated: np.ndarray | None = None
+    trailer_heading: np.ndarray | None = None
 
     @property
     def horizon(self) -> int:
@@ -104,13 +111,23 @@ def constant_velocity_prediction(history: np.ndarray, ego_plan: EgoPlan, dt: flo
     """
     rows = surrounding_rows(np.asarray(history)[-1]).astype(np.float64)
     horizon = ego_plan.horizon
+    states = constant_velocity_states(rows, horizon, dt)[..., :4]
+    inputs = np.zeros((horizon, rows.shape[0], 2))
+    return prediction_from_rows(rows, states, inputs)
+
+
+def constant_velocity_states(rows: np.ndarray, horizon: int, dt: float) -> np.ndarray:
+    """``(N + 1, M, 5)`` ``[p_x, p_y, v_x, theta_1, theta_2]`` of the vehicles of observation
+    ``rows (M, F)`` driving on at their speed along ``theta_1`` for ``horizon`` steps of
+    ``dt`` s, angles held."""
+    rows = np.asarray(rows, dtype=np.float64)
     time = dt * np.arange(horizon + 1)[:, None]
     speed = rows[:, OBS["v_x"]]
     heading = rows[:, OBS["theta_1"]]
-    states = np.empty((horizon + 1, rows.shape[0], 4))
+    states = np.empty((horizon + 1, rows.shape[0], 5))
     states[..., 0] = rows[:, OBS["p_x"]] + time * speed * np.cos(heading)
     states[..., 1] = rows[:, OBS["p_y"]] + time * speed * np.sin(heading)
     states[..., 2] = speed
     states[..., 3] = heading
-    inputs = np.zeros((horizon, rows.shape[0], 2))
-    return prediction_from_rows(rows, states, inputs)
+    states[..., 4] = rows[:, OBS["theta_2"]]
+    return states

@@ -189,7 +189,8 @@ def test_a_truck_built_without_a_seed_gives_the_same_episode_every_time():
         observations, _ = env.reset(seed=0)
         while env.agents:  # the README's loop: no reset of the truck
             actions = act_all(policies, {a: observations[a] for a in env.agents})
-            observations, *_ = env.step(actions)
-        return env._total_cost, truck.predictor.rng.bit_generator.state
+            observations, _, _, _, infos = env.step(actions)
+        total_cost = infos["truck"]["episode_summary"]["total_cost"]
+        return total_cost, truck.predictor.rng.bit_generator.state
 
     assert cost() == cost()

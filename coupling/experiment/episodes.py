@@ -23,34 +23,42 @@ from coupling.registry import USES_PREDICTOR, make_policies
 @dataclass(frozen=True)
 class SweepTask:
     """One episode of a sweep: a controller on a scenario seed at a predictor noise level
-    ``sigma`` (m/s^2; None for a controller that uses no predictor)."""
+    ``sigma`` (m/s^2; None for a controller that uses no predictor); with several trucks,
+    ``exchange`` says how each truck predicts the others (``coupling.TRUCK_PREDICTIONS``)."""
 
     controller: str
     sigma: float | None
     seed: int
+    exchange: str | None = None
 
     @property
     def key(self) -> str:
-        """``controller/sigma/seed``, with sigma written so that it reads back exactly
-        (``-`` when there is none)."""
+        """``controller/sigma/seed`` (``controller/sigma/exchange/seed`` with an exchange),
+        with sigma written so that it reads back exactly (``-`` when there is none)."""
         sigma = "-" if self.sigma is None else repr(float(self.sigma))
-        return f"{self.controller}/{sigma}/{self.seed}"
+        if self.exchange is None:
+            return f"{self.controller}/{sigma}/{self.seed}"
+        return f"{self.controller}/{sigma}/{self.exchange}/{self.seed}"
 
 
 def sweep_tasks(
-    controllers: Sequence[str], sigmas: Sequence[float], seeds: Iterable[int]
+    controllers: Sequence[str],
+    sigmas: Sequence[float],
+    seeds: Iterable[int],
+    exchanges: Sequence[str | None] = (None,),
 ) -> list[SweepTask]:
-    """The paired design: every controller and sigma on the same seeds, seed by seed, so
-    that any prefix of the sweep is a complete paired design over its first seeds. A
-    controller that uses no predictor (not in ``USES_PREDICTOR``) runs once per seed, with
-    sigma None: its episode does not depend on sigma."""
+    """The paired design: every controller, sigma and exchange on the same seeds, seed by
+    seed, so that any prefix of the sweep is a complete paired design over its first seeds.
+    A controller that uses no predictor (not in ``USES_PREDICTOR``) runs once per seed (and
+    exchange), with sigma None: its episode does not depend on sigma."""
     tasks = []
     for seed in seeds:
         for controller in controllers:
-            if controller in USES_PREDICTOR:
-                tasks += [SweepTask(controller, float(s), int(seed)) for s in sigmas]
-            else:
-                tasks.append(SweepTask(controller, None, int(seed)))
+            for exchange in exchanges:
+                if controller in USES_PREDICTOR:
+                    tasks += [SweepTask(controller, float(s), int(seed), exchange) for s in sigmas]
+                else:
+                    tasks.append(SweepTask(controller, None, int(seed), exchange))
     return tasks
 
 
@@ -89,10 +97,18 @@ ROW_FIELDS = (
 ``converged``, ``losses`` and ``loss_changes`` ride along in ``rows.jsonl``."""
 
 
-def planner_metrics(result: marl_highway.EpisodeResult, policies: dict) -> dict:
-    """The planner's per-episode metrics (``docs/metrics.md``), lists included."""
-    truck_policy = policies.get(marl_highway.TRUCK_AGENT)
-    diagnostics = [d for d in result.diagnostics if hasattr(d, "step_time")]
+def planner_metrics(
+    result: marl_highway.EpisodeResult, policies: dict, agent: str | None = None
+) -> dict:
+    """The planner's per-episode metrics (``docs/metrics.md``), lists included, of the truck
+    ``agent`` (default: the first truck)."""
+    if agent is None:
+        agent = _truck_agents(policies)[0]
+        reports = result.diagnostics
+    else:
+        reports = result.truck_diagnostics.get(agent, [])
+    truck_policy = policies.get(agent)
+    diagnostics = [d for d in reports if hasattr(d, "step_time")]
     if not diagnostics:
         return {}
     step_times = np.array([d.step_time for d in diagnostics])
@@ -104,6 +120,11 @@ def planner_metrics(result: marl_highway.EpisodeResult, policies: dict) -> dict:
         "planner_s": float(solve_times.sum()),
         "prediction_s": float(max(step_times.sum() - solve_times.sum(), 0.0)),
     }
+    exchange = diagnostics[-1].extra.get("other_trucks")
+    if exchange is not None:
+        metrics["other_truck_reads"] = int(exchange["reads"])
+        metrics["exchange_fallbacks"] = int(exchange["fallbacks"])
+        metrics["other_truck_policy_s"] = float(exchange["policy_time_s"])
     runs = [run for d in diagnostics for run in d.extra.values() if "termination" in run]
     if runs:
         metrics["mean_iterations"] = float(np.mean([run["iterations"] for run in runs]))
@@ -119,6 +140,47 @@ def planner_metrics(result: marl_highway.EpisodeResult, policies: dict) -> dict:
             for a, b in zip(run["losses"][:-1], run["losses"][1:], strict=True)
         ]
     return metrics
+
+
+def _truck_agents(policies: dict) -> list[str]:
+    """The truck agents among ``policies``' keys, in roster order."""
+    return [a for a in policies if a == marl_highway.TRUCK_AGENT or a.startswith("truck_")]
+
+
+TRUCK_FIELDS = (
+    "agent",
+    "outcome",
+    "success",
+    "collision",
+    "hit_truck",
+    "hit_car",
+    "time_s",
+    "total_cost",
+    "mean_iterations",
+    "solver_failures",
+    "step_compute_ms_median",
+    "step_compute_ms_p90",
+    "exchange_fallbacks",
+    "other_truck_policy_s",
+)
+"""What a multi-truck row records per truck (its list ``trucks``)."""
+
+
+def truck_results(
+    result: marl_highway.EpisodeResult, metrics: dict[str, dict]
+) -> list[dict[str, Any]]:
+    """Each truck's result and planner ``metrics`` (agent -> ``planner_metrics``) in an
+    episode with several trucks; a truck still driving at the end has the episode's outcome
+    (``timeout``, ``car_crash``)."""
+    recorded = {truck["agent"]: truck for truck in result.trucks}
+    trucks = []
+    for agent, truck_metrics in metrics.items():
+        truck = dict.fromkeys(TRUCK_FIELDS)
+        truck.update(recorded.get(agent, {"outcome": result.outcome}))
+        truck["agent"] = agent
+        truck.update({k: v for k, v in truck_metrics.items() if k in TRUCK_FIELDS})
+        trucks.append({k: truck.get(k) for k in TRUCK_FIELDS})
+    return trucks
 
 
 def process_usage() -> dict[str, float | int]:
@@ -149,16 +211,27 @@ class TableIEpisode:
         ``record_frames`` the frames carry the truck's ``overlays`` (``coupling.overlays``)."""
         kinds = check_overlays(overlays)
         env = self.make_env("rgb_array" if record_frames else None)
-        policies = make_policies(env.config, task.controller, self.predictor, task.sigma)
-        truck = policies[marl_highway.TRUCK_AGENT]
-        if "iterates" in kinds and hasattr(truck, "keep_iterates"):
-            truck.keep_iterates = True  # pictures only: the iterates cost memory, not results
+        policies = make_policies(
+            env.config,
+            task.controller,
+            self.predictor,
+            task.sigma,
+            other_trucks=task.exchange or "constant-velocity",
+        )
+        trucks = [policies[agent] for agent in env.truck_agents]
+        for truck in trucks:
+            if "iterates" in kinds and hasattr(truck, "keep_iterates"):
+                truck.keep_iterates = True  # pictures only: iterates cost memory, not results
+
+        def overlays() -> list:
+            return [line for truck in trucks for line in truck_overlays(truck, kinds)]
+
         result = marl_highway.run_episode(
             env,
             policies,
             seed=task.seed,
             record_frames=record_frames,
-            overlays=(lambda: truck_overlays(truck, kinds)) if kinds else None,
+            overlays=overlays if kinds else None,
         )
         return result, policies, env
 
@@ -179,12 +252,42 @@ class TableIEpisode:
             total_cost=result.total_cost,
         )
         row.update(planner_metrics(result, policies))
+        if result.trucks:
+            metrics = {a: planner_metrics(result, policies, a) for a in _truck_agents(policies)}
+            for name in ("planner_s", "prediction_s"):
+                row[name] = sum(m.get(name, 0.0) for m in metrics.values())
+            trucks = truck_results(result, metrics)
+            row.update(multi_truck_fields(trucks), exchange=task.exchange, trucks=trucks)
         if row["planner_s"] is not None:
             elapsed = time.perf_counter() - start
             row["simulation_s"] = elapsed - row["planner_s"] - row["prediction_s"]
         del row["wall_s"], row["error"]  # the harness's
         row["process"] = process_usage()
         return row
+
+
+MULTI_TRUCK_FIELDS = (
+    "exchange",
+    "all_success",
+    "trucks_succeeded",
+    "truck_truck_collision",
+    "truck_car_collision",
+    "mean_truck_cost",
+)
+"""The scalar columns of a row of an episode with several trucks (``multi_truck_fields``);
+the per-truck list ``trucks`` (``TRUCK_FIELDS``) rides along."""
+
+
+def multi_truck_fields(trucks: Sequence[dict]) -> dict[str, Any]:
+    """Whole-episode columns from the trucks' results: every truck succeeded, how many
+    did, a truck hit another truck, a truck hit a car, and the trucks' mean total cost."""
+    return {
+        "all_success": all(t["success"] for t in trucks),
+        "trucks_succeeded": sum(bool(t["success"]) for t in trucks),
+        "truck_truck_collision": any(bool(t["hit_truck"]) for t in trucks),
+        "truck_car_collision": any(bool(t["hit_car"]) for t in trucks),
+        "mean_truck_cost": float(np.mean([t["total_cost"] for t in trucks])),
+    }
 
 
 RUN_METRICS = (
@@ -202,12 +305,24 @@ def run_summary(
 ) -> dict:
     """One episode's JSON-ready summary (``EpisodeResult.summary`` plus the controller and
     ``RUN_METRICS``); with ``gif`` the episode is also written to that file, with the
-    truck's ``overlays`` drawn on it."""
+    truck's ``overlays`` drawn on it. With several trucks the headline keys are the first
+    truck's, ``trucks`` lists every truck (``TRUCK_FIELDS``) and ``all_success`` says
+    whether every one succeeded."""
     result, policies, env = episode.play(task, record_frames=gif is not None, overlays=overlays)
     summary = result.summary()
     summary["controller"] = task.controller
     metrics = planner_metrics(result, policies)
     summary.update({k: v for k, v in metrics.items() if k in RUN_METRICS})
+    if result.trucks:
+        trucks = truck_results(
+            result, {a: planner_metrics(result, policies, a) for a in _truck_agents(policies)}
+        )
+        first = trucks[0]
+        summary.update({k: first[k] for k in ("outcome", "success", "collision", "time_s")})
+        summary["total_cost"] = first["total_cost"]
+        summary["exchange"] = task.exchange
+        summary["all_success"] = all(t["success"] for t in trucks)
+        summary["trucks"] = trucks
     if gif is not None:
         marl_highway.save_gif(result.frames, gif, fps=env.metadata["render_fps"])
         summary["gif"] = gif

@@ -46,7 +46,7 @@ def every_sigma(rows: Sequence[dict], sigmas: Sequence[float]) -> list[dict]:
     return expanded
 
 
-def _cell(value: Any) -> str:
+def csv_cell(value: Any) -> str:
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -76,7 +76,7 @@ def write_episodes_csv(rows: Sequence[dict], path: str | Path) -> Path:
         writer = csv.writer(handle)
         writer.writerow(ROW_FIELDS)
         for row in ordered:
-            writer.writerow([_cell(row.get(name)) for name in ROW_FIELDS])
+            writer.writerow([csv_cell(row.get(name)) for name in ROW_FIELDS])
     return path
 
 

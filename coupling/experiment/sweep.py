@@ -16,7 +16,14 @@ from typing import Any
 
 import marl_highway
 from coupling.dmpc import DMPCConfig
+from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment.episodes import SweepTask, TableIEpisode, sweep_tasks
+from coupling.experiment.multi_ego import (
+    format_multi_ego_table,
+    multi_ego_rows,
+    summarize_multi_ego,
+    write_multi_ego_csv,
+)
 from coupling.experiment.summary import (
     EPISODES_FILE,
     every_sigma,
@@ -26,7 +33,7 @@ from coupling.experiment.summary import (
     write_episodes_csv,
 )
 from coupling.registry import CONTROLLERS, PREDICTORS
-from marl_highway.config import make_config
+from marl_highway.config import MAX_TRUCKS, make_config
 from marl_highway.evaluation import evaluate, manifest_hash, read_rows
 from marl_highway.validation import check_choice, check_integer, check_number, require
 from policies.idm import IDMConfig
@@ -49,6 +56,11 @@ class SweepSettings:
     num_cars: int = 10
     max_time: float = 30.0
     """s."""
+    num_trucks: int = 1
+    """Trucks per episode; with more than one the sweep is the multi-ego experiment."""
+    exchanges: tuple[str, ...] = ()
+    """With several trucks, how each predicts the others (``TRUCK_PREDICTIONS``), each
+    swept; empty with one truck."""
 
     def __post_init__(self) -> None:
         require(
@@ -88,15 +100,43 @@ class SweepSettings:
         check_choice("SweepSettings", "predictor", self.predictor, PREDICTORS)
         check_integer("SweepSettings", "num_cars", self.num_cars, 0)
         check_number("SweepSettings", "max_time", self.max_time, minimum=0.0, strict=True)
+        check_integer("SweepSettings", "num_trucks", self.num_trucks, 1, MAX_TRUCKS)
+        if self.num_trucks == 1:
+            require(
+                not self.exchanges,
+                "SweepSettings",
+                "exchanges",
+                self.exchanges,
+                "expected none with one truck (there is no other truck to predict)",
+            )
+        else:
+            require(
+                len(self.exchanges) > 0 and len(set(self.exchanges)) == len(self.exchanges),
+                "SweepSettings",
+                "exchanges",
+                self.exchanges,
+                f"expected one or more of {', '.join(TRUCK_PREDICTIONS)}, each once",
+            )
+            for exchange in self.exchanges:
+                check_choice("SweepSettings", "exchanges", exchange, TRUCK_PREDICTIONS)
+
+    @property
+    def multi_ego(self) -> bool:
+        """Whether this is the multi-ego experiment (several trucks)."""
+        return self.num_trucks > 1
 
     @property
     def tasks(self) -> list[SweepTask]:
         seeds = range(self.first_seed, self.first_seed + self.scenarios)
-        return sweep_tasks(self.controllers, self.sigmas, seeds)
+        exchanges = self.exchanges if self.multi_ego else (None,)
+        return sweep_tasks(self.controllers, self.sigmas, seeds, exchanges)
 
     @property
     def episode(self) -> TableIEpisode:
-        return TableIEpisode({"num_cars": self.num_cars, "max_time": self.max_time}, self.predictor)
+        options: dict[str, Any] = {"num_cars": self.num_cars, "max_time": self.max_time}
+        if self.multi_ego:
+            options["num_trucks"] = self.num_trucks
+        return TableIEpisode(options, self.predictor)
 
 
 def code_defaults() -> dict[str, Any]:
@@ -117,7 +157,7 @@ def sweep_manifest(settings: SweepSettings) -> dict[str, Any]:
     env = make_config(**settings.episode.env_options)
     defaults = code_defaults()
     return {
-        "experiment": "table-i",
+        "experiment": "multi-ego" if settings.multi_ego else "table-i",
         "settings": asdict(settings),
         "env": asdict(env),
         "defaults": defaults,
@@ -191,8 +231,12 @@ def run_sweep(
         retry_errors=retry_errors,
     )
     wall = time.perf_counter() - start
-    rows = every_sigma(task_rows(tasks, recorded), settings.sigmas)
-    summary = summarize(rows)
+    if settings.multi_ego:
+        rows = multi_ego_rows(tasks, recorded)
+        summary = summarize_multi_ego(rows)
+    else:
+        rows = every_sigma(task_rows(tasks, recorded), settings.sigmas)
+        summary = summarize(rows)
     summary["run"] = {
         "command": command,
         "episodes": len(recorded),
@@ -208,10 +252,16 @@ def run_sweep(
         "manifest_hash": manifest_hash(manifest),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    write_episodes_csv(rows, out / EPISODES_FILE)
-    table = format_table(summary)
+    if settings.multi_ego:
+        write_multi_ego_csv(rows, out / EPISODES_FILE)
+        table = format_multi_ego_table(summary)
+    else:
+        write_episodes_csv(rows, out / EPISODES_FILE)
+        table = format_table(summary)
     (out / "table.md").write_text(table)
-    if figures:
+    if figures and settings.multi_ego:
+        write_multi_ego_figures(settings, rows, out / "figures")
+    elif figures:
         write_figures(settings, rows, out / "figures")
     return {**summary, "table": table}
 
@@ -250,3 +300,29 @@ def write_figures(settings: SweepSettings, rows: Sequence[dict], folder: Path) -
     episode = settings.episode
     iterates_figure(folder / "dmpc_iterates.png", episode, iterates_task)
     episode_gif(folder / "episode.gif", episode, gif_task)
+
+
+def multi_ego_gif_task(rows: Sequence[dict]) -> SweepTask:
+    """The multi-ego episode the GIF reruns: among the ``broadcast`` episodes (else the first
+    exchange's) in which every truck succeeded, the one whose last truck took longest (the
+    trucks gauged and merged one after the other); with none, the first such episode.
+    Ties go to the smaller seed."""
+    valid = [r for r in rows if r["outcome"] != "error"]
+    if not valid:
+        raise ValueError("the figures need episodes that did not raise")
+    exchanges = [r["exchange"] for r in valid]
+    shown = "broadcast" if "broadcast" in exchanges else exchanges[0]
+    candidates = [r for r in valid if r["exchange"] == shown]
+    merged = [r for r in candidates if r["all_success"]]
+    if merged:
+        row = max(merged, key=lambda r: (max(t["time_s"] for t in r["trucks"]), -r["seed"]))
+    else:
+        row = min(candidates, key=lambda r: r["seed"])
+    return SweepTask(row["controller"], row["sigma"], row["seed"], row["exchange"])
+
+
+def write_multi_ego_figures(settings: SweepSettings, rows: Sequence[dict], folder: Path) -> None:
+    """A GIF of the episode ``multi_ego_gif_task`` picks, every truck's plan drawn on it."""
+    from coupling.experiment.figures import episode_gif
+
+    episode_gif(folder / "trucks.gif", settings.episode, multi_ego_gif_task(rows), ("plan",))

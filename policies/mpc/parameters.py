@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from marl_highway.geometry import Footprint, vehicle_extents
 from policies.mpc.config import NX, LaneProblem, Maneuver
 from policies.prediction import Prediction
 
@@ -55,14 +56,13 @@ def stage_parameters(
     params[layout.rows("beta")] = 1.0
     front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
     for slot, (i, beta) in enumerate(chosen):
-        y_i = states[:, i, 1]
-        half_w = 0.5 * prediction.width[i]
+        y_low, y_high = lateral_extent(prediction, i)
         if beta > 0:
             a3 = low - problem.span
-            edge = y_i + half_w + cfg.lateral_margin
+            edge = y_high + cfg.lateral_margin
         else:
             a3 = high + problem.span
-            edge = y_i - half_w - cfg.lateral_margin
+            edge = y_low - cfg.lateral_margin
         values = {
             "p_x": states[:, i, 0],
             "a0": np.where(valid[:, i], edge - a3, 0.0),
@@ -74,6 +74,28 @@ def stage_parameters(
         for name, value in values.items():
             params[layout.row(name, slot)] = value
     return params
+
+
+def lateral_extent(prediction: Prediction, vehicle: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(N,)`` lowest and highest ``y`` in m of predicted ``vehicle`` at stages 1..N: a car's
+    centre minus and plus half its width (the paper's constraint); an articulated vehicle's
+    (another truck's) whole footprint, tractor and trailer, at their predicted headings."""
+    states = prediction.states[1:, vehicle]
+    half_width = 0.5 * prediction.width[vehicle]
+    if prediction.articulated is None or not prediction.articulated[vehicle]:
+        return states[:, 1] - half_width, states[:, 1] + half_width
+    _, _, y_low, y_high = vehicle_extents(
+        Footprint(
+            states[:, 0],
+            states[:, 1],
+            states[:, 3],
+            prediction.trailer_heading[1:, vehicle],
+            prediction.front_length[vehicle],
+            prediction.rear_length[vehicle],
+            prediction.width[vehicle],
+        )
+    )
+    return y_low, y_high
 
 
 def lane_band(problem: LaneProblem, p_y: float, lane: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,438 @@
+"""Several planning trucks on one road: the env, the cars' yielding, the plan exchange, the
+planners against each other, and the multi-ego experiment."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import marl_highway
+from coupling import PPDMPCPolicy
+from coupling.exchange import OtherTrucks, PlanExchange, shifted_trajectory
+from coupling.predictors import ModelPredictor, TruckAwarePredictor
+from coupling.registry import make_policies
+from marl_highway.config import make_config
+from marl_highway.scenario import truck_placement
+from marl_highway.world import OBS, contacts, observation_table, observe_all
+from policies import MPCConfig, keep_lane_truck_policy
+from policies.mpc.parameters import lateral_extent
+from policies.prediction import Prediction, constant_velocity_states, keep_lane_plan
+from tests.test_idm import assert_kernel_is_reference
+
+HORIZON = MPCConfig().horizon
+
+
+def hold(env):
+    return {agent: np.zeros(2) for agent in env.agents}
+
+
+# -- the env ------------------------------------------------------------------------------------
+def test_one_truck_keeps_its_name_and_several_are_numbered():
+    assert marl_highway.parallel_env().possible_agents[:2] == ["truck", "car_0"]
+    env = marl_highway.parallel_env(num_trucks=3, num_cars=4)
+    assert env.possible_agents == [
+        "truck_0", "truck_1", "truck_2", "car_0", "car_1", "car_2", "car_3",
+    ]  # fmt: skip
+    assert env.truck_agents == ["truck_0", "truck_1", "truck_2"]
+    observations, _ = env.reset(seed=0)
+    assert observations["car_0"].shape == (7, len(marl_highway.OBSERVATION_FIELDS))
+    table = observation_table(env.world)
+    np.testing.assert_array_equal(table[:, OBS["is_truck"]], [1, 1, 1, 0, 0, 0, 0])
+
+
+def test_two_trucks_start_in_the_middle_and_left_lanes_and_nothing_overlaps():
+    config = make_config(num_trucks=2)
+    lanes, x = truck_placement(config)
+    np.testing.assert_array_equal(lanes, [1, 2])
+    np.testing.assert_array_equal(x, [0.0, -25.0])
+    for trucks, lanes_count in ((2, 3), (3, 3), (4, 4), (4, 3)):
+        env = marl_highway.parallel_env(num_trucks=trucks, num_lanes=lanes_count, num_cars=14)
+        for seed in range(30):
+            env.reset(seed=seed)
+            world = env.world
+            collided, off_road = contacts(world, world.state, world.alive)
+            assert not collided.any() and not off_road.any(), (trucks, lanes_count, seed)
+            assert np.all(world.state[:trucks, 2] == env.config.truck.reference_speed)
+
+
+def test_the_number_of_trucks_and_their_spacing_are_validated():
+    with pytest.raises(ValueError, match=r"EnvConfig.num_trucks = 5 is not allowed; expected an"):
+        make_config(num_trucks=5)
+    scenario = replace(make_config().scenario, truck_offset=10.0)
+    # two lanes from the start lane: the third truck shares a lane with the first, 20 m apart
+    with pytest.raises(ValueError, match=r"ScenarioConfig.truck_offset = 10.0 is not allowed"):
+        make_config(num_trucks=3, scenario=scenario)
+    make_config(num_trucks=2, scenario=scenario)  # different lanes: any offset
+
+
+@pytest.mark.parametrize("trucks", [2, 4])
+def test_several_trucks_pass_the_pettingzoo_parallel_api_test(trucks):
+    env = marl_highway.parallel_env(num_trucks=trucks, num_lanes=4, num_cars=6)
+    parallel_api_test(env, num_cycles=40)
+
+
+def test_a_truck_that_finishes_leaves_the_road_and_the_others_drive_on():
+    # two lanes, the first truck starts in the exit lane: it succeeds on the first step
+    env = marl_highway.parallel_env(num_trucks=2, num_lanes=2, truck_lane=0, num_cars=0)
+    env.reset(seed=0)
+    _, rewards, terminations, truncations, infos = env.step(hold(env))
+    assert terminations == {"truck_0": True, "truck_1": False}
+    assert infos["truck_0"]["success"] and not infos["truck_1"]["success"]
+    assert rewards["truck_0"] > 50  # the success bonus
+    assert env.agents == ["truck_1"]
+    assert not env.world.alive[0] and env.world.alive[1]  # it took the exit
+    while env.agents:
+        *_, truncations, infos = env.step(hold(env))
+    summary = infos["truck_1"]["episode_summary"]
+    assert truncations["truck_1"]
+    assert summary["outcome"] == "timeout"  # the first truck that did not succeed
+    assert not summary["success"]
+    assert [t["outcome"] for t in summary["trucks"]] == ["success", "timeout"]
+    assert summary["trucks"][0]["steps"] == 1
+    assert summary["total_cost"] == pytest.approx(sum(t["total_cost"] for t in summary["trucks"]))
+
+
+def test_a_truck_truck_collision_is_told_apart_from_a_truck_car_one():
+    scenario = replace(make_config().scenario, truck_offset=3.0)
+    env = marl_highway.parallel_env(num_trucks=2, num_cars=0, scenario=scenario)
+    env.reset(seed=0)
+    infos = {}
+    while env.agents:  # the left truck steers into the middle lane, beside the other
+        actions = {"truck_0": np.zeros(2), "truck_1": np.array([-0.02, 0.0])}
+        *_, infos = env.step({a: actions[a] for a in env.agents})
+    trucks = infos["truck_0"]["episode_summary"]["trucks"]
+    assert [t["outcome"] for t in trucks] == ["collision", "collision"]
+    assert all(t["hit_truck"] and not t["hit_car"] for t in trucks)
+
+
+def test_cars_yield_to_every_truck_and_the_kernel_equals_the_reference():
+    env = marl_highway.parallel_env(num_trucks=2, num_cars=12)
+    rng = np.random.default_rng(1)
+    for seed in range(15):
+        env.reset(seed=seed)
+        world = env.world
+        state = world.state.copy()
+        state[:2, 1] -= rng.uniform(0.0, 2.5, size=2)  # both trucks lean right, or cross
+        state[:2, 3] = state[:2, 4] = rng.uniform(-0.1, 0.0, size=2)
+        world = replace(world, state=state)
+        slots = np.arange(2, world.num_vehicles)
+        shared = observation_table(world)[None]
+        own = observe_all(world)[2:].astype(np.float64)
+        for scene, index, driver in (
+            (shared, slots, world.driver[slots]),
+            (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
+        ):
+            for cooperative in (True, False):
+                assert_kernel_is_reference(scene, index, driver, world.road, cooperative)
+
+
+def test_a_car_yields_to_the_second_truck_too():
+    from policies import world_controls
+
+    config = make_config(num_trucks=2, num_cars=1)
+    env = marl_highway.parallel_env(config=config)
+    env.reset(seed=0)
+    world = env.world
+    state = world.state.copy()
+    lane_width = config.road.lane_width
+    # the car in the middle lane, the second truck ahead of it leaning in from the left lane
+    state[2] = [-40.0, 1.5 * lane_width, 8.0, 0.0, 0.0]
+    state[0, 0] = 200.0  # the first truck far ahead, out of the way
+    state[1, :2] = [-25.0, 2.5 * lane_width - 1.6]
+    driver = world.driver.copy()
+    driver[2, marl_highway.DRIVER["cooperativeness"]] = 1.0
+    leaning = replace(world, state=state, driver=driver)
+    centred_state = state.copy()
+    centred_state[1, 1] = 2.5 * lane_width
+    centred = replace(world, state=centred_state, driver=driver)
+    assert (
+        world_controls(leaning, np.array([2]))[0, 1]
+        < world_controls(centred, np.array([2]))[0, 1] - 0.5
+    )
+
+
+# -- the exchange -------------------------------------------------------------------------------
+def test_the_exchange_delays_drops_and_forgets_by_its_rules():
+    states = np.arange(31 * 5, dtype=np.float64).reshape(31, 5)
+    inputs = np.zeros((30, 2))
+    exchange = PlanExchange(dt=0.2)
+    exchange.publish("truck_0", 3, states, inputs)
+    assert exchange.read("truck_0", 3) is None  # not before the next step
+    assert exchange.read("truck_0", 4).step == 3
+    assert exchange.read("truck_0", 5) is None  # too old: only a plan of one step ago counts
+    patient = PlanExchange(dt=0.2, delay=2, max_age=3)
+    patient.publish("truck_0", 3, states, inputs)
+    assert patient.read("truck_0", 4) is None
+    assert patient.read("truck_0", 5).step == 3 and patient.read("truck_0", 6).step == 3
+    lossy = PlanExchange(dt=0.2, drop_rate=0.5, seed=7)
+    decisions = [lossy.is_dropped("truck_1", step) for step in range(200)]
+    assert 60 < sum(decisions) < 140
+    assert decisions == [PlanExchange(dt=0.2, drop_rate=0.5, seed=7).is_dropped("truck_1", s)
+                         for s in range(200)]  # fmt: skip
+    exchange.reset()
+    assert exchange.read("truck_0", 4) is None
+    with pytest.raises(ValueError, match=r"PlanExchange.drop_rate = 2 is not allowed"):
+        PlanExchange(dt=0.2, drop_rate=2)
+
+
+def test_a_shifted_trajectory_is_the_plan_one_stage_on():
+    states = np.zeros((31, 5))
+    states[:, 0] = np.arange(31) * 2.0
+    states[:, 2] = 10.0
+    shifted = shifted_trajectory(states, 1, 0.2)
+    np.testing.assert_array_equal(shifted[:30], states[1:])
+    assert shifted[30, 0] == pytest.approx(states[30, 0] + 2.0)
+
+
+def two_pp_dmpc_trucks(exchange: PlanExchange, mode: str = "broadcast", **keywords):
+    config = make_config(num_trucks=2, num_cars=6, max_time=2.0, **keywords)
+    env = marl_highway.parallel_env(config=config)
+    policies = make_policies(config, "pp-dmpc", "model", 0.5, other_trucks=mode, exchange=exchange)
+    return env, policies
+
+
+def test_two_pp_dmpc_trucks_run_an_episode_in_a_plain_parallel_loop():
+    exchange = PlanExchange(dt=0.2)
+    env, policies = two_pp_dmpc_trucks(exchange)
+    for agent, policy in policies.items():
+        policy.reset(seed=0 if agent.startswith("truck") else None)
+    observations, _ = env.reset(seed=4)
+    steps = 0
+    while env.agents:
+        actions = {a: policies[a].act(observations[a]) for a in env.agents}
+        observations, _, _, _, infos = env.step(actions)
+        steps += 1
+    assert steps == env.config.max_steps
+    summary = infos["truck_0"]["episode_summary"]
+    assert [t["agent"] for t in summary["trucks"]] == ["truck_0", "truck_1"]
+    for agent in ("truck_0", "truck_1"):
+        view = policies[agent].diagnostics.extra["other_trucks"]
+        assert view["reads"] == steps and view["fallbacks"] == 1  # nothing to read at step 0
+        assert policies[agent].solver_failures == 0
+
+
+def test_with_broadcast_a_truck_predicts_the_other_on_its_previous_plan_shifted_exactly():
+    exchange = PlanExchange(dt=0.2)
+    env, policies = two_pp_dmpc_trucks(exchange)
+    first, second = policies["truck_0"], policies["truck_1"]
+    for policy in (first, second):
+        policy.reset(seed=1)
+    observations, _ = env.reset(seed=2)
+    previous_plan = None
+    for _ in range(4):
+        actions = {a: policies[a].act(observations[a]) for a in env.agents}
+        if previous_plan is not None:
+            expected = previous_plan[1:]
+            np.testing.assert_array_equal(
+                second.predictor.other_trucks.trajectories[0][:HORIZON], expected
+            )
+            for prediction in second.predictions.values():
+                row = int(np.flatnonzero(prediction.slots == 0)[0])
+                np.testing.assert_array_equal(prediction.states[:HORIZON, row], expected[:, :4])
+                assert prediction.articulated[row]
+                np.testing.assert_array_equal(
+                    prediction.trailer_heading[:HORIZON, row], expected[:, 4]
+                )
+        previous_plan = first.plans[first.last_decision].states.copy()
+        observations, *_ = env.step(actions)
+
+
+def test_a_dropped_exchange_falls_back_to_constant_velocity_and_is_counted():
+    exchange = PlanExchange(dt=0.2, drop_rate=1.0)
+    env, policies = two_pp_dmpc_trucks(exchange)
+    second = policies["truck_1"]
+    for policy in policies.values():
+        policy.reset(seed=0)
+    observations, _ = env.reset(seed=3)
+    for _ in range(3):
+        actions = {a: policies[a].act(observations[a]) for a in env.agents}
+        truck_row = observations["truck_1"][1:][observations["truck_1"][1:, OBS["slot"]] == 0]
+        np.testing.assert_array_equal(
+            second.predictor.other_trucks.trajectories[0],
+            constant_velocity_states(truck_row, HORIZON, 0.2)[:, 0],
+        )
+        observations, *_ = env.step(actions)
+    view = second.diagnostics.extra["other_trucks"]
+    assert view["reads"] == 3 and view["fallbacks"] == 3
+    assert exchange.dropped == {"truck_0": 3, "truck_1": 3}
+
+
+def test_the_policy_mode_runs_a_copy_of_the_other_truck_and_measures_it():
+    exchange = PlanExchange(dt=0.2)
+    env, policies = two_pp_dmpc_trucks(exchange, mode="policy")
+    for policy in policies.values():
+        policy.reset(seed=0)
+    observations, _ = env.reset(seed=5)
+    first = policies["truck_0"]
+    actions = {a: policies[a].act(observations[a]) for a in env.agents}
+    observations, *_ = env.step(actions)
+    decisions_before = list(first.decisions)
+    policies["truck_1"].act(observations["truck_1"])
+    assert first.decisions == decisions_before  # the copy, not the truck itself, was run
+    view = policies["truck_1"].diagnostics.extra["other_trucks"]
+    assert view["fallbacks"] == 0 and view["policy_time_s"] > 0
+    trajectory = policies["truck_1"].predictor.other_trucks.trajectories[0]
+    assert trajectory.shape == (HORIZON + 1, 5)
+
+
+def test_the_planner_bounds_another_truck_by_tractor_and_trailer():
+    n = 3
+    states = np.zeros((n + 1, 1, 4))
+    states[..., 1] = 5.0
+    states[..., 3] = 0.1  # the tractor turned left ...
+    trailer = np.zeros((n + 1, 1))  # ... the trailer still straight
+    base = Prediction(
+        states=states, valid=np.ones((n + 1, 1), bool), slots=np.array([0]),
+        front_length=np.array([5.38]), rear_length=np.array([10.77]), width=np.array([2.54]),
+    )  # fmt: skip
+    low, high = lateral_extent(base, 0)
+    np.testing.assert_allclose(high - low, 2.54)  # a car's rule: centre +- half width
+    truck = replace(base, articulated=np.array([True]), trailer_heading=trailer)
+    low, high = lateral_extent(truck, 0)
+    np.testing.assert_allclose(high, 5.0 + 5.38 * np.sin(0.1) + 1.27 * np.cos(0.1))
+    np.testing.assert_allclose(low, 5.0 - 1.27)
+
+
+def test_pinned_trucks_roll_the_same_in_compiled_code_and_step_by_step():
+    env = marl_highway.parallel_env(num_trucks=2, num_cars=10)
+    for seed in range(4):
+        observations, _ = env.reset(seed=seed)
+        view = observations["truck_0"]
+        other = constant_velocity_states(view[1:][view[1:, OBS["slot"]] == 1], HORIZON, 0.2)
+        other = other[:, 0]
+        other[:, 1] -= np.linspace(0, 2.0, HORIZON + 1)  # the other truck moves over
+        ego = keep_lane_plan(view[0, OBS["p_x"] : OBS["theta_2"] + 1], HORIZON, 0.2)
+        fast = ModelPredictor(env.config, sigma=0.5)
+        slow = ModelPredictor(env.config, sigma=0.5, reference=True)
+        fast.reset(seed=seed)
+        slow.reset(seed=seed)
+        a = fast.predict_around(view[None], ego, {1: other})
+        b = slow.predict_around(view[None], ego, {1: other})
+        np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-9)
+        row = int(np.flatnonzero(a.slots == 1)[0])
+        np.testing.assert_array_equal(a.states[:, row], other[:, :4])
+
+
+def test_a_black_box_predictor_gets_the_other_trucks_rows_replaced():
+    config = make_config(num_trucks=2, num_cars=4)
+    env = marl_highway.parallel_env(config=config)
+    observations, _ = env.reset(seed=0)
+    view = OtherTrucks("constant-velocity", config, HORIZON)
+    predictor = TruckAwarePredictor(lambda history, plan: np.zeros((plan.horizon + 1, 5, 2)), view)
+    truck = PPDMPCPolicy(predictor, config)
+    truck.reset(seed=0)
+    truck.act(observations["truck_0"])
+    prediction = truck.predictions[truck.last_decision]
+    row = int(np.flatnonzero(prediction.slots == 1)[0])
+    assert prediction.articulated[row] and prediction.states[0, row, 0] == -25.0
+    assert np.all(prediction.states[:, row != np.arange(5), :2] == 0.0)
+
+
+# -- the same seed, the same result -------------------------------------------------------------
+CODE = """
+import sys
+import marl_highway
+from coupling.registry import make_policies
+env = marl_highway.parallel_env(num_trucks=2, num_cars=6, max_time=1.6)
+policies = make_policies(env.config, "pp-dmpc", "model", 0.5, other_trucks="broadcast")
+result = marl_highway.run_episode(env, policies, seed=9)
+sys.stdout.write(result.states.tobytes().hex() + repr([t["total_cost"] for t in result.trucks]))
+"""
+
+
+def test_two_truck_episodes_repeat_bit_for_bit_across_processes():
+    outputs = {
+        subprocess.run(
+            [sys.executable, "-c", CODE], capture_output=True, text=True, check=True
+        ).stdout
+        for _ in range(2)
+    }
+    assert len(outputs) == 1 and len(next(iter(outputs))) > 1000
+
+
+# -- the command line and the experiment ----------------------------------------------------------
+def test_run_with_two_trucks_reports_every_truck(capsys):
+    from coupling.cli import main
+
+    code = main(
+        ["run", "--trucks", "2", "--controller", "pp-dmpc", "--exchange", "broadcast",
+         "--cars", "4", "--max-time", "1.0", "--json"]
+    )  # fmt: skip
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["exchange"] == "broadcast"
+    assert [t["agent"] for t in summary["trucks"]] == ["truck_0", "truck_1"]
+    for truck in summary["trucks"]:
+        assert {"success", "collision", "time_s", "total_cost", "mean_iterations"} <= set(truck)
+    assert summary["total_cost"] == summary["trucks"][0]["total_cost"]
+    assert summary["step_compute_ms_median"] > 0
+
+
+def test_a_bad_truck_count_is_a_usage_error(capsys):
+    from coupling.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["run", "--trucks", "9"])
+    assert exit_info.value.code == 2
+    assert "argument --trucks: 9 is not allowed; expected an integer from 1 to 4" in (
+        capsys.readouterr().err
+    )
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--trucks", "2", "--exchange", "telepathy"])
+    assert "unknown exchange(s) ['telepathy']" in capsys.readouterr().err
+
+
+def test_the_multi_ego_sweep_writes_its_table(tmp_path, capsys):
+    from coupling.cli import main
+
+    out = tmp_path / "multi"
+    code = main(
+        ["evaluate", "--trucks", "2", "--exchange", "constant-velocity,broadcast",
+         "--controllers", "pp-dmpc", "--sigmas", "0.5", "--scenarios", "2", "--cars", "4",
+         "--max-time", "1.0", "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    table = (out / "table.md").read_text()
+    assert "| PP-DMPC | 0.5 | broadcast |" in table
+    assert "| PP-DMPC | 0.5 | constant-velocity |" in table
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["experiment"] == "multi-ego"
+    result = summary["results"]["pp-dmpc/0.5/broadcast"]
+    assert result["episodes"] == 2 and result["trucks_per_episode"] == 2
+    rows = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
+    assert sorted(r["key"] for r in rows) == [
+        "pp-dmpc/0.5/broadcast/0", "pp-dmpc/0.5/broadcast/1",
+        "pp-dmpc/0.5/constant-velocity/0", "pp-dmpc/0.5/constant-velocity/1",
+    ]  # fmt: skip
+    assert all(len(r["trucks"]) == 2 for r in rows)
+    capsys.readouterr()
+    # resuming with another exchange list is refused by the manifest
+    code = main(
+        ["evaluate", "--trucks", "2", "--exchange", "broadcast", "--controllers", "pp-dmpc",
+         "--sigmas", "0.5", "--scenarios", "2", "--cars", "4", "--max-time", "1.0",
+         "--out", str(out)]
+    )  # fmt: skip
+    assert code == 2
+    assert "settings.exchanges: ['constant-velocity', 'broadcast'] -> ['broadcast']" in (
+        capsys.readouterr().err
+    )
+
+
+def test_the_keep_lane_truck_serves_every_truck_of_a_vector_env():
+    from marl_highway.vector import FixedRosterEnv
+
+    env = FixedRosterEnv(
+        marl_highway.parallel_env(num_trucks=2, num_cars=3),
+        keep_lane_truck_policy(make_config().road, 8.33),
+    )
+    observations, _ = env.reset(seed=0)
+    assert sorted(observations) == ["car_0", "car_1", "car_2"]
+    for _ in range(5):
+        observations, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    assert env.env.world.state[0, 2] > 0 and env.env.world.state[1, 2] > 0
