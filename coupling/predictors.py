@@ -376,13 +376,4 @@ class TruckAwarePredictor:
         for row, slot in enumerate(prediction.slots.tolist()):
             if slot in trajectories:
                 states[:, row] = trajectories[slot][: prediction.horizon + 1, :4]
-        prediction = Prediction(
-            states=states,
-            valid=prediction.valid,
-            slots=prediction.slots,
-            front_length=prediction.front_length,
-            rear_length=prediction.rear_length,
-            width=prediction.width,
-            inputs=prediction.inputs,
-        )
-        return with_trucks(prediction, rows, trajectories)
+        return with_trucks(replace(prediction, states=states), rows, trajectories)

@@ -109,3 +109,18 @@ def check_choice(owner: str, name: str, value: object, choices: Iterable[object]
         value,
         "expected one of " + ", ".join(repr(c) for c in choices),
     )
+
+
+def check_choices(owner: str, name: str, values: object, choices: Iterable[object]) -> None:
+    """``values`` is a non-empty tuple of distinct members of ``choices``."""
+    choices = tuple(choices)
+    require(
+        isinstance(values, tuple) and len(values) > 0,
+        owner,
+        name,
+        values,
+        "expected one or more of " + ", ".join(repr(c) for c in choices),
+    )
+    for value in values:
+        check_choice(owner, name, value, choices)
+    require(len(set(values)) == len(values), owner, name, values, "expected each one once")

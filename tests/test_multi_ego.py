@@ -4,6 +4,7 @@ planners against each other, and the multi-ego experiment."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from dataclasses import replace
@@ -436,3 +437,20 @@ def test_the_keep_lane_truck_serves_every_truck_of_a_vector_env():
     for _ in range(5):
         observations, *_ = env.step({a: np.zeros(2) for a in env.agents})
     assert env.env.world.state[0, 2] > 0 and env.env.world.state[1, 2] > 0
+
+
+@pytest.mark.parametrize(
+    "keywords, message",
+    [
+        ({"num_trucks": 2}, "SweepSettings.exchanges = () is not allowed; expected one or more"),
+        ({"num_trucks": 2, "exchanges": ("broadcast", "broadcast")}, "expected each one once"),
+        ({"num_trucks": 2, "exchanges": ("smoke",)}, "SweepSettings.exchanges = 'smoke'"),
+        ({"exchanges": ("broadcast",)}, "expected none with one truck"),
+        ({"num_trucks": 5, "exchanges": ("broadcast",)}, "SweepSettings.num_trucks = 5"),
+    ],
+)
+def test_multi_ego_sweep_settings_are_validated(keywords, message):
+    from coupling.experiment import SweepSettings
+
+    with pytest.raises(ValueError, match=re.escape(message)):
+        SweepSettings(**keywords)

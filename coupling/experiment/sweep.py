@@ -35,7 +35,13 @@ from coupling.experiment.summary import (
 from coupling.registry import CONTROLLERS, PREDICTORS
 from marl_highway.config import MAX_TRUCKS, make_config
 from marl_highway.evaluation import evaluate, manifest_hash, read_rows
-from marl_highway.validation import check_choice, check_integer, check_number, require
+from marl_highway.validation import (
+    check_choice,
+    check_choices,
+    check_integer,
+    check_number,
+    require,
+)
 from policies.idm import IDMConfig
 from policies.mpc import MPCConfig
 from policies.truck import DecisionConfig
@@ -63,22 +69,7 @@ class SweepSettings:
     swept; empty with one truck."""
 
     def __post_init__(self) -> None:
-        require(
-            len(self.controllers) > 0,
-            "SweepSettings",
-            "controllers",
-            self.controllers,
-            f"expected one or more of {', '.join(CONTROLLERS)}",
-        )
-        for controller in self.controllers:
-            check_choice("SweepSettings", "controllers", controller, CONTROLLERS)
-        require(
-            len(set(self.controllers)) == len(self.controllers),
-            "SweepSettings",
-            "controllers",
-            self.controllers,
-            "expected each controller once",
-        )
+        check_choices("SweepSettings", "controllers", self.controllers, CONTROLLERS)
         require(
             len(self.sigmas) > 0,
             "SweepSettings",
@@ -110,15 +101,7 @@ class SweepSettings:
                 "expected none with one truck (there is no other truck to predict)",
             )
         else:
-            require(
-                len(self.exchanges) > 0 and len(set(self.exchanges)) == len(self.exchanges),
-                "SweepSettings",
-                "exchanges",
-                self.exchanges,
-                f"expected one or more of {', '.join(TRUCK_PREDICTIONS)}, each once",
-            )
-            for exchange in self.exchanges:
-                check_choice("SweepSettings", "exchanges", exchange, TRUCK_PREDICTIONS)
+            check_choices("SweepSettings", "exchanges", self.exchanges, TRUCK_PREDICTIONS)
 
     @property
     def multi_ego(self) -> bool:
