@@ -21,6 +21,8 @@ PLAN_COLOUR = (0, 230, 255)
 OTHER_PLANS_COLOUR = (185, 185, 185)
 PREDICTION_COLOUR = (240, 90, 240)
 ITERATE_COLOUR = (255, 150, 40)
+TRUCK_PLAN_COLOURS = (PLAN_COLOUR, (255, 225, 0), (120, 255, 120), (255, 120, 200))
+"""The chosen plan's colour of truck 0, 1, ... when several trucks are drawn."""
 
 
 def check_overlays(kinds: Sequence[str]) -> tuple[str, ...]:
@@ -60,4 +62,20 @@ def truck_overlays(truck: Any, kinds: Sequence[str]) -> list[Overlay]:
         overlays.append(
             Overlay(plans[chosen].states[1:, :2], PLAN_COLOUR, 2, f"plan ({chosen.value})")
         )
+    return overlays
+
+
+def trucks_overlays(trucks: Sequence[Any], kinds: Sequence[str]) -> list[Overlay]:
+    """``truck_overlays`` of every truck policy in ``trucks`` (roster order). With several,
+    each label names its truck ("truck 1: plan (rc)") and each chosen plan has its own
+    colour (``TRUCK_PLAN_COLOURS``)."""
+    if len(trucks) == 1:
+        return truck_overlays(trucks[0], kinds)
+    overlays = []
+    for index, truck in enumerate(trucks):
+        for overlay in truck_overlays(truck, kinds):
+            if overlay.colour == PLAN_COLOUR:
+                overlay = overlay._replace(colour=TRUCK_PLAN_COLOURS[index % 4])
+            label = None if overlay.label is None else f"truck {index}: {overlay.label}"
+            overlays.append(overlay._replace(label=label))
     return overlays

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 import marl_highway
-from coupling.overlays import check_overlays, truck_overlays
+from coupling.overlays import check_overlays, trucks_overlays
 from coupling.registry import USES_PREDICTOR, make_policies
 
 
@@ -223,15 +223,12 @@ class TableIEpisode:
             if "iterates" in kinds and hasattr(truck, "keep_iterates"):
                 truck.keep_iterates = True  # pictures only: iterates cost memory, not results
 
-        def overlays() -> list:
-            return [line for truck in trucks for line in truck_overlays(truck, kinds)]
-
         result = marl_highway.run_episode(
             env,
             policies,
             seed=task.seed,
             record_frames=record_frames,
-            overlays=overlays if kinds else None,
+            overlays=(lambda: trucks_overlays(trucks, kinds)) if kinds else None,
         )
         return result, policies, env
 
