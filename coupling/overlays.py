@@ -66,13 +66,15 @@ def truck_overlays(truck: Any, kinds: Sequence[str]) -> list[Overlay]:
 
 
 def trucks_overlays(trucks: Sequence[Any], kinds: Sequence[str]) -> list[Overlay]:
-    """``truck_overlays`` of every truck policy in ``trucks`` (roster order). With several,
-    each label names its truck ("truck 1: plan (rc)") and each chosen plan has its own
-    colour (``TRUCK_PLAN_COLOURS``)."""
+    """``truck_overlays`` of every truck policy in ``trucks`` (roster order; None for a truck
+    that is no longer on the road). With several, each label names its truck ("truck 1: plan
+    (rc)") and each chosen plan has its own colour (``TRUCK_PLAN_COLOURS``)."""
     if len(trucks) == 1:
-        return truck_overlays(trucks[0], kinds)
+        return [] if trucks[0] is None else truck_overlays(trucks[0], kinds)
     overlays = []
     for index, truck in enumerate(trucks):
+        if truck is None:
+            continue
         for overlay in truck_overlays(truck, kinds):
             if overlay.colour == PLAN_COLOUR:
                 overlay = overlay._replace(colour=TRUCK_PLAN_COLOURS[index % 4])

@@ -223,12 +223,19 @@ class TableIEpisode:
             if "iterates" in kinds and hasattr(truck, "keep_iterates"):
                 truck.keep_iterates = True  # pictures only: iterates cost memory, not results
 
+        def on_road() -> list:
+            """The truck policies; among several, None for a truck that has left the road."""
+            if len(trucks) == 1:
+                return trucks
+            alive = env.world.alive
+            return [truck if alive[slot] else None for slot, truck in enumerate(trucks)]
+
         result = marl_highway.run_episode(
             env,
             policies,
             seed=task.seed,
             record_frames=record_frames,
-            overlays=(lambda: trucks_overlays(trucks, kinds)) if kinds else None,
+            overlays=(lambda: trucks_overlays(on_road(), kinds)) if kinds else None,
         )
         return result, policies, env
 

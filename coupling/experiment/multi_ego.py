@@ -12,7 +12,8 @@ The aggregates (``docs/metrics.md``, "Several trucks"), per controller, sigma an
   episodes failed);
 * step compute per truck, median and p90 (ms): per truck of the medians / p90s of its
   control-step wall times, averaged;
-* exchange fallbacks per truck and episode: ``broadcast`` reads that found no plan.
+* exchange fallbacks per truck and episode: ``broadcast`` reads that found no plan;
+* solver failures: IPOPT solves of all trucks that failed and fell back to the shifted plan.
 """
 
 from __future__ import annotations
@@ -125,6 +126,7 @@ MULTI_EGO_TABLE = (
     ("Step compute per truck, median / p90 (ms)", None, 0),
     ("Avg. Nr. of Iterations (p)", "mean_iterations", 2),
     ("Exchange fallbacks per truck", "exchange_fallbacks_per_truck", 2),
+    ("Solver failures", "solver_failures", 0),
 )
 
 
