@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -454,3 +455,50 @@ def test_multi_ego_sweep_settings_are_validated(keywords, message):
 
     with pytest.raises(ValueError, match=re.escape(message)):
         SweepSettings(**keywords)
+
+
+# -- the committed multi-ego run ------------------------------------------------------------------
+RESULTS = Path(__file__).resolve().parent.parent / "docs" / "results" / "multi_ego"
+TRUCK_TIMING = ("step_compute_ms_median", "step_compute_ms_p90", "other_truck_policy_s")
+
+
+def committed_settings():
+    from coupling.experiment import SweepSettings
+
+    stored = json.loads((RESULTS / "manifest.json").read_text())
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in stored["settings"].items()}
+    return stored, SweepSettings(**values)
+
+
+def test_the_committed_multi_ego_run_was_made_with_the_codes_settings():
+    """docs/results/multi_ego/manifest.json names every setting behind the committed rows;
+    when the code's defaults drift from it, the committed table is stale (rerun it)."""
+    from coupling.experiment.sweep import sweep_manifest
+    from marl_highway.evaluation import manifest_differences, manifest_hash, read_rows
+
+    stored, settings = committed_settings()
+    assert manifest_differences(stored, sweep_manifest(settings)) == []
+    rows = read_rows(RESULTS)
+    assert len(rows) == len(settings.tasks) == 200
+    assert {row["manifest_hash"] for row in rows} == {manifest_hash(stored)}
+
+
+def test_a_committed_multi_ego_row_is_reproduced_by_this_code():
+    """The shortest committed episode (both trucks merge within 9.6 s), rerun: if this
+    fails, the code changed the episodes and docs/results/multi_ego is stale."""
+    from coupling.experiment import MEASURED_FIELDS, SweepTask
+    from marl_highway.evaluation import HARNESS_FIELDS, read_rows, run_task
+
+    _, settings = committed_settings()
+    task = SweepTask("pp-dmpc", 0.5, 42, "broadcast")
+    recorded = {row["key"]: row for row in read_rows(RESULTS)}[task.key]
+    rerun = run_task(task, settings.episode)
+
+    def comparable(row):
+        kept = {k: v for k, v in row.items() if k not in (*MEASURED_FIELDS, *HARNESS_FIELDS)}
+        kept["trucks"] = [
+            {k: v for k, v in truck.items() if k not in TRUCK_TIMING} for truck in row["trucks"]
+        ]
+        return kept
+
+    assert comparable(json.loads(json.dumps(rerun))) == comparable(recorded)
