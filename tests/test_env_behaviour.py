@@ -307,3 +307,24 @@ def test_a_car_crash_ends_the_episode_only_when_asked():
     assert "episode" not in infos["truck"]  # the key Gymnasium and SB3 wrappers own
     with pytest.raises(ValueError, match="collision_ends_episode"):
         marl_highway.parallel_env(collision_ends_episode="yes")
+
+
+def test_the_observation_table_holds_each_live_vehicle_and_zero_rows_for_the_rest():
+    from marl_highway.world import OBS, evolve, observation_table
+
+    env = marl_highway.parallel_env(num_cars=7, num_trucks=2)
+    env.reset(seed=3)
+    alive = env.world.alive.copy()
+    alive[[1, 4]] = False
+    world = evolve(env.world, alive=alive)
+    table = observation_table(world)
+    live = np.flatnonzero(alive)
+    np.testing.assert_array_equal(table[[1, 4]], 0.0)
+    np.testing.assert_array_equal(table[live, OBS["slot"]], live)
+    np.testing.assert_array_equal(table[live, OBS["is_truck"]], live < 2)
+    np.testing.assert_array_equal(table[live, OBS["p_x"] : OBS["theta_2"] + 1], world.state[live])
+    np.testing.assert_array_equal(table[live, OBS["desired_speed"] :], world.driver[live])
+    np.testing.assert_array_equal(table[live, OBS["rear_length"]], world.rear_length[live])
+    assert env.world.alive[1]  # evolve copied, the env's world is untouched
+    with pytest.raises(TypeError, match="no field"):
+        evolve(world, speed=3.0)
