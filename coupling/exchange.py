@@ -145,8 +145,9 @@ class OtherTrucks:
     step)`` is called by the truck's policy at the start of each control step;
     ``trajectories`` then maps each other truck's roster slot to ``(N + 1, 5)`` states over
     the planner's horizon ``N``. Counters: ``reads`` (other-truck predictions made),
-    ``fallbacks`` (of them, ``broadcast`` without a plan to read, replaced by constant
-    velocity) and ``policy_time_s`` (s spent running other trucks' policies).
+    ``fallbacks`` (of them, ``broadcast`` without a plan to read or ``policy`` without a plan
+    from the copy, replaced by constant velocity) and ``policy_time_s`` (s spent running
+    other trucks' policies).
     """
 
     def __init__(
@@ -177,7 +178,8 @@ class OtherTrucks:
         self.policy_time_s = 0.0
 
     def update(self, observation: np.ndarray, step: int) -> dict[int, np.ndarray]:
-        """The other trucks' trajectories for this step, from this truck's ``observation``."""
+        """The other trucks' trajectories (slot -> ``(N + 1, 5)`` float64) for this truck's
+        ``step``-th control step (0-based), from its ``observation (K + 1, F)``."""
         rows = np.asarray(observation, dtype=np.float64)[1:]
         trucks = rows[(rows[:, OBS["present"]] > 0.5) & (rows[:, OBS["is_truck"]] > 0.5)]
         driving_on = constant_velocity_states(trucks, self.horizon, self.config.dt)
@@ -191,7 +193,7 @@ class OtherTrucks:
             elif self.mode == "policy":
                 trajectory = self._policy(slot, observation)
             if trajectory is None:
-                self.fallbacks += self.mode != "constant-velocity"
+                self.fallbacks += int(self.mode != "constant-velocity")
                 trajectory = driving_on[:, index]
             trajectories[slot] = trajectory
         self.trajectories = trajectories
