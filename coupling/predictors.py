@@ -210,16 +210,15 @@ class PolicyPredictor:
         horizon = ego_plan.horizon
         # other trucks are planners, not cars: without a trajectory for them, they keep
         # their speed and heading
-        trucks = np.flatnonzero(
-            (rows[:, OBS["is_truck"]] > 0.5) & ~np.isin(all_slots, list(pinned))
-        )
-        if trucks.size:
-            driving_on = constant_velocity_states(rows[trucks], horizon, self.config.dt)
+        trucks = np.flatnonzero(rows[:, OBS["is_truck"]] > 0.5)
+        driven_on = [t for t in trucks if int(all_slots[t]) not in pinned]
+        if driven_on:
+            driving_on = constant_velocity_states(rows[driven_on], horizon, self.config.dt)
             pinned = {
                 **pinned,
-                **{int(all_slots[t]): driving_on[:, n] for n, t in enumerate(trucks)},
+                **{int(all_slots[t]): driving_on[:, n] for n, t in enumerate(driven_on)},
             }
-        rolled = ~np.isin(all_slots, np.fromiter(pinned, dtype=np.int64, count=len(pinned)))
+        rolled = np.array([int(slot) not in pinned for slot in all_slots], dtype=bool)
         slots = all_slots[rolled]
         # the truck is where the plan puts it, not where its inputs would take it: the
         # plans of Algorithm 1 are convex combinations, not model rollouts
