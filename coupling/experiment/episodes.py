@@ -101,12 +101,11 @@ def planner_metrics(
     result: marl_highway.EpisodeResult, policies: dict, agent: str | None = None
 ) -> dict:
     """The planner's per-episode metrics (``docs/metrics.md``), lists included, of the truck
-    ``agent`` (default: the first truck)."""
+    ``agent`` (default: the first truck that reported); empty for a truck whose policy
+    reports nothing."""
     if agent is None:
-        agent = _truck_agents(policies)[0]
-        reports = result.diagnostics
-    else:
-        reports = result.truck_diagnostics.get(agent, [])
+        agent = next(iter(result.truck_diagnostics), None)
+    reports = result.truck_diagnostics.get(agent, [])
     truck_policy = policies.get(agent)
     diagnostics = [d for d in reports if hasattr(d, "step_time")]
     if not diagnostics:
@@ -142,11 +141,6 @@ def planner_metrics(
     return metrics
 
 
-def _truck_agents(policies: dict) -> list[str]:
-    """The truck agents among ``policies``' keys, in roster order."""
-    return [a for a in policies if a == marl_highway.TRUCK_AGENT or a.startswith("truck_")]
-
-
 TRUCK_FIELDS = (
     "agent",
     "outcome",
@@ -166,20 +160,17 @@ TRUCK_FIELDS = (
 """What a multi-truck row records per truck (its list ``trucks``)."""
 
 
-def truck_results(
-    result: marl_highway.EpisodeResult, metrics: dict[str, dict]
-) -> list[dict[str, Any]]:
-    """Each truck's result and planner ``metrics`` (agent -> ``planner_metrics``) in an
-    episode with several trucks; a truck still driving at the end has the episode's outcome
-    (``timeout``, ``car_crash``)."""
-    recorded = {truck["agent"]: truck for truck in result.trucks}
+def truck_results(result: marl_highway.EpisodeResult, policies: dict) -> list[dict[str, Any]]:
+    """Each truck's result (``EpisodeResult.trucks``: every truck, the ones still driving at
+    the end with the episode's ``timeout`` or ``car_crash``) with its planner metrics, in an
+    episode with several trucks."""
     trucks = []
-    for agent, truck_metrics in metrics.items():
+    for recorded in result.trucks:
         truck = dict.fromkeys(TRUCK_FIELDS)
-        truck.update(recorded.get(agent, {"outcome": result.outcome}))
-        truck["agent"] = agent
-        truck.update({k: v for k, v in truck_metrics.items() if k in TRUCK_FIELDS})
-        trucks.append({k: truck.get(k) for k in TRUCK_FIELDS})
+        truck.update(recorded)
+        metrics = planner_metrics(result, policies, recorded["agent"])
+        truck.update({k: v for k, v in metrics.items() if k in TRUCK_FIELDS})
+        trucks.append({k: truck[k] for k in TRUCK_FIELDS})
     return trucks
 
 
@@ -257,10 +248,10 @@ class TableIEpisode:
         )
         row.update(planner_metrics(result, policies))
         if result.trucks:
-            metrics = {a: planner_metrics(result, policies, a) for a in _truck_agents(policies)}
+            metrics = [planner_metrics(result, policies, a) for a in result.truck_diagnostics]
             for name in ("planner_s", "prediction_s"):
-                row[name] = sum(m.get(name, 0.0) for m in metrics.values())
-            trucks = truck_results(result, metrics)
+                row[name] = sum(m.get(name, 0.0) for m in metrics)
+            trucks = truck_results(result, policies)
             row.update(multi_truck_fields(trucks), exchange=task.exchange, trucks=trucks)
         if row["planner_s"] is not None:
             elapsed = time.perf_counter() - start
@@ -318,9 +309,7 @@ def run_summary(
     metrics = planner_metrics(result, policies)
     summary.update({k: v for k, v in metrics.items() if k in RUN_METRICS})
     if result.trucks:
-        trucks = truck_results(
-            result, {a: planner_metrics(result, policies, a) for a in _truck_agents(policies)}
-        )
+        trucks = truck_results(result, policies)
         first = trucks[0]
         summary.update({k: first[k] for k in ("outcome", "success", "collision", "time_s")})
         summary["total_cost"] = first["total_cost"]
