@@ -22,7 +22,7 @@ from coupling.registry import make_policies
 from marl_highway.config import make_config
 from marl_highway.scenario import truck_placement
 from marl_highway.world import OBS, contacts, observation_table, observe_all
-from policies import MPCConfig, keep_lane_truck_policy
+from policies import MPCConfig
 from policies.mpc.parameters import lateral_extent
 from policies.prediction import Prediction, constant_velocity_states, keep_lane_plan
 from tests.test_idm import assert_kernel_is_reference
@@ -426,18 +426,24 @@ def test_the_multi_ego_sweep_writes_its_table(tmp_path, capsys):
     )
 
 
-def test_the_keep_lane_truck_serves_every_truck_of_a_vector_env():
+def test_the_truck_policy_of_a_fixed_roster_env_drives_every_truck():
     from marl_highway.vector import FixedRosterEnv
 
-    env = FixedRosterEnv(
-        marl_highway.parallel_env(num_trucks=2, num_cars=3),
-        keep_lane_truck_policy(make_config().road, 8.33),
-    )
+    class Brake:
+        def reset(self, seed=None):
+            pass
+
+        def act(self, observation):
+            return np.array([0.0, -1.0])
+
+    env = FixedRosterEnv(marl_highway.parallel_env(num_trucks=2, num_cars=3), Brake())
     observations, _ = env.reset(seed=0)
     assert sorted(observations) == ["car_0", "car_1", "car_2"]
     for _ in range(5):
         observations, *_ = env.step({a: np.zeros(2) for a in env.agents})
-    assert env.env.world.state[0, 2] > 0 and env.env.world.state[1, 2] > 0
+    np.testing.assert_array_equal(env.env.applied_controls[:2], [[0.0, -1.0], [0.0, -1.0]])
+    reference = env.env.config.truck.reference_speed
+    np.testing.assert_allclose(env.env.world.state[:2, 2], reference - 5 * 0.2)
 
 
 @pytest.mark.parametrize(
