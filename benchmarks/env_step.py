@@ -4,8 +4,9 @@ the full PettingZoo parallel step with its dicts, at growing traffic sizes.
     python benchmarks/env_step.py [--steps 400] [--repeats 3]
 
 When ``highway_env`` is installed, its ``highway-fast-v0`` simulation step is timed at the
-same vehicle counts in the same run and the ratio printed. Run it on one core
-(``taskset -c 0``) for numbers comparable with the targets in the README.
+same vehicle counts in the same run and the ratio printed. Ends with the speed targets
+(``benchmarks/targets.py``) beside this run's figures. Run it on one core (``taskset -c 0``)
+for numbers comparable with the targets.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 import marl_highway
 from marl_highway.world import step_world
 from policies import CooperativeIDMPolicy, keep_lane_truck_policy
+
+from targets import GROWTH_50_400, HIGHWAY_ENV_RATIO_50, WORLD_RATE_50, print_targets
 
 SIZES = (10, 25, 50, 100, 200, 400)
 
@@ -109,6 +112,8 @@ def main() -> None:
         f"{'highway-env /s':>15} {'ratio':>6}"
     )
     previous = None
+    rates: dict[int, float] = {}
+    peers: dict[int, float | None] = {}
     for vehicles in SIZES:
         world = world_rate(vehicles, args.steps, args.repeats)
         full = env_rate(vehicles, max(args.steps // 4, 20), args.repeats)
@@ -118,6 +123,12 @@ def main() -> None:
         ratio = "n/a" if peer is None else f"{world / peer:.1f}"
         print(f"{vehicles:>8} {world:>13.0f} {growth:>7} {full:>12.0f} {peer_text:>15} {ratio:>6}")
         previous = world
+        rates[vehicles], peers[vehicles] = world, peer
+    growths = [rates[n] / rates[2 * n] for n in (50, 100, 200)]
+    measured = [(WORLD_RATE_50, rates[50]), (GROWTH_50_400, max(growths))]
+    if peers[50] is not None:
+        measured.insert(1, (HIGHWAY_ENV_RATIO_50, rates[50] / peers[50]))
+    print_targets(measured)
 
 
 if __name__ == "__main__":

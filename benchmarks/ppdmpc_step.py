@@ -6,7 +6,8 @@ Drives the blocking forced-lane-change scenario (10 cars, N = 30) with each truc
 on the model predictor and reports the truck's control step (all three controllers, their
 Algorithm 1 iterations and predictions, and the decision manager): median and p90 in ms,
 with the share spent in IPOPT. Then times one prediction of 10 cars over 30 steps for each
-predictor, the compiled model predictor beside its step-by-step reference loop.
+predictor, the compiled model predictor beside its step-by-step reference loop, and ends
+with the speed targets (``benchmarks/targets.py``) beside this run's figures.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import numpy as np
 import marl_highway
 from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor, make_policies
 from policies import EgoPlan
+
+from targets import DC_MPC_MEDIAN, PP_DMPC_MEDIAN, PP_DMPC_P90, PREDICTION, print_targets
 
 
 def control_steps(controller: str, seeds: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
@@ -46,13 +49,14 @@ def main() -> None:
     parser.add_argument("--sigma", type=float, default=0.5)
     args = parser.parse_args()
     print(f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}")
-    medians = {}
+    medians, p90s = {}, {}
     for controller in ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc"):
         steps, solves = control_steps(controller, args.seeds, args.sigma)
-        medians[controller] = np.median(steps)
+        medians[controller] = 1e3 * np.median(steps)
+        p90s[controller] = 1e3 * np.percentile(steps, 90)
         print(
-            f"{controller:<20} {steps.size:>6} {1e3 * np.median(steps):>10.1f} "
-            f"{1e3 * np.percentile(steps, 90):>8.1f} {solves.sum() / steps.sum():>11.0%}"
+            f"{controller:<20} {steps.size:>6} {medians[controller]:>10.1f} "
+            f"{p90s[controller]:>8.1f} {solves.sum() / steps.sum():>11.0%}"
         )
     print(f"ratio pp-dmpc / dc-mpc (median): {medians['pp-dmpc'] / medians['dc-mpc']:.2f}")
 
@@ -74,6 +78,14 @@ def main() -> None:
         print(f"{name:<22} {1e3 * seconds:>36.2f}")
     ratio = times["model, reference loop"] / times["model (sigma 0.5)"]
     print(f"reference loop / compiled: {ratio:.1f}x")
+    print_targets(
+        [
+            (PP_DMPC_MEDIAN, medians["pp-dmpc"]),
+            (PP_DMPC_P90, p90s["pp-dmpc"]),
+            (DC_MPC_MEDIAN, medians["dc-mpc"]),
+            (PREDICTION, 1e3 * times["model (sigma 0.5)"]),
+        ]
+    )
 
 
 if __name__ == "__main__":
