@@ -56,7 +56,9 @@ def main() -> None:
 
     pairs = {
         "world RK4 step (11 vehicles)": (
-            lambda: rk4_vehicles(world.state, controls, world.wheelbase, world.rear_length, 0.2),
+            lambda: rk4_vehicles(
+                world.state, controls, world.wheelbase, world.rear_length, 0.2, world.num_trucks
+            ),
             lambda: rk4_step(
                 lambda x, c: truck_ode(x, c, world.wheelbase, world.rear_length),
                 world.state,

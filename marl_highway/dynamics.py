@@ -136,13 +136,14 @@ def rk4_vehicles(
     wheelbase: np.ndarray,
     trailer_wheelbase: np.ndarray,
     dt: float,
+    num_trucks: int,
 ) -> np.ndarray:
     """The compiled world step of the dynamics: one RK4 step ``dt`` of every vehicle.
 
     ``state (V, 5)``, ``controls (V, 2)`` (held over the step), ``wheelbase (V,)`` (``l_1``
     or the car's), ``trailer_wheelbase (V,)`` (``l_2``; any positive value for a car) ->
     ``(V, 5)``. The same equations as ``truck_derivatives`` and ``rk4_step``; afterwards the
-    speed is floored at 0 and, for the cars (slots 1 ..), ``theta_2 = theta_1``.
+    speed is floored at 0 and, for the cars (slots ``num_trucks ..``), ``theta_2 = theta_1``.
     """
     num = state.shape[0]
     out = np.empty((num, 5))
@@ -161,7 +162,7 @@ def rk4_vehicles(
         )
         if out[i, 2] < 0.0:
             out[i, 2] = 0.0
-        if i > 0:
+        if i >= num_trucks:
             out[i, 4] = out[i, 3]  # cars have no trailer
     return out
 
@@ -176,6 +177,7 @@ def advance_vehicles(
     trailer_wheelbase: np.ndarray,
     alive: np.ndarray,
     dt: float,
+    num_trucks: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The world's motion in one compiled call: ``actions (V, 2)`` clipped to each vehicle's
     limits, ``rk4_vehicles`` under them, and the vehicles that are not ``alive`` left where
@@ -186,7 +188,7 @@ def advance_vehicles(
     for i in range(num):
         controls[i, 0] = min(max(actions[i, 0], -max_steer[i]), max_steer[i])
         controls[i, 1] = min(max(actions[i, 1], -max_accel[i]), max_accel[i])
-    moved = rk4_vehicles(state, controls, wheelbase, trailer_wheelbase, dt)
+    moved = rk4_vehicles(state, controls, wheelbase, trailer_wheelbase, dt, num_trucks)
     new_state = moved.copy()
     for i in range(num):
         if not alive[i]:

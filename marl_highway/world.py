@@ -179,6 +179,7 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
         world.rear_length,
         alive,
         float(dt),
+        world.num_trucks,
     )
     if detect:
         collided, off_road = contacts(world, moved, alive)

@@ -477,6 +477,7 @@ class CooperativeIDMPolicy:
             world.wheelbase,
             world.rear_length,
             float(dt),
+            world.num_trucks,
             *kernel_parameters(self.road, self.config),
             self.cooperative,
         )
@@ -530,6 +531,7 @@ def rollout_kernel(
     wheelbase,
     rear_length,
     dt,
+    num_trucks,
     lane_width,
     num_lanes,
     reaction_start,
@@ -581,7 +583,7 @@ def rollout_kernel(
             inputs[k, m, 1] = controls[m, 1]
             actions[i, 0] = min(max(controls[m, 0], -max_steer[i]), max_steer[i])
             actions[i, 1] = controls[m, 1]
-        moved = rk4_vehicles(state, actions, wheelbase, rear_length, dt)
+        moved = rk4_vehicles(state, actions, wheelbase, rear_length, dt, num_trucks)
         for i in range(num):
             if alive[i]:
                 for c in range(5):

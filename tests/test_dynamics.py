@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import casadi
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -138,30 +139,41 @@ def test_vectorised_models_equal_one_by_one():
         )
 
 
-def test_the_compiled_world_step_equals_the_numpy_model():
-    from marl_highway.dynamics import rk4_rollout, rk4_vehicles
+@pytest.mark.parametrize("num_trucks", [1, 2, 3])
+def test_the_compiled_world_step_equals_the_numpy_model(num_trucks):
+    from marl_highway.dynamics import rk4_vehicles
 
     rng = np.random.default_rng(1)
     state = np.column_stack(
         [rng.uniform(-50, 50, 8), rng.uniform(0, 11, 8), rng.uniform(0, 12, 8),
          rng.uniform(-0.3, 0.3, 8), rng.uniform(-0.3, 0.3, 8)]
     )  # fmt: skip
-    state[1:, 4] = state[1:, 3]
+    state[num_trucks:, 4] = state[num_trucks:, 3]
     controls = np.column_stack([rng.uniform(-0.05, 0.05, 8), rng.uniform(-4, 4, 8)])
-    wheelbase = np.r_[TRUCK.l1, np.full(7, 2.9)]
-    trailer = np.r_[TRUCK.l2, np.full(7, 2.4)]
-    compiled = rk4_vehicles(state, controls, wheelbase, trailer, 0.2)
+    wheelbase = np.r_[np.full(num_trucks, TRUCK.l1), np.full(8 - num_trucks, 2.9)]
+    trailer = np.r_[np.full(num_trucks, TRUCK.l2), np.full(8 - num_trucks, 2.4)]
+    compiled = rk4_vehicles(state, controls, wheelbase, trailer, 0.2, num_trucks)
     for i in range(8):
         expected = rk4_step(
             lambda x, u, i=i: truck_ode(x, u, wheelbase[i], trailer[i]), state[i], controls[i], 0.2
         )
         expected[2] = max(expected[2], 0.0)
-        if i > 0:
+        if i >= num_trucks:
             expected[4] = expected[3]
         np.testing.assert_allclose(compiled[i], expected, rtol=0, atol=1e-12)
+    # every truck's trailer follows its own equation: it lags the tractor when they differ
+    assert np.all(compiled[:num_trucks, 4] != compiled[:num_trucks, 3])
+
+
+def test_the_compiled_truck_rollout_equals_the_numpy_model():
+    from marl_highway.dynamics import rk4_rollout
+
+    rng = np.random.default_rng(1)
+    state = np.r_[0.0, 5.0, 8.0, 0.1, -0.05]
+    controls = np.column_stack([rng.uniform(-0.05, 0.05, 5), rng.uniform(-4, 4, 5)])
     inputs = controls[:5]
-    states = rk4_rollout(state[0], inputs, TRUCK.l1, TRUCK.l2, 0.2)
-    x = state[0]
+    states = rk4_rollout(state, inputs, TRUCK.l1, TRUCK.l2, 0.2)
+    x = state
     for k in range(5):
         x = truck_step(x, inputs[k], 0.2)
         np.testing.assert_allclose(states[k + 1], x, rtol=0, atol=1e-12)

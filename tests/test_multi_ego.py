@@ -20,6 +20,7 @@ from coupling.exchange import OtherTrucks, PlanExchange, shifted_trajectory
 from coupling.predictors import ModelPredictor, TruckAwarePredictor
 from coupling.registry import make_policies
 from marl_highway.config import make_config
+from marl_highway.dynamics import rk4_step, truck_ode
 from marl_highway.scenario import truck_placement
 from marl_highway.world import OBS, contacts, observation_table, observe_all
 from policies import MPCConfig
@@ -98,6 +99,32 @@ def test_a_truck_that_finishes_leaves_the_road_and_the_others_drive_on():
     assert [t["outcome"] for t in summary["trucks"]] == ["success", "timeout"]
     assert summary["trucks"][0]["steps"] == 1
     assert summary["total_cost"] == pytest.approx(sum(t["total_cost"] for t in summary["trucks"]))
+
+
+def test_every_truck_has_its_own_trailer():
+    # each truck steers left for a second: its trailer must lag its tractor by the truck's
+    # equations, not be aligned with it as a car's heading is
+    env = marl_highway.parallel_env(num_trucks=3, num_lanes=4, truck_lane=1, num_cars=3)
+    env.reset(seed=0)
+    steer = np.array([0.01, 0.0], dtype=np.float32)
+    truck = env.config.truck
+
+    def model(x, u):
+        return truck_ode(x, u, truck.l1, truck.l2)
+
+    for _ in range(5):
+        before = env.world.state.copy()
+        actions = {
+            a: (steer if a.startswith("truck") else np.zeros(2, np.float32)) for a in env.agents
+        }
+        env.step(actions)
+        state, controls = env.world.state, env.world.controls
+        for slot in range(3):
+            expected = rk4_step(model, before[slot], controls[slot], env.config.dt)
+            expected[2] = max(expected[2], 0.0)
+            np.testing.assert_allclose(state[slot], expected, rtol=0, atol=1e-12)
+    assert np.all(state[:3, 3] > state[:3, 4] + 1e-3)  # the trailers lag
+    np.testing.assert_array_equal(state[3:, 4], state[3:, 3])  # cars have no trailer
 
 
 def test_a_truck_truck_collision_is_told_apart_from_a_truck_car_one():
