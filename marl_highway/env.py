@@ -116,7 +116,10 @@ class HighwayEnv(ParallelEnv):
     truck succeeded, else the outcome of the first truck that did not; ``collision`` any
     truck's; ``total_cost`` the trucks' sum) and ``trucks`` lists each truck's ``agent``,
     ``outcome``, ``success``, ``collision``, ``off_road``, ``missed_exit``, ``hit_truck`` and
-    ``hit_car`` (what it collided with), ``time_s``, ``steps`` and ``total_cost``.
+    ``hit_car`` (what it collided with), ``time_s``, ``steps``, ``total_cost`` and
+    ``min_truck_clearance_m`` (its closest approach to another truck while it drove: the
+    shortest distance between the footprints in m, 0 if they touched; None if it never
+    shared the road with another truck).
 
     The rules behind rewards, terminations and the outcome are the pure functions of
     ``marl_highway.rules``. ``applied_controls`` is the ``(V, 2)`` array of the controls the
@@ -175,6 +178,7 @@ class HighwayEnv(ParallelEnv):
         self._world: World | None = None
         self._steps = 0
         self._truck_costs = np.zeros(self.config.num_trucks)
+        self._truck_clearance = np.full(self.config.num_trucks, np.inf)
         self._truck_records: list[dict[str, Any] | None] = [None] * self.config.num_trucks
         self._figure: Any = None
 
@@ -203,6 +207,7 @@ class HighwayEnv(ParallelEnv):
         self._world = sample_scenario(self.config, self._rng)
         self._steps = 0
         self._truck_costs = np.zeros(self.config.num_trucks)
+        self._truck_clearance = np.full(self.config.num_trucks, np.inf)
         self._truck_records = [None] * self.config.num_trucks
         self.agents = list(self.possible_agents)
         observations = self._observations()
@@ -229,6 +234,7 @@ class HighwayEnv(ParallelEnv):
         earlier = [None if r is None else r["outcome"] for r in self._truck_records]
         judgement = judge_step(world, previous, self._steps, self.config, earlier)
         self._truck_costs += judgement.truck_costs
+        self._truck_clearance = np.minimum(self._truck_clearance, judgement.truck_clearance)
         self._record_trucks(world, judgement)
         reward_array = step_rewards(world, judgement, self.config)
         terminated = step_terminations(judgement)
@@ -285,6 +291,11 @@ class HighwayEnv(ParallelEnv):
                 "time_s": float(world.time),
                 "steps": self._steps,
                 "total_cost": float(self._truck_costs[truck]),
+                "min_truck_clearance_m": (
+                    float(self._truck_clearance[truck])
+                    if np.isfinite(self._truck_clearance[truck])
+                    else None
+                ),
             }
 
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:

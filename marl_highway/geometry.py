@@ -117,6 +117,48 @@ def rectangles_overlap(
     return ~separated.any(axis=1)
 
 
+def vehicle_clearances(footprint: Footprint, pairs: np.ndarray) -> np.ndarray:
+    """Clearance ``(P,)`` in m between the vehicles of each of ``pairs (P, 2)`` (indices into
+    ``footprint``): the shortest distance between their footprints (tractor and trailer
+    rectangles), 0 where they touch or overlap.
+
+    Between two disjoint convex polygons the shortest distance runs from a corner of one to
+    an edge of the other, so it is the smallest corner-to-edge distance over the four part
+    pairs of two vehicles.
+    """
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if pairs.shape[0] == 0:
+        return np.zeros(0)
+    centres, axes, half_sizes = part_rectangles(footprint)
+    corners = rectangle_corners(centres, axes, half_sizes)  # (2V, 4, 2)
+    # every part of the first vehicle against every part of the second: (P, 4) rectangles
+    parts_a = (2 * pairs[:, 0, None] + np.array([0, 0, 1, 1])).reshape(-1)
+    parts_b = (2 * pairs[:, 1, None] + np.array([0, 1, 0, 1])).reshape(-1)
+    overlapping = rectangles_overlap(
+        centres[parts_a], axes[parts_a], half_sizes[parts_a],
+        centres[parts_b], axes[parts_b], half_sizes[parts_b],
+    )  # fmt: skip
+    distance = np.minimum(
+        _corner_to_edge(corners[parts_a], corners[parts_b]),
+        _corner_to_edge(corners[parts_b], corners[parts_a]),
+    )
+    distance = np.where(overlapping, 0.0, distance)
+    return distance.reshape(-1, 4).min(axis=1)
+
+
+def _corner_to_edge(corners: np.ndarray, polygons: np.ndarray) -> np.ndarray:
+    """``(R,)`` smallest distance from any of ``corners (R, 4, 2)`` to any edge of
+    ``polygons (R, 4, 2)`` (corners in order around each rectangle)."""
+    start = polygons[:, None, :, :]  # (R, 1, 4, 2)
+    edge = np.roll(polygons, -1, axis=1)[:, None, :, :] - start
+    offset = corners[:, :, None, :] - start  # (R, 4, 4, 2)
+    along = np.clip(
+        np.sum(offset * edge, axis=-1) / np.maximum(np.sum(edge * edge, axis=-1), 1e-12), 0, 1
+    )
+    gap = offset - along[..., None] * edge
+    return np.sqrt(np.sum(gap * gap, axis=-1)).min(axis=(1, 2))
+
+
 def colliding_vehicles(
     footprint: Footprint,
     active: np.ndarray,

@@ -12,7 +12,7 @@ import numpy as np
 from marl_highway.config import EnvConfig
 from marl_highway.costs import stage_cost
 from marl_highway.drivers import DRIVER
-from marl_highway.geometry import colliding_vehicles
+from marl_highway.geometry import colliding_vehicles, vehicle_clearances
 from marl_highway.world import World
 
 OUTCOMES = ("success", "collision", "off_road", "missed_exit", "car_crash", "timeout")
@@ -33,6 +33,10 @@ class StepJudgement:
             finished on this step, None for the others.
         truck_hit_truck: ``(K,)`` bool, the truck collided with another truck on this step.
         truck_hit_car: ``(K,)`` bool, the truck collided with a car on this step.
+        truck_clearance: ``(K,)`` m from the truck to the nearest other truck after this
+            step (``truck_clearances``), among the trucks that drove on it; ``inf`` for a
+            truck that did not drive or had no other truck on the road, and always with one
+            truck.
         over: the episode ends for every agent (every truck has finished, or any vehicle
             crashed with ``collision_ends_episode``).
         timeout: ``max_time`` reached without the episode being over.
@@ -48,6 +52,7 @@ class StepJudgement:
     truck_outcomes: tuple[str | None, ...]
     truck_hit_truck: np.ndarray
     truck_hit_car: np.ndarray
+    truck_clearance: np.ndarray
     over: bool
     timeout: bool
     outcome: str | None
@@ -116,6 +121,24 @@ def collision_partners(
     return hit_truck & collided[:num_trucks], hit_car
 
 
+def truck_clearances(world: World, on_road: np.ndarray) -> np.ndarray:
+    """``(K,)`` m from each truck to the nearest other truck among those ``on_road (K,)``
+    bool: the shortest distance between their footprints (tractor and trailer) at the
+    world's state, 0 when they touch (``geometry.vehicle_clearances``); ``inf`` for a truck
+    not ``on_road`` or alone on it. The trucks' closest approach, a near-miss measure where
+    collisions are rare."""
+    clearance = np.full(world.num_trucks, np.inf)
+    trucks = np.flatnonzero(on_road)
+    if trucks.size < 2:
+        return clearance
+    first, second = np.triu_indices(trucks.size, 1)
+    pairs = np.stack([trucks[first], trucks[second]], axis=1)
+    distances = vehicle_clearances(world.footprint(), pairs)
+    np.minimum.at(clearance, pairs[:, 0], distances)
+    np.minimum.at(clearance, pairs[:, 1], distances)
+    return clearance
+
+
 def judge_step(
     world: World,
     previous: World,
@@ -171,6 +194,7 @@ def judge_step(
         episode_outcome = failed[0] if failed else "success"
     hit_truck, hit_car = collision_partners(world, previous.alive, world.collided)
     costs = np.where(driving, truck_stage_costs(world, previous.controls, config), 0.0)
+    clearance = truck_clearances(world, driving & previous.alive[:num_trucks])
     return StepJudgement(
         truck_costs=costs,
         crashed=crashed,
@@ -179,6 +203,7 @@ def judge_step(
         truck_outcomes=tuple(outcomes),
         truck_hit_truck=hit_truck & driving,
         truck_hit_car=hit_car & driving,
+        truck_clearance=clearance,
         over=over,
         timeout=timeout,
         outcome=episode_outcome,

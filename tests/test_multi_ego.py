@@ -17,10 +17,20 @@ from pettingzoo.test import parallel_api_test
 import marl_highway
 from coupling import PPDMPCPolicy
 from coupling.exchange import OtherTrucks, PlanExchange, shifted_trajectory
+from coupling.experiment.episodes import multi_truck_fields
+from coupling.experiment.multi_ego import format_multi_ego_table, summarize_multi_ego
 from coupling.predictors import ModelPredictor, TruckAwarePredictor
 from coupling.registry import make_policies
 from marl_highway.config import make_config
 from marl_highway.dynamics import rk4_step, truck_ode
+from marl_highway.geometry import (
+    Footprint,
+    colliding_vehicles,
+    part_rectangles,
+    rectangle_corners,
+    vehicle_clearances,
+)
+from marl_highway.rules import truck_clearances
 from marl_highway.scenario import truck_placement
 from marl_highway.world import OBS, contacts, observation_table, observe_all
 from policies import MPCConfig
@@ -138,6 +148,80 @@ def test_a_truck_truck_collision_is_told_apart_from_a_truck_car_one():
     trucks = infos["truck_0"]["episode_summary"]["trucks"]
     assert [t["outcome"] for t in trucks] == ["collision", "collision"]
     assert all(t["hit_truck"] and not t["hit_car"] for t in trucks)
+
+
+def boundary_points(footprint, vehicle, per_edge=400):
+    """Points along the edges of ``vehicle``'s tractor and trailer rectangles, (P, 2)."""
+    centres, axes, half_sizes = part_rectangles(footprint)
+    corners = rectangle_corners(centres, axes, half_sizes)[2 * vehicle : 2 * vehicle + 2]
+    t = np.linspace(0.0, 1.0, per_edge)[:, None]
+    return np.concatenate([c[i] + t * (c[(i + 1) % 4] - c[i]) for c in corners for i in range(4)])
+
+
+def test_the_clearance_between_footprints_is_their_shortest_distance():
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(40):
+        footprint = Footprint(
+            p_x=rng.uniform(-30, 30, 2), p_y=rng.uniform(0, 11, 2),
+            theta_1=rng.uniform(-0.4, 0.4, 2), theta_2=rng.uniform(-0.4, 0.4, 2),
+            front_length=np.array([5.4, 4.5]), rear_length=np.array([10.8, 2.0]),
+            width=np.array([2.54, 1.8]),
+        )  # fmt: skip
+        clearance = vehicle_clearances(footprint, [[0, 1]])[0]
+        a, b = boundary_points(footprint, 0), boundary_points(footprint, 1)
+        sampled = np.sqrt(((a[:, None] - b[None]) ** 2).sum(-1)).min()
+        if colliding_vehicles(footprint, np.ones(2, bool)).any():
+            assert clearance == 0.0
+            continue
+        checked += 1
+        # the sampled boundaries are never nearer than the exact distance, and at most one
+        # sample spacing (the longest edge / 399) farther
+        assert clearance <= sampled + 1e-9
+        assert sampled - clearance <= 10.8 / 399
+    assert checked > 20
+
+
+def test_each_truck_reports_its_closest_approach_to_another_truck():
+    # side by side: the left truck leans towards the middle lane for a while, then back
+    scenario = replace(make_config().scenario, truck_offset=3.0)
+    env = marl_highway.parallel_env(num_trucks=2, num_cars=0, scenario=scenario, max_time=8.0)
+    env.reset(seed=0)
+    closest, infos = np.inf, {}
+    while env.agents:
+        lean = -0.01 if env.world.time < 1.0 else 0.01 if env.world.time < 2.0 else 0.0
+        actions = {"truck_0": np.zeros(2), "truck_1": np.array([lean, 0.0])}
+        *_, infos = env.step({a: actions[a] for a in env.agents})
+        world = env.world
+        if world.alive[:2].all():
+            closest = min(closest, vehicle_clearances(world.footprint(), [[0, 1]])[0])
+    trucks = infos[next(iter(infos))]["episode_summary"]["trucks"]
+    assert 0.0 < closest < 1.21  # closer than two trucks centred in adjacent lanes
+    assert trucks[0]["min_truck_clearance_m"] == pytest.approx(closest, abs=1e-12)
+    assert trucks[1]["min_truck_clearance_m"] == pytest.approx(closest, abs=1e-12)
+    fields = multi_truck_fields([dict(t, hit_truck=False, hit_car=False) for t in trucks])
+    assert fields["min_truck_clearance_m"] == pytest.approx(closest, abs=1e-12)
+    # a truck alone on the road has nothing to approach
+    assert truck_clearances(world, np.array([True, False])).tolist() == [np.inf, np.inf]
+
+
+def test_the_multi_ego_summary_counts_near_misses():
+    def row(seed, clearance):
+        truck = {"success": True, "total_cost": 1.0, "step_compute_ms_median": 1.0,
+                 "step_compute_ms_p90": 2.0, "mean_iterations": 1.0,
+                 "exchange_fallbacks": 0, "solver_failures": 0,
+                 "min_truck_clearance_m": clearance}  # fmt: skip
+        return {"controller": "pp-dmpc", "sigma": 0.5, "exchange": "broadcast", "seed": seed,
+                "outcome": "success", "all_success": True, "truck_truck_collision": False,
+                "truck_car_collision": False, "min_truck_clearance_m": clearance,
+                "trucks": [truck, dict(truck)]}  # fmt: skip
+
+    rows = [row(0, 0.2), row(1, 1.3), row(2, 3.0), row(3, None)]
+    result = summarize_multi_ego(rows)["results"]["pp-dmpc/0.5/broadcast"]
+    assert result["median_min_truck_clearance_m"] == pytest.approx(1.3)
+    assert result["near_miss_pct"] == pytest.approx(100.0 / 3)  # of the rows with two trucks
+    table = format_multi_ego_table(summarize_multi_ego(rows))
+    assert "Near misses < 0.5 m (%)" in table and "| 1.30 | 33 |" in table
 
 
 def test_cars_yield_to_every_truck_and_the_kernel_equals_the_reference():

@@ -150,6 +150,7 @@ TRUCK_FIELDS = (
     "hit_car",
     "time_s",
     "total_cost",
+    "min_truck_clearance_m",
     "mean_iterations",
     "solver_failures",
     "step_compute_ms_median",
@@ -267,6 +268,7 @@ MULTI_TRUCK_FIELDS = (
     "trucks_succeeded",
     "truck_truck_collision",
     "truck_car_collision",
+    "min_truck_clearance_m",
     "mean_truck_cost",
 )
 """The scalar columns of a row of an episode with several trucks (``multi_truck_fields``);
@@ -275,12 +277,16 @@ the per-truck list ``trucks`` (``TRUCK_FIELDS``) rides along."""
 
 def multi_truck_fields(trucks: Sequence[dict]) -> dict[str, Any]:
     """Whole-episode columns from the trucks' results: every truck succeeded, how many
-    did, a truck hit another truck, a truck hit a car, and the trucks' mean total cost."""
+    did, a truck hit another truck, a truck hit a car, the trucks' closest approach (m; None
+    if no two trucks shared the road) and the trucks' mean total cost."""
+    clearances = [t["min_truck_clearance_m"] for t in trucks]
+    clearances = [c for c in clearances if c is not None]
     return {
         "all_success": all(t["success"] for t in trucks),
         "trucks_succeeded": sum(bool(t["success"]) for t in trucks),
         "truck_truck_collision": any(bool(t["hit_truck"]) for t in trucks),
         "truck_car_collision": any(bool(t["hit_car"]) for t in trucks),
+        "min_truck_clearance_m": min(clearances) if clearances else None,
         "mean_truck_cost": float(np.mean([t["total_cost"] for t in trucks])),
     }
 

@@ -6,6 +6,9 @@ The aggregates (``docs/metrics.md``, "Several trucks"), per controller, sigma an
 * all trucks succeed (%): episodes in which every truck reached the exit lane;
 * trucks succeeded (%): the share of all trucks that did;
 * truck-truck / truck-car collisions (%): episodes in which a truck hit another truck / a car;
+* closest truck approach (m), median over the episodes, and near misses (%): episodes whose
+  closest approach between two trucks (the shortest distance between their footprints) was
+  under ``NEAR_MISS_M``, collisions included;
 * mean cost per truck: the trucks' total cost (paper eq. 13 summed over the steps each truck
   drove) averaged over trucks and episodes, and the same over the *paired* seeds on which
   every truck succeeded under every exchange (so the comparison is not skewed by which
@@ -39,6 +42,10 @@ MULTI_EGO_COLUMNS = (
 )
 """The columns of a multi-ego ``episodes.csv``."""
 
+NEAR_MISS_M = 0.5
+"""m; two trucks closer than this count as a near miss (two trucks centred in adjacent
+3.75 m lanes are 1.21 m apart)."""
+
 
 def multi_ego_rows(tasks: Sequence[SweepTask], rows: Sequence[dict]) -> list[dict]:
     """The harness's rows of ``tasks`` (same order), named by their task; error rows get
@@ -60,6 +67,10 @@ def _mean(values: Sequence[float]) -> float | None:
     return float(np.mean(values)) if len(values) else None
 
 
+def _median(values: Sequence[float]) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
 def summarize_multi_ego(rows: Sequence[dict]) -> dict[str, Any]:
     """The aggregates of the module docstring, keyed ``controller/sigma/exchange``."""
     valid = [r for r in rows if r["outcome"] != "error"]
@@ -78,6 +89,9 @@ def summarize_multi_ego(rows: Sequence[dict]) -> dict[str, Any]:
             seeds = {r["seed"] for r in groups[controller, sigma, other] if r["all_success"]}
             paired = seeds if paired is None else paired & seeds
         trucks = [t for r in group for t in r["trucks"]]
+        clearances = [
+            r["min_truck_clearance_m"] for r in group if r.get("min_truck_clearance_m") is not None
+        ]
         key = f"{controller}/{'-' if sigma is None else repr(float(sigma))}/{exchange}"
         results[key] = {
             "controller": controller,
@@ -91,6 +105,12 @@ def summarize_multi_ego(rows: Sequence[dict]) -> dict[str, Any]:
             * float(np.mean([r["truck_truck_collision"] for r in group])),
             "truck_car_collision_pct": 100.0
             * float(np.mean([r["truck_car_collision"] for r in group])),
+            "median_min_truck_clearance_m": _median(clearances),
+            "near_miss_pct": (
+                100.0 * float(np.mean([c < NEAR_MISS_M for c in clearances]))
+                if clearances
+                else None
+            ),
             "mean_truck_cost": _mean([t["total_cost"] for t in trucks]),
             "paired_seeds": len(paired or ()),
             "paired_mean_truck_cost": _mean(
@@ -121,6 +141,8 @@ MULTI_EGO_TABLE = (
     ("Trucks succeeded (%)", "truck_success_pct", 0),
     ("Truck-truck collisions (%)", "truck_truck_collision_pct", 0),
     ("Truck-car collisions (%)", "truck_car_collision_pct", 0),
+    ("Closest truck approach, median (m)", "median_min_truck_clearance_m", 2),
+    (f"Near misses < {NEAR_MISS_M:g} m (%)", "near_miss_pct", 0),
     ("Mean cost per truck", "mean_truck_cost", 0),
     ("Mean cost per truck, paired seeds", "paired_mean_truck_cost", 0),
     ("Step compute per truck, median / p90 (ms)", None, 0),
