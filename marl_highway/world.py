@@ -168,25 +168,22 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
     ``collided`` / ``off_road`` and leave the road; predictors rolling the world forward may
     pass ``detect=False`` to skip that.
     """
-    alive = world.alive
     # l_2 is the truck's rear length; any positive value serves for the cars
-    controls, moved, new_state = advance_vehicles(
+    controls, new_state, alive, collided, off_road = step_kernel(
         world.state,
         np.ascontiguousarray(actions, dtype=np.float64),
         world.max_steer,
         world.max_accel,
         world.wheelbase,
+        world.front_length,
         world.rear_length,
-        alive,
+        world.width,
+        world.alive,
+        float(world.road.width),
         float(dt),
         world.num_trucks,
+        detect,
     )
-    if detect:
-        collided, off_road = contacts(world, moved, alive)
-        alive = alive & ~collided & ~off_road
-    else:
-        collided = np.zeros_like(alive)
-        off_road = collided
     return evolve(
         world,
         state=new_state,
@@ -197,6 +194,42 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
         # rounded so that simulated time does not drift (0.2 * 19 = 3.8, not 3.8000000000000007)
         time=round(world.time + dt, 9),
     )
+
+
+@numba.njit(cache=True)
+def step_kernel(
+    state,
+    actions,
+    max_steer,
+    max_accel,
+    wheelbase,
+    front_length,
+    rear_length,
+    width,
+    alive,
+    road_width,
+    dt,
+    num_trucks,
+    detect,
+):
+    """``step_world``'s arrays in one compiled call (one dispatch instead of two, no numpy
+    mask arithmetic): ``advance_vehicles``, then, with ``detect``, ``contacts_kernel`` on the
+    moved vehicles. Returns ``(controls (V, 2), new_state (V, 5), alive, collided, off_road)``,
+    the last three ``(V,)`` bool."""
+    controls, moved, new_state = advance_vehicles(
+        state, actions, max_steer, max_accel, wheelbase, rear_length, alive, dt, num_trucks
+    )
+    num = state.shape[0]
+    if detect:
+        collided, off_road = contacts_kernel(
+            moved, front_length, rear_length, width, alive, road_width, 1e-9
+        )
+    else:
+        collided, off_road = np.zeros(num, dtype=np.bool_), np.zeros(num, dtype=np.bool_)
+    still_alive = np.empty(num, dtype=np.bool_)
+    for i in range(num):
+        still_alive[i] = alive[i] and not collided[i] and not off_road[i]
+    return controls, new_state, still_alive, collided, off_road
 
 
 def evolve(world: World, **changes: object) -> World:

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -52,7 +53,7 @@ from marl_highway.drivers import DRIVER, DRIVER_FIELDS, DriverParams
 from marl_highway.dynamics import rk4_vehicles
 from marl_highway.geometry import Footprint, footprint_extent, vehicle_extents
 from marl_highway.validation import check_numbers
-from marl_highway.world import OBS, World, observation_table
+from marl_highway.world import OBS, World, observation_table, table_kernel
 
 
 @dataclass(frozen=True)
@@ -292,6 +293,41 @@ def idm_kernel(
     return controls
 
 
+@numba.njit(cache=True)
+def world_idm_kernel(
+    state,
+    front_length,
+    rear_length,
+    width,
+    wheelbase,
+    world_driver,
+    alive,
+    num_trucks,
+    slots,
+    driver,
+    lane_width,
+    num_lanes,
+    reaction_start,
+    reaction_band,
+    min_gap,
+    accel_limit,
+    lateral_gain,
+    heading_gain,
+    cooperative,
+):
+    """``CooperativeIDMPolicy.act_world`` in one compiled call: the world's arrays to its
+    observation table (``table_kernel``, the same table as ``observation_table``) and
+    ``idm_kernel`` on it for the vehicles ``slots (B,)`` with ``driver (B, 6)``."""
+    table = table_kernel(
+        state, front_length, rear_length, width, wheelbase, world_driver, alive, num_trucks
+    )
+    return idm_kernel(
+        table.reshape((1, table.shape[0], table.shape[1])), slots, driver, lane_width,
+        num_lanes, reaction_start, reaction_band, min_gap, accel_limit, lateral_gain,
+        heading_gain, cooperative,
+    )  # fmt: skip
+
+
 def cooperative_idm_controls_reference(
     scene: np.ndarray,
     self_index: np.ndarray,
@@ -411,6 +447,11 @@ class CooperativeIDMPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to forget: the policy is a pure function of the observation."""
 
+    @cached_property
+    def kernel_parameters(self) -> tuple[float, ...]:
+        """``kernel_parameters(road, config)``, computed once (the fields are frozen)."""
+        return kernel_parameters(self.road, self.config)
+
     def act(self, observation: np.ndarray) -> np.ndarray:
         """``[delta (rad), a (m/s^2)]`` for one ``(K + 1, F)`` observation."""
         return self.act_batch(np.asarray(observation)[None])[0]
@@ -439,9 +480,19 @@ class CooperativeIDMPolicy:
             driver = world.driver[slots]
         elif driver is None:
             driver = np.broadcast_to(self.driver.as_array(), (slots.size, len(DRIVER_FIELDS)))
-        table = observation_table(world)[None]
-        return cooperative_idm_controls(
-            table, slots, driver, self.road, self.config, self.cooperative
+        return world_idm_kernel(
+            world.state,
+            world.front_length,
+            world.rear_length,
+            world.width,
+            world.wheelbase,
+            world.driver,
+            world.alive,
+            world.num_trucks,
+            slots,
+            np.ascontiguousarray(driver, dtype=np.float64),
+            *self.kernel_parameters,
+            self.cooperative,
         )
 
     def rollout(
@@ -478,7 +529,7 @@ class CooperativeIDMPolicy:
             world.rear_length,
             float(dt),
             world.num_trucks,
-            *kernel_parameters(self.road, self.config),
+            *self.kernel_parameters,
             self.cooperative,
         )
 

@@ -191,3 +191,30 @@ def test_the_compiled_contact_test_equals_the_numpy_reference():
         np.testing.assert_array_equal(compiled[1], reference[1])
         touching += int(compiled[0].sum())
     assert touching > 300  # the test saw plenty of contacts, not only clear roads
+
+
+def test_the_compiled_world_step_flags_what_the_numpy_contact_test_finds():
+    import marl_highway
+    from marl_highway.world import World, contacts, evolve, step_world
+
+    env = marl_highway.parallel_env(num_cars=30, num_lanes=4)
+    env.reset(seed=0)
+    rng = np.random.default_rng(8)
+    crashed = 0
+    for trial in range(100):
+        state = env.world.state.copy()
+        state[:, 0] = rng.uniform(0.0, 60.0 + trial, env.world.num_vehicles)
+        state[:, 1] = rng.uniform(0.0, env.world.road.width, env.world.num_vehicles)
+        state[1:, 4] = state[1:, 3]
+        alive = rng.random(env.world.num_vehicles) < 0.9
+        world: World = evolve(env.world, state=state, alive=alive)
+        actions = rng.normal(0.0, [0.05, 2.0], (world.num_vehicles, 2))
+        stepped = step_world(world, actions, 0.2)
+        collided, off_road = contacts(world, stepped.state, alive, reference=True)
+        np.testing.assert_array_equal(stepped.collided, collided)
+        np.testing.assert_array_equal(stepped.off_road, off_road)
+        np.testing.assert_array_equal(stepped.alive, alive & ~collided & ~off_road)
+        np.testing.assert_array_equal(stepped.state[~alive], state[~alive])  # the dead stay
+        assert not step_world(world, actions, 0.2, detect=False).collided.any()
+        crashed += int(collided.sum() + off_road.sum())
+    assert crashed > 100  # plenty of contacts, not only clear roads

@@ -150,6 +150,32 @@ def test_policy_on_observations_equals_the_world_level_law():
     np.testing.assert_array_equal(single, batched[4])
 
 
+@pytest.mark.parametrize("num_trucks", [1, 2])
+def test_the_world_level_call_is_the_law_on_the_world_table_bit_for_bit(num_trucks):
+    from marl_highway.world import observation_table
+    from policies import cooperative_idm_controls
+
+    env = marl_highway.parallel_env(num_cars=12, num_trucks=num_trucks)
+    fixed = DriverParams(8.0, 1.2, 2.0, 1.5, 2.0, 0.5)
+    for seed in range(5):
+        env.reset(seed=seed)
+        world = env.world
+        slots = np.arange(world.num_vehicles)
+        for policy, driver in (
+            (CooperativeIDMPolicy(road=world.road), world.driver[slots]),
+            (CooperativeIDMPolicy(road=world.road, cooperative=False), world.driver[slots]),
+            (
+                CooperativeIDMPolicy(road=world.road, driver=fixed),
+                np.tile(fixed.as_array(), (slots.size, 1)),
+            ),
+        ):
+            table = observation_table(world)[None]
+            expected = cooperative_idm_controls(
+                table, slots, driver, world.road, policy.config, policy.cooperative
+            )
+            np.testing.assert_array_equal(policy.act_world(world, slots), expected)
+
+
 def test_driver_comes_from_the_own_observation_row():
     env = marl_highway.parallel_env(num_cars=3)
     obs, _ = env.reset(seed=0)
