@@ -252,7 +252,13 @@ WORLD_FIELDS = frozenset(World.__dataclass_fields__)
 def observation_table(world: World) -> np.ndarray:
     """Every vehicle's observation row ``(V, F)`` float64 with all driver fields filled in
     (``table_kernel``; rows of vehicles off the road are zero)."""
-    return table_kernel(
+    return table_kernel(*table_arguments(world))
+
+
+def table_arguments(world: World) -> tuple:
+    """The arguments of ``table_kernel`` for ``world``, for compiled callers that build the
+    table themselves (``policies.idm.world_idm_kernel``)."""
+    return (
         world.state,
         world.front_length,
         world.rear_length,

@@ -53,7 +53,7 @@ from marl_highway.drivers import DRIVER, DRIVER_FIELDS, DriverParams
 from marl_highway.dynamics import rk4_vehicles
 from marl_highway.geometry import Footprint, footprint_extent, vehicle_extents
 from marl_highway.validation import check_numbers
-from marl_highway.world import OBS, World, observation_table, table_kernel
+from marl_highway.world import OBS, World, observation_table, table_arguments, table_kernel
 
 
 @dataclass(frozen=True)
@@ -481,14 +481,7 @@ class CooperativeIDMPolicy:
         elif driver is None:
             driver = np.broadcast_to(self.driver.as_array(), (slots.size, len(DRIVER_FIELDS)))
         return world_idm_kernel(
-            world.state,
-            world.front_length,
-            world.rear_length,
-            world.width,
-            world.wheelbase,
-            world.driver,
-            world.alive,
-            world.num_trucks,
+            *table_arguments(world),
             slots,
             np.ascontiguousarray(driver, dtype=np.float64),
             *self.kernel_parameters,
