@@ -7,6 +7,7 @@ predictions), then re-solves every recorded problem per controller: cold (straig
 guess), warm (the shifted previous solution, primal and dual) and both again with the same
 objective and constraints written for ``casadi.Opti``, the formulation of the paper's prior
 public code. Prints median and p90 solve time and IPOPT iterations, the ratio Opti / ours,
+the largest relative difference of the optimal costs (both must reach the same optimum),
 and the whole control step (all controllers and the decision manager).
 """
 
@@ -91,7 +92,10 @@ class OptiController:
         self.opti = opti
         self.variables = variables
 
-    def solve(self, x0, u_prev, lane, prediction, guess: Solution | None) -> tuple[float, int]:
+    def solve(
+        self, x0, u_prev, lane, prediction, guess: Solution | None
+    ) -> tuple[float, int, float]:
+        """Wall time in s, IPOPT iterations and the optimal cost (inf when it failed)."""
         controller = self.controller
         opti = self.opti
         opti.set_value(self.x0, x0)
@@ -104,10 +108,21 @@ class OptiController:
         start = time.perf_counter()
         try:
             opti.solve()
+            cost = float(opti.value(opti.f))
         except RuntimeError:
-            pass  # a failed solve still has timing and iterations
+            cost = np.inf  # a failed solve still has timing and iterations
         elapsed = time.perf_counter() - start
-        return elapsed, int(opti.stats().get("iter_count", 0))
+        return elapsed, int(opti.stats().get("iter_count", 0)), cost
+
+
+def largest_relative_difference(ours: list[float], theirs: list[float]) -> float:
+    """The largest ``|ours - theirs| / |theirs|`` over the problems both solved."""
+    ours_array, theirs_array = np.array(ours), np.array(theirs)
+    solved = np.isfinite(ours_array) & np.isfinite(theirs_array)
+    if not solved.any():
+        return float("nan")
+    gap = np.abs(ours_array[solved] - theirs_array[solved]) / np.abs(theirs_array[solved])
+    return float(gap.max())
 
 
 def summary(values: list[float]) -> tuple[float, float]:
@@ -137,6 +152,7 @@ def main() -> None:
             observations, *_ = env.step(actions)
 
     controllers = truck.controllers
+    differences: dict[str, list[float]] = {}
     opti = {m: {w: OptiController(controllers[m], w) for w in (False, True)} for m in Maneuver}
     rows = []
     for maneuver in Maneuver:
@@ -145,6 +161,7 @@ def main() -> None:
             continue
         results: dict[str, list] = {k: [] for k in ("cold", "warm", "opti cold", "opti warm")}
         iterations: dict[str, list] = {k: [] for k in results}
+        costs: dict[str, list] = {k: [] for k in results}
         controller = controllers[maneuver]
         for _, x0, u_prev, lane, prediction, guess in problems:
             speed = controller.problem.truck.reference_speed
@@ -152,11 +169,13 @@ def main() -> None:
                 solution = controller.solve(x0, u_prev, lane, speed, prediction, start)
                 results[name].append(solution.solve_time)
                 iterations[name].append(solution.iterations)
-                elapsed, count = opti[maneuver][start is not None].solve(
+                costs[name].append(solution.cost)
+                elapsed, count, cost = opti[maneuver][start is not None].solve(
                     x0, u_prev, lane, prediction, start
                 )
                 results[f"opti {name}"].append(elapsed)
                 iterations[f"opti {name}"].append(count)
+                costs[f"opti {name}"].append(cost)
         for name in results:
             median, p90 = summary(results[name])
             rows.append(
@@ -169,6 +188,10 @@ def main() -> None:
                     float(np.median(iterations[name])),
                 )
             )
+        differences[maneuver.value] = [
+            largest_relative_difference(costs[name], costs[f"opti {name}"])
+            for name in ("cold", "warm")
+        ]
         ours_warm = summary(results["warm"])[0]
         ours_cold = summary(results["cold"])[0]
         rows.append(
@@ -187,6 +210,9 @@ def main() -> None:
             print(f"{ctrl:<5} {name:<16} {'':>4} {median:>9.1f}x {p90:>7.1f}x  (cold, warm)")
         else:
             print(f"{ctrl:<5} {name:<16} {count:>4} {median:>10.2f} {p90:>8.2f} {iters:>6.0f}")
+    print("largest relative cost difference, ours against Opti (the same NLP), cold / warm:")
+    for ctrl, (cold, warm) in differences.items():
+        print(f"{ctrl:<5} {cold:.1e} / {warm:.1e}")
     median, p90 = summary(step_times)
     print(
         f"control step (all controllers + decision): median {1e3 * median:.1f} ms, "
