@@ -1,12 +1,14 @@
 """PP-DMPC control-step time beside DC-MPC's, and the predictors' speed, in one run.
 
-    taskset -c 0 python benchmarks/ppdmpc_step.py [--seeds 3] [--sigma 0.5]
+    taskset -c 0 python benchmarks/ppdmpc_step.py [--seeds 3] [--sigma 0.5] [--reference]
 
 Drives the blocking forced-lane-change scenario (10 cars, N = 30) with each truck controller
 on the model predictor and reports the truck's control step (all three controllers, their
 Algorithm 1 iterations and predictions, and the decision manager): median and p90 in ms,
-with the share spent in IPOPT. Then times one prediction of 10 cars over 30 steps for each
-predictor, the compiled model predictor beside its step-by-step reference loop, and ends
+with the share spent in IPOPT. With ``--reference`` each controller also runs with the
+NLP functions interpreted (``MPCConfig(nlp_functions="interpreted")``) before the compiled
+default, and the ratio is printed; the two must drive identically. Then times one prediction
+of 10 cars over 30 steps for each predictor, the compiled model predictor beside its step-by-step reference loop, and ends
 with the speed targets (``benchmarks/targets.py``) beside this run's figures.
 """
 
@@ -19,20 +21,25 @@ import numpy as np
 
 import marl_highway
 from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor, make_policies
-from policies import EgoPlan
+from policies import EgoPlan, MPCConfig
 
 from targets import DC_MPC_MEDIAN, PP_DMPC_MEDIAN, PP_DMPC_P90, PREDICTION, print_targets
 
 
-def control_steps(controller: str, seeds: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
-    steps, solves = [], []
+def control_steps(
+    controller: str, seeds: int, sigma: float, nlp_functions: str = "compiled"
+) -> tuple[np.ndarray, np.ndarray, list]:
+    """Step and IPOPT times (s) of every control step, and every step's action."""
+    steps, solves, actions = [], [], []
+    mpc = MPCConfig(nlp_functions=nlp_functions)
     for seed in range(seeds):
         env = marl_highway.parallel_env(num_cars=10)
-        policies = make_policies(env.config, controller, "model", sigma)
+        policies = make_policies(env.config, controller, "model", sigma, mpc=mpc)
         result = marl_highway.run_episode(env, policies, seed=seed)
         steps += [d.step_time for d in result.diagnostics]
         solves += [d.solve_time for d in result.diagnostics]
-    return np.array(steps), np.array(solves)
+        actions.append(result.actions)
+    return np.array(steps), np.array(solves), actions
 
 
 def prediction_time(predictor, history: np.ndarray, plan: EgoPlan, repeats: int = 50) -> float:
@@ -47,17 +54,34 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--sigma", type=float, default=0.5)
+    parser.add_argument(
+        "--reference", action="store_true", help="also run with interpreted NLP functions"
+    )
     args = parser.parse_args()
-    print(f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}")
+    header = f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}"
+    if args.reference:
+        header += f" {'interpreted median / p90':>25} {'ratio':>6} {'same actions':>13}"
+    print(header)
     medians, p90s = {}, {}
     for controller in ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc"):
-        steps, solves = control_steps(controller, args.seeds, args.sigma)
+        if args.reference:
+            reference = control_steps(controller, args.seeds, args.sigma, "interpreted")
+        steps, solves, actions = control_steps(controller, args.seeds, args.sigma)
         medians[controller] = 1e3 * np.median(steps)
         p90s[controller] = 1e3 * np.percentile(steps, 90)
-        print(
+        line = (
             f"{controller:<20} {steps.size:>6} {medians[controller]:>10.1f} "
             f"{p90s[controller]:>8.1f} {solves.sum() / steps.sum():>11.0%}"
         )
+        if args.reference:
+            ref_steps, _, ref_actions = reference
+            ref_median = 1e3 * np.median(ref_steps)
+            same = all(np.array_equal(a, b) for a, b in zip(actions, ref_actions, strict=True))
+            line += (
+                f" {ref_median:>14.1f} / {1e3 * np.percentile(ref_steps, 90):>8.1f}"
+                f" {ref_median / medians[controller]:>6.2f} {same!s:>13}"
+            )
+        print(line)
     print(f"ratio pp-dmpc / dc-mpc (median): {medians['pp-dmpc'] / medians['dc-mpc']:.2f}")
 
     env = marl_highway.parallel_env(num_cars=10)

@@ -57,26 +57,29 @@ def make_truck_policy(
     agent: str | None = None,
     exchange: PlanExchange | None = None,
     other_trucks: str = "constant-velocity",
+    mpc: MPCConfig | None = None,
 ):
     """The truck's policy called ``name`` (see ``CONTROLLERS``) for the env ``config``;
-    every planner and predictor takes ``dt``, limits and costs from ``config``. Among several
-    trucks, ``agent`` names this one, ``exchange`` is the run's ``PlanExchange`` and
-    ``other_trucks`` (``TRUCK_PREDICTIONS``) says how it predicts the others."""
+    every planner and predictor takes ``dt``, limits and costs from ``config`` and the MPCs
+    their tuning from ``mpc`` (default ``MPCConfig()``). Among several trucks, ``agent``
+    names this one, ``exchange`` is the run's ``PlanExchange`` and ``other_trucks``
+    (``TRUCK_PREDICTIONS``) says how it predicts the others."""
     check_choice("", "controller", name, CONTROLLERS)
     if name == "keep-lane":
         return keep_lane_truck_policy(config.road, config.truck.reference_speed)
+    mpc = MPCConfig() if mpc is None else mpc
     if name == "mpc":
-        return MPCTruckPolicy(config)
+        return MPCTruckPolicy(config, mpc)
     chosen = make_predictor(predictor, config, sigma, car_policies)
     if config.num_trucks > 1:
-        view = OtherTrucks(other_trucks, config, MPCConfig().horizon, exchange)
+        view = OtherTrucks(other_trucks, config, mpc.horizon, exchange)
         chosen = TruckAwarePredictor(chosen, view)
     coupling = {"agent": agent, "exchange": exchange}
     if name == "dc-mpc":
-        return DCMPCPolicy(chosen, config, **coupling)
+        return DCMPCPolicy(chosen, config, mpc, **coupling)
     if name == "dc-mpc-previous-plan":
-        return DCMPCPolicy(chosen, config, conditioning="previous-plan", **coupling)
-    return PPDMPCPolicy(chosen, config, **coupling)
+        return DCMPCPolicy(chosen, config, mpc, conditioning="previous-plan", **coupling)
+    return PPDMPCPolicy(chosen, config, mpc, **coupling)
 
 
 def make_policies(
@@ -86,9 +89,11 @@ def make_policies(
     sigma: float = 0.1,
     other_trucks: str = "constant-velocity",
     exchange: PlanExchange | None = None,
+    mpc: MPCConfig | None = None,
 ) -> dict[str, Any]:
     """Every agent's policy: all cars on one shared cooperative IDM, every truck on its own
-    ``controller`` (whose ``policy`` predictor, if chosen, rolls that very car policy).
+    ``controller`` (whose ``policy`` predictor, if chosen, rolls that very car policy) with
+    the MPC tuning ``mpc`` (default ``MPCConfig()``).
 
     With several trucks, each predicts the others by ``other_trucks`` (``TRUCK_PREDICTIONS``)
     and they share ``exchange`` (default: a new ``PlanExchange`` with one step of delay), on
@@ -112,6 +117,7 @@ def make_policies(
             agent=agent if num_trucks > 1 else None,
             exchange=exchange if num_trucks > 1 else None,
             other_trucks=other_trucks,
+            mpc=mpc,
         )
         if exchange is not None:
             exchange.register(agent, policies[agent])

@@ -43,7 +43,7 @@ from marl_highway.validation import (
     require,
 )
 from policies.idm import IDMConfig
-from policies.mpc import MPCConfig
+from policies.mpc.config import RESULT_NEUTRAL_FIELDS, MPCConfig
 from policies.truck import DecisionConfig
 
 TIMING_TOTALS = ("wall_s", "planner_s", "prediction_s", "simulation_s")
@@ -125,8 +125,9 @@ class SweepSettings:
 def code_defaults() -> dict[str, Any]:
     """The planner's, predictor's and cars' configuration defaults, which every episode of
     a sweep uses: a change to any of them changes rows."""
+    mpc = {k: v for k, v in asdict(MPCConfig()).items() if k not in RESULT_NEUTRAL_FIELDS}
     return {
-        "mpc": asdict(MPCConfig()),
+        "mpc": mpc,
         "decision": asdict(DecisionConfig()),
         "dmpc": asdict(DMPCConfig()),
         "idm": asdict(IDMConfig()),

@@ -1,4 +1,5 @@
-"""The NLP of one controller in CasADi: the only CasADi code of the planner.
+"""The NLP of one controller in CasADi: with ``codegen``, which compiles its functions, the
+only CasADi code of the planner.
 
 Objective and constraints as documented in ``policies.mpc``; the per-stage parameters are read
 by name through ``StageLayout``, the decision vector is laid out by ``DecisionLayout``.
@@ -14,6 +15,7 @@ import numpy as np
 from marl_highway.config import TruckConfig
 from marl_highway.costs import stage_cost
 from marl_highway.dynamics import rk4_step, truck_derivatives
+from policies.mpc.codegen import compiled_library
 from policies.mpc.config import NU, NX, LaneProblem, Maneuver
 
 
@@ -155,7 +157,8 @@ def ipopt_options(problem: LaneProblem, warm: bool) -> dict[str, Any]:
 
 
 def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str, Any]:
-    """The cold- and warm-start IPOPT solvers of the NLP and its constraint bounds.
+    """The cold- and warm-start IPOPT solvers of the NLP and its constraint bounds;
+    ``compiled`` says whether they evaluate the compiled functions (``MPCConfig.nlp_functions``).
 
     The parameter vector is ``[x0 (5), u_prev (2), y_ref, v_ref, vec(per_stage)]`` with
     ``per_stage`` flattened column-major (stage by stage).
@@ -181,9 +184,13 @@ def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str
     num_equalities = NX * (n + 1)
     num_inequalities = problem.rows_per_stage * n
     name = f"mpc_{problem.maneuver.value}"
+    cold = casadi.nlpsol(f"{name}_cold", "ipopt", nlp, ipopt_options(problem, False))
+    library = compiled_library(cold) if cfg.nlp_functions == "compiled" else None
+    functions = nlp if library is None else str(library)
     return {
-        "cold": casadi.nlpsol(f"{name}_cold", "ipopt", nlp, ipopt_options(problem, False)),
-        "warm": casadi.nlpsol(f"{name}_warm", "ipopt", nlp, ipopt_options(problem, True)),
+        "cold": casadi.nlpsol(f"{name}_cold", "ipopt", functions, ipopt_options(problem, False)),
+        "warm": casadi.nlpsol(f"{name}_warm", "ipopt", functions, ipopt_options(problem, True)),
+        "compiled": library is not None,
         "lbg": np.concatenate([np.zeros(num_equalities), np.full(num_inequalities, -np.inf)]),
         "ubg": np.zeros(num_equalities + num_inequalities),
     }

@@ -1,0 +1,151 @@
+"""The NLP's functions (objective, constraints, their derivatives and the Lagrangian's
+Hessian) as compiled C, built once per machine and loaded from a cache.
+
+CasADi evaluates SX functions in a virtual machine; generated C does the same operations in
+the same order, about a quarter of IPOPT's time faster on these problems. The compiled
+solver's iterates are the interpreted one's bit for bit (``tests/test_codegen.py``) because
+the code is compiled without contracting multiply-adds into fused ones (``-ffp-contract=off``)
+and without value-changing optimisations, so every operation rounds as in the virtual
+machine and the libm calls are the same.
+
+The library is cached under ``cache_directory()`` by the hash of its source, the compiler
+and the flags: equal problems in every process and every later run share one build (about
+50 s per distinct NLP at ``-O2``), and ``lc`` and ``rc``, whose NLPs differ only in their
+parameters, share one library. Concurrent processes (sweep workers) build a library once:
+the build is locked and the finished file moved into place atomically.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import casadi
+
+logger = logging.getLogger(__name__)
+
+CACHE_ENV = "MARL_HIGHWAY_CACHE_DIR"
+"""Environment variable that overrides the cache directory."""
+
+COMPILER_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")
+"""``-O2`` is 1.2-1.3x faster per solve than ``-O1`` and the interpreter; ``-ffp-contract=off``
+keeps every multiply and add rounded on its own (GCC contracts them into fused multiply-adds
+by default where the target has them, e.g. aarch64), which is what keeps the bits."""
+
+SOURCE_NAME = "nlp.c"
+"""One file name for every NLP, so that the source depends on the problem alone."""
+
+
+def cache_directory() -> Path:
+    """Where compiled NLPs are kept: ``$MARL_HIGHWAY_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/marl-highway/nlp``, else ``~/.cache/marl-highway/nlp``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "marl-highway" / "nlp"
+
+
+def find_compiler() -> str | None:
+    """The C compiler: ``$CC`` if set, else ``cc`` or ``gcc`` on the path; None if none."""
+    if os.environ.get("CC"):
+        return shutil.which(os.environ["CC"])
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+def generated_source(solver: casadi.Function) -> str:
+    """The C source of ``solver``'s NLP functions (what ``generate_dependencies`` writes),
+    generated in a temporary directory."""
+    generator = casadi.CodeGenerator(SOURCE_NAME)
+    generator.add(solver.oracle())
+    for name in solver.get_function():
+        generator.add(solver.get_function(name))
+    with tempfile.TemporaryDirectory() as scratch:
+        path = generator.generate(scratch + os.sep)
+        return Path(path).read_text()
+
+
+def compiler_identity(compiler: str) -> str:
+    """The compiler's path and first line of ``--version`` (a part of the cache key)."""
+    version = subprocess.run(
+        [compiler, "--version"], capture_output=True, text=True, check=False
+    ).stdout.splitlines()
+    return f"{compiler} {version[0] if version else ''}"
+
+
+@contextlib.contextmanager
+def build_lock(path: Path) -> Iterator[None]:
+    """An exclusive lock on ``path`` across processes (POSIX); elsewhere no lock, which only
+    costs a duplicate build because the library is moved into place atomically."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    with open(path, "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def compiled_library(solver: casadi.Function) -> Path | None:
+    """The shared library of ``solver``'s NLP functions, compiled on first use.
+
+    Returns None, with a ``RuntimeWarning``, where no C compiler is found or the build
+    fails; the caller then keeps the interpreted functions.
+    """
+    compiler = find_compiler()
+    if compiler is None:
+        warnings.warn(
+            "no C compiler found (set CC or install cc/gcc): the MPC's NLP functions stay "
+            "interpreted, which gives the same results about 1.25x slower",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+    source = generated_source(solver)
+    key = hashlib.sha256(
+        "\n".join(
+            (source, compiler_identity(compiler), " ".join(COMPILER_FLAGS), casadi.__version__)
+        ).encode()
+    ).hexdigest()[:24]
+    directory = cache_directory()
+    library = directory / f"nlp-{key}.so"
+    if library.exists():
+        return library
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with build_lock(directory / f"nlp-{key}.lock"):
+            if library.exists():  # another process built it while this one waited
+                return library
+            logger.info("compiling the NLP functions of %s into %s", solver.name(), library)
+            with tempfile.TemporaryDirectory(dir=directory) as scratch:
+                source_path = Path(scratch) / SOURCE_NAME
+                source_path.write_text(source)
+                built = Path(scratch) / library.name
+                subprocess.run(
+                    [compiler, *COMPILER_FLAGS, str(source_path), "-o", str(built), "-lm"],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                )
+                os.replace(built, library)
+    except (OSError, subprocess.CalledProcessError) as error:
+        detail = getattr(error, "stderr", "") or str(error)
+        warnings.warn(
+            f"compiling the MPC's NLP functions with {compiler} failed ({detail.strip()[:300]}):"
+            " they stay interpreted, which gives the same results about 1.25x slower",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+    return library

@@ -1,0 +1,88 @@
+"""Compiled NLP functions: the same plans bit for bit, one cached build, a clear fallback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import marl_highway
+from coupling import make_policies
+from policies import Maneuver, MPCConfig
+from policies.mpc import codegen
+from policies.mpc.config import LaneProblem
+from policies.mpc.controller import cached_solvers, terminal_matrix
+from policies.mpc.formulation import build_solvers
+
+ENV = marl_highway.EnvConfig()
+SHORT = MPCConfig(horizon=3)  # a small NLP: a build of seconds, not of a minute
+
+needs_compiler = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+
+def solvers_for(maneuver: Maneuver, config: MPCConfig) -> dict:
+    problem = LaneProblem(maneuver, ENV, config)
+    return build_solvers(problem, terminal_matrix(problem))
+
+
+@needs_compiler
+def test_compiled_functions_drive_exactly_as_the_interpreted_ones():
+    """Ten seconds of a blocking episode under PP-DMPC: every action, cost and IPOPT
+    iteration count the same, bit for bit (the compiled library rounds every operation as
+    CasADi's virtual machine does)."""
+    compiled, interpreted = MPCConfig(), MPCConfig(nlp_functions="interpreted")
+    assert cached_solvers(LaneProblem(Maneuver.KEEP, ENV, compiled))["compiled"]
+    assert not cached_solvers(LaneProblem(Maneuver.KEEP, ENV, interpreted))["compiled"]
+    results = []
+    for mpc in (compiled, interpreted):
+        env = marl_highway.parallel_env(num_cars=10, max_time=10.0)
+        policies = make_policies(env.config, "pp-dmpc", "model", 0.5, mpc=mpc)
+        results.append(marl_highway.run_episode(env, policies, seed=3))
+    first, second = results
+    assert first.steps == second.steps >= 40
+    np.testing.assert_array_equal(first.actions, second.actions)
+    assert [d.costs for d in first.diagnostics] == [d.costs for d in second.diagnostics]
+    assert [d.iterations for d in first.diagnostics] == [d.iterations for d in second.diagnostics]
+    assert first.total_cost == second.total_cost
+
+
+@needs_compiler
+def test_one_build_serves_equal_problems_and_both_lane_changes(tmp_path, monkeypatch):
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
+    builds = []
+    run = codegen.subprocess.run
+
+    def counting_run(command, *args, **kwargs):
+        if "-shared" in command:
+            builds.append(command)
+        return run(command, *args, **kwargs)
+
+    monkeypatch.setattr(codegen.subprocess, "run", counting_run)
+    left = solvers_for(Maneuver.LEFT, SHORT)
+    right = solvers_for(Maneuver.RIGHT, SHORT)
+    again = solvers_for(Maneuver.LEFT, SHORT)
+    assert left["compiled"] and right["compiled"] and again["compiled"]
+    assert len(builds) == 1  # lc and rc differ only in their parameters
+    assert len(list(tmp_path.glob("nlp-*.so"))) == 1
+
+
+def test_without_a_compiler_the_functions_stay_interpreted_with_a_warning(monkeypatch):
+    monkeypatch.setenv("CC", "no-such-compiler-marl-highway")
+    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+        solvers = solvers_for(Maneuver.KEEP, SHORT)
+    assert not solvers["compiled"]
+    assert solvers["warm"].n_in() == 8  # a usable IPOPT solver
+
+
+@needs_compiler
+def test_a_failed_build_falls_back_with_the_compilers_message(tmp_path, monkeypatch):
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(codegen, "COMPILER_FLAGS", ("--no-such-flag-marl-highway", "-shared"))
+    with pytest.warns(RuntimeWarning, match="failed .*no-such-flag"):
+        solvers = solvers_for(Maneuver.KEEP, SHORT)
+    assert not solvers["compiled"]
+    assert not list(tmp_path.glob("nlp-*.so"))  # nothing half-built left to load
+
+
+def test_nlp_functions_is_validated():
+    with pytest.raises(ValueError, match=r"nlp_functions.*'jit'.*'compiled', 'interpreted'"):
+        MPCConfig(nlp_functions="jit")
