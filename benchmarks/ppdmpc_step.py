@@ -5,11 +5,12 @@
 Drives the blocking forced-lane-change scenario (10 cars, N = 30) with each truck controller
 on the model predictor and reports the truck's control step (all three controllers, their
 Algorithm 1 iterations and predictions, and the decision manager): median and p90 in ms,
-with the share spent in IPOPT. With ``--reference`` each controller also runs with the
-NLP functions interpreted (``MPCConfig(nlp_functions="interpreted")``) before the compiled
-default, and the ratio is printed; the two must drive identically. Then times one prediction
-of 10 cars over 30 steps for each predictor, the compiled model predictor beside its step-by-step reference loop, and ends
-with the speed targets (``benchmarks/targets.py``) beside this run's figures.
+with the share spent in IPOPT. With ``--reference`` each controller also runs with the NLP
+functions interpreted (``MPCConfig(nlp_functions="interpreted")``), seed by seed before the
+compiled default, and the ratio is printed; the two must drive identically. Then times one
+prediction of 10 cars over 30 steps for each predictor, the compiled model predictor beside
+its step-by-step reference loop, and ends with the speed targets (``benchmarks/targets.py``)
+beside this run's figures.
 """
 
 from __future__ import annotations
@@ -26,20 +27,29 @@ from policies import EgoPlan, MPCConfig
 from targets import DC_MPC_MEDIAN, PP_DMPC_MEDIAN, PP_DMPC_P90, PREDICTION, print_targets
 
 
-def control_steps(
-    controller: str, seeds: int, sigma: float, nlp_functions: str = "compiled"
-) -> tuple[np.ndarray, np.ndarray, list]:
-    """Step and IPOPT times (s) of every control step, and every step's action."""
-    steps, solves, actions = [], [], []
+def episode_steps(controller: str, seed: int, sigma: float, nlp_functions: str):
+    """Step and IPOPT times (s) of every control step of one episode, and its actions."""
+    env = marl_highway.parallel_env(num_cars=10)
     mpc = MPCConfig(nlp_functions=nlp_functions)
+    policies = make_policies(env.config, controller, "model", sigma, mpc=mpc)
+    result = marl_highway.run_episode(env, policies, seed=seed)
+    steps = [d.step_time for d in result.diagnostics]
+    return steps, [d.solve_time for d in result.diagnostics], result.actions
+
+
+def control_steps(controller: str, seeds: int, sigma: float, reference: bool) -> dict:
+    """Per NLP-function mode: step and IPOPT times (s) of every control step and every
+    episode's actions. With ``reference`` each seed runs interpreted, then compiled, so that
+    the machine's drift falls on both alike."""
+    modes = ("interpreted", "compiled") if reference else ("compiled",)
+    runs = {mode: ([], [], []) for mode in modes}
     for seed in range(seeds):
-        env = marl_highway.parallel_env(num_cars=10)
-        policies = make_policies(env.config, controller, "model", sigma, mpc=mpc)
-        result = marl_highway.run_episode(env, policies, seed=seed)
-        steps += [d.step_time for d in result.diagnostics]
-        solves += [d.solve_time for d in result.diagnostics]
-        actions.append(result.actions)
-    return np.array(steps), np.array(solves), actions
+        for mode in modes:
+            steps, solves, actions = episode_steps(controller, seed, sigma, mode)
+            runs[mode][0].extend(steps)
+            runs[mode][1].extend(solves)
+            runs[mode][2].append(actions)
+    return {mode: (np.array(a), np.array(b), c) for mode, (a, b, c) in runs.items()}
 
 
 def prediction_time(predictor, history: np.ndarray, plan: EgoPlan, repeats: int = 50) -> float:
@@ -64,9 +74,8 @@ def main() -> None:
     print(header)
     medians, p90s = {}, {}
     for controller in ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc"):
-        if args.reference:
-            reference = control_steps(controller, args.seeds, args.sigma, "interpreted")
-        steps, solves, actions = control_steps(controller, args.seeds, args.sigma)
+        runs = control_steps(controller, args.seeds, args.sigma, args.reference)
+        steps, solves, actions = runs["compiled"]
         medians[controller] = 1e3 * np.median(steps)
         p90s[controller] = 1e3 * np.percentile(steps, 90)
         line = (
@@ -74,7 +83,7 @@ def main() -> None:
             f"{p90s[controller]:>8.1f} {solves.sum() / steps.sum():>11.0%}"
         )
         if args.reference:
-            ref_steps, _, ref_actions = reference
+            ref_steps, _, ref_actions = runs["interpreted"]
             ref_median = 1e3 * np.median(ref_steps)
             same = all(np.array_equal(a, b) for a, b in zip(actions, ref_actions, strict=True))
             line += (
