@@ -16,6 +16,9 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+CONTACT_TOLERANCE = 1e-9
+"""m of rounding within which touching counts as contact (rectangles, road edges)."""
+
 
 class Footprint(NamedTuple):
     """The footprints of ``V`` vehicles: two hinged rectangles each (module docstring).
@@ -99,7 +102,7 @@ def rectangles_overlap(
     centres_b: np.ndarray,
     axes_b: np.ndarray,
     half_b: np.ndarray,
-    tolerance: float = 1e-9,
+    tolerance: float = CONTACT_TOLERANCE,
 ) -> np.ndarray:
     """Separating-axis test for ``P`` pairs of oriented rectangles.
 
@@ -212,7 +215,7 @@ def colliding_vehicles(
 
 
 def off_road_vehicles(
-    y_min: np.ndarray, y_max: np.ndarray, road_width: float, tolerance: float = 1e-9
+    y_min: np.ndarray, y_max: np.ndarray, road_width: float, tolerance: float = CONTACT_TOLERANCE
 ) -> np.ndarray:
     """True where any corner lies beyond the outer lane edges ``y = 0`` or ``y = road_width``."""
     return (y_min < -tolerance) | (y_max > road_width + tolerance)

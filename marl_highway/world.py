@@ -18,6 +18,7 @@ from marl_highway.config import EnvConfig, RoadConfig
 from marl_highway.drivers import DRIVER_FIELDS
 from marl_highway.dynamics import advance_vehicles
 from marl_highway.geometry import (
+    CONTACT_TOLERANCE,
     Footprint,
     colliding_vehicles,
     contacts_kernel,
@@ -154,7 +155,7 @@ def contacts(
         world.width,
         active,
         float(world.road.width),
-        1e-9,
+        CONTACT_TOLERANCE,
     )
 
 
@@ -222,7 +223,7 @@ def step_kernel(
     num = state.shape[0]
     if detect:
         collided, off_road = contacts_kernel(
-            moved, front_length, rear_length, width, alive, road_width, 1e-9
+            moved, front_length, rear_length, width, alive, road_width, CONTACT_TOLERANCE
         )
     else:
         collided, off_road = np.zeros(num, dtype=np.bool_), np.zeros(num, dtype=np.bool_)
