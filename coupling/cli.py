@@ -475,6 +475,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    # the first run on a machine compiles the MPC's functions for a minute or two: say so
+    logging.getLogger("policies.mpc.codegen").setLevel(logging.INFO)
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)

@@ -86,3 +86,15 @@ def test_a_failed_build_falls_back_with_the_compilers_message(tmp_path, monkeypa
 def test_nlp_functions_is_validated():
     with pytest.raises(ValueError, match=r"nlp_functions.*'jit'.*'compiled', 'interpreted'"):
         MPCConfig(nlp_functions="jit")
+
+
+def test_a_library_that_does_not_load_falls_back(tmp_path, monkeypatch):
+    from policies.mpc import formulation
+
+    broken = tmp_path / "nlp-broken.so"
+    broken.write_text("not a shared library")
+    monkeypatch.setattr(formulation, "compiled_library", lambda solver: broken)
+    with pytest.warns(RuntimeWarning, match="loading .*nlp-broken.so failed"):
+        solvers = solvers_for(Maneuver.KEEP, SHORT)
+    assert not solvers["compiled"]
+    assert solvers["warm"].n_in() == 8

@@ -97,6 +97,16 @@ def build_lock(path: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+def warn_interpreted(reason: str) -> None:
+    """The one warning for every way the compiled functions can be unavailable."""
+    warnings.warn(
+        f"{reason}: the MPC's NLP functions stay interpreted, which gives the same results "
+        "about 1.25x slower",
+        RuntimeWarning,
+        stacklevel=4,
+    )
+
+
 def compiled_library(solver: casadi.Function) -> Path | None:
     """The shared library of ``solver``'s NLP functions, compiled on first use.
 
@@ -105,12 +115,7 @@ def compiled_library(solver: casadi.Function) -> Path | None:
     """
     compiler = find_compiler()
     if compiler is None:
-        warnings.warn(
-            "no C compiler found (set CC or install cc/gcc): the MPC's NLP functions stay "
-            "interpreted, which gives the same results about 1.25x slower",
-            RuntimeWarning,
-            stacklevel=3,
-        )
+        warn_interpreted("no C compiler found (set CC or install cc/gcc)")
         return None
     source = generated_source(solver)
     key = hashlib.sha256(
@@ -127,7 +132,10 @@ def compiled_library(solver: casadi.Function) -> Path | None:
         with build_lock(directory / f"nlp-{key}.lock"):
             if library.exists():  # another process built it while this one waited
                 return library
-            logger.info("compiling the NLP functions of %s into %s", solver.name(), library)
+            logger.info(
+                "compiling the MPC's NLP functions into %s (once per machine, about a minute)",
+                library,
+            )
             with tempfile.TemporaryDirectory(dir=directory) as scratch:
                 source_path = Path(scratch) / SOURCE_NAME
                 source_path.write_text(source)
@@ -141,11 +149,6 @@ def compiled_library(solver: casadi.Function) -> Path | None:
                 os.replace(built, library)
     except (OSError, subprocess.CalledProcessError) as error:
         detail = getattr(error, "stderr", "") or str(error)
-        warnings.warn(
-            f"compiling the MPC's NLP functions with {compiler} failed ({detail.strip()[:300]}):"
-            " they stay interpreted, which gives the same results about 1.25x slower",
-            RuntimeWarning,
-            stacklevel=3,
-        )
+        warn_interpreted(f"compiling with {compiler} failed ({detail.strip()[:300]})")
         return None
     return library

@@ -15,7 +15,7 @@ import numpy as np
 from marl_highway.config import TruckConfig
 from marl_highway.costs import stage_cost
 from marl_highway.dynamics import rk4_step, truck_derivatives
-from policies.mpc.codegen import compiled_library
+from policies.mpc.codegen import compiled_library, warn_interpreted
 from policies.mpc.config import NU, NX, LaneProblem, Maneuver
 
 
@@ -184,12 +184,24 @@ def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str
     num_equalities = NX * (n + 1)
     num_inequalities = problem.rows_per_stage * n
     name = f"mpc_{problem.maneuver.value}"
-    cold = casadi.nlpsol(f"{name}_cold", "ipopt", nlp, ipopt_options(problem, False))
-    library = compiled_library(cold) if cfg.nlp_functions == "compiled" else None
-    functions = nlp if library is None else str(library)
+    solvers = {
+        mode: casadi.nlpsol(f"{name}_{mode}", "ipopt", nlp, ipopt_options(problem, mode == "warm"))
+        for mode in ("cold", "warm")
+    }
+    library = compiled_library(solvers["cold"]) if cfg.nlp_functions == "compiled" else None
+    if library is not None:
+        try:
+            solvers = {
+                mode: casadi.nlpsol(
+                    f"{name}_{mode}", "ipopt", str(library), ipopt_options(problem, mode == "warm")
+                )
+                for mode in ("cold", "warm")
+            }
+        except RuntimeError as error:  # e.g. a library of another architecture in the cache
+            warn_interpreted(f"loading {library} failed ({str(error)[:300]})")
+            library = None
     return {
-        "cold": casadi.nlpsol(f"{name}_cold", "ipopt", functions, ipopt_options(problem, False)),
-        "warm": casadi.nlpsol(f"{name}_warm", "ipopt", functions, ipopt_options(problem, True)),
+        **solvers,
         "compiled": library is not None,
         "lbg": np.concatenate([np.zeros(num_equalities), np.full(num_inequalities, -np.inf)]),
         "ubg": np.zeros(num_equalities + num_inequalities),
