@@ -2,7 +2,8 @@
 Hessian) as compiled C, built once per machine and loaded from a cache.
 
 CasADi evaluates SX functions in a virtual machine; generated C does the same operations in
-the same order, about a quarter of IPOPT's time faster on these problems. The compiled
+the same order, and IPOPT's solves of these problems take 1.23x less time with it
+(``docs/benchmarks.md``). The compiled
 solver's iterates are the interpreted one's bit for bit (``tests/test_codegen.py``) because
 the code is compiled without contracting multiply-adds into fused ones (``-ffp-contract=off``)
 and without value-changing optimisations, so every operation rounds as in the virtual
@@ -36,9 +37,10 @@ CACHE_ENV = "MARL_HIGHWAY_CACHE_DIR"
 """Environment variable that overrides the cache directory."""
 
 COMPILER_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")
-"""``-O2`` is 1.2-1.3x faster per solve than ``-O1`` and the interpreter; ``-ffp-contract=off``
-keeps every multiply and add rounded on its own (GCC contracts them into fused multiply-adds
-by default where the target has them, e.g. aarch64), which is what keeps the bits."""
+"""At ``-O2`` solves are 1.2-1.3x faster than interpreted (``-O1``: 1.03-1.09x, for half the
+build time); ``-ffp-contract=off`` keeps every multiply and add rounded on its own (GCC
+contracts them into fused multiply-adds by default where the target has them, e.g.
+aarch64), which is what keeps the bits."""
 
 SOURCE_NAME = "nlp.c"
 """One file name for every NLP, so that the source depends on the problem alone."""

@@ -184,22 +184,23 @@ def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str
     num_equalities = NX * (n + 1)
     num_inequalities = problem.rows_per_stage * n
     name = f"mpc_{problem.maneuver.value}"
-    solvers = {
-        mode: casadi.nlpsol(f"{name}_{mode}", "ipopt", nlp, ipopt_options(problem, mode == "warm"))
-        for mode in ("cold", "warm")
-    }
-    library = compiled_library(solvers["cold"]) if cfg.nlp_functions == "compiled" else None
+
+    def ipopt(mode: str, functions: Any) -> Any:
+        return casadi.nlpsol(
+            f"{name}_{mode}", "ipopt", functions, ipopt_options(problem, mode == "warm")
+        )
+
+    cold = ipopt("cold", nlp)
+    library = compiled_library(cold) if cfg.nlp_functions == "compiled" else None
+    solvers = {"cold": cold, "warm": None}
     if library is not None:
         try:
-            solvers = {
-                mode: casadi.nlpsol(
-                    f"{name}_{mode}", "ipopt", str(library), ipopt_options(problem, mode == "warm")
-                )
-                for mode in ("cold", "warm")
-            }
+            solvers = {mode: ipopt(mode, str(library)) for mode in ("cold", "warm")}
         except RuntimeError as error:  # e.g. a library of another architecture in the cache
             warn_interpreted(f"loading {library} failed ({str(error)[:300]})")
             library = None
+    if library is None:
+        solvers["warm"] = ipopt("warm", nlp)
     return {
         **solvers,
         "compiled": library is not None,
