@@ -1,14 +1,18 @@
-"""Solve times of the truck's NMPCs, ours (SX + nlpsol) beside the same NLP in casadi.Opti.
+"""Solve times of the truck's NMPCs: ours (SX + nlpsol, compiled functions) beside the same
+solver with interpreted functions and the same NLP in casadi.Opti.
 
     taskset -c 0 python benchmarks/mpc_solve.py [--episodes 2] [--steps 40]
 
 Records the problems the MPC truck meets in closed loop (10 cars, N = 30, constant-velocity
 predictions), then re-solves every recorded problem per controller: cold (straight-line
-guess), warm (the shifted previous solution, primal and dual) and both again with the same
-objective and constraints written for ``casadi.Opti``, the formulation of the paper's prior
-public code. Prints median and p90 solve time and IPOPT iterations, the ratio Opti / ours,
-the largest relative difference of the optimal costs (both must reach the same optimum),
-and the whole control step (all controllers and the decision manager).
+guess), warm (the shifted previous solution, primal and dual), both again with the NLP's
+functions interpreted (``MPCConfig(nlp_functions="interpreted")``, the reference of the
+compiled default) and with the same objective and constraints written for ``casadi.Opti``,
+the formulation of the paper's prior public code. Prints median and p90 solve time and
+IPOPT iterations, the ratios interpreted / ours and Opti / ours, how many interpreted solves
+reached our primal solution bit for bit, the largest relative difference of the optimal
+costs against Opti (both must reach the same optimum), and the whole control step (all
+controllers and the decision manager).
 """
 
 from __future__ import annotations
@@ -21,10 +25,19 @@ import numpy as np
 
 import marl_highway
 from marl_highway.runner import act_all
-from policies import CooperativeIDMPolicy, LaneController, Maneuver, MPCTruckPolicy, Solution
+from policies import (
+    CooperativeIDMPolicy,
+    LaneController,
+    Maneuver,
+    MPCConfig,
+    MPCTruckPolicy,
+    Solution,
+)
 from policies.mpc import NU, NX
 from policies.mpc.formulation import expressions, ipopt_options
 from policies.mpc.parameters import references, variable_bounds
+
+STARTS = ("cold", "warm")
 
 
 class RecordingTruck(MPCTruckPolicy):
@@ -154,12 +167,16 @@ def main() -> None:
     controllers = truck.controllers
     differences: dict[str, list[float]] = {}
     opti = {m: {w: OptiController(controllers[m], w) for w in (False, True)} for m in Maneuver}
+    interpreted_config = MPCConfig(nlp_functions="interpreted")
+    interpreted = {m: LaneController(m, env.config, interpreted_config) for m in Maneuver}
+    identical = {"solves": 0, "same": 0}
     rows = []
     for maneuver in Maneuver:
         problems = [p for p in truck.problems if p[0] is maneuver and p[5] is not None]
         if not problems:
             continue
-        results: dict[str, list] = {k: [] for k in ("cold", "warm", "opti cold", "opti warm")}
+        variants = [f"{kind}{start}" for kind in ("", "interpreted ", "opti ") for start in STARTS]
+        results: dict[str, list] = {k: [] for k in variants}
         iterations: dict[str, list] = {k: [] for k in results}
         costs: dict[str, list] = {k: [] for k in results}
         controller = controllers[maneuver]
@@ -170,6 +187,12 @@ def main() -> None:
                 results[name].append(solution.solve_time)
                 iterations[name].append(solution.iterations)
                 costs[name].append(solution.cost)
+                reference = interpreted[maneuver].solve(x0, u_prev, lane, speed, prediction, start)
+                results[f"interpreted {name}"].append(reference.solve_time)
+                iterations[f"interpreted {name}"].append(reference.iterations)
+                costs[f"interpreted {name}"].append(reference.cost)
+                identical["solves"] += 1
+                identical["same"] += np.array_equal(solution.primal, reference.primal)
                 elapsed, count, cost = opti[maneuver][start is not None].solve(
                     x0, u_prev, lane, prediction, start
                 )
@@ -197,6 +220,16 @@ def main() -> None:
         rows.append(
             (
                 maneuver.value,
+                "ratio interp/ours",
+                0,
+                summary(results["interpreted cold"])[0] / ours_cold,
+                summary(results["interpreted warm"])[0] / ours_warm,
+                float("nan"),
+            )
+        )
+        rows.append(
+            (
+                maneuver.value,
                 "ratio opti/ours",
                 0,
                 summary(results["opti cold"])[0] / ours_cold,
@@ -204,12 +237,16 @@ def main() -> None:
                 float("nan"),
             )
         )
-    print(f"{'ctrl':<5} {'variant':<16} {'n':>4} {'median ms':>10} {'p90 ms':>8} {'iters':>6}")
+    print(f"{'ctrl':<5} {'variant':<18} {'n':>4} {'median ms':>10} {'p90 ms':>8} {'iters':>6}")
     for ctrl, name, count, median, p90, iters in rows:
         if name.startswith("ratio"):
-            print(f"{ctrl:<5} {name:<16} {'':>4} {median:>9.1f}x {p90:>7.1f}x  (cold, warm)")
+            print(f"{ctrl:<5} {name:<18} {'':>4} {median:>9.2f}x {p90:>7.2f}x  (cold, warm)")
         else:
-            print(f"{ctrl:<5} {name:<16} {count:>4} {median:>10.2f} {p90:>8.2f} {iters:>6.0f}")
+            print(f"{ctrl:<5} {name:<18} {count:>4} {median:>10.2f} {p90:>8.2f} {iters:>6.0f}")
+    print(
+        f"compiled and interpreted functions, the same primal solution bit for bit: "
+        f"{identical['same']} of {identical['solves']} solves"
+    )
     print("largest relative cost difference, ours against Opti (the same NLP), cold / warm:")
     for ctrl, (cold, warm) in differences.items():
         print(f"{ctrl:<5} {cold:.1e} / {warm:.1e}")
