@@ -212,31 +212,14 @@ def main() -> None:
                 )
             )
         differences[maneuver.value] = [
-            largest_relative_difference(costs[name], costs[f"opti {name}"])
-            for name in ("cold", "warm")
+            largest_relative_difference(costs[name], costs[f"opti {name}"]) for name in STARTS
         ]
-        ours_warm = summary(results["warm"])[0]
-        ours_cold = summary(results["cold"])[0]
-        rows.append(
-            (
-                maneuver.value,
-                "ratio interp/ours",
-                0,
-                summary(results["interpreted cold"])[0] / ours_cold,
-                summary(results["interpreted warm"])[0] / ours_warm,
-                float("nan"),
+        for reference, label in (("interpreted", "interp"), ("opti", "opti")):
+            cold, warm = (
+                summary(results[f"{reference} {start}"])[0] / summary(results[start])[0]
+                for start in STARTS
             )
-        )
-        rows.append(
-            (
-                maneuver.value,
-                "ratio opti/ours",
-                0,
-                summary(results["opti cold"])[0] / ours_cold,
-                summary(results["opti warm"])[0] / ours_warm,
-                float("nan"),
-            )
-        )
+            rows.append((maneuver.value, f"ratio {label}/ours", 0, cold, warm, float("nan")))
     print(f"{'ctrl':<5} {'variant':<18} {'n':>4} {'median ms':>10} {'p90 ms':>8} {'iters':>6}")
     for ctrl, name, count, median, p90, iters in rows:
         if name.startswith("ratio"):
