@@ -32,6 +32,14 @@ class Maneuver(str, Enum):
         return {"nc": 0, "lc": 1, "rc": -1}[self.value]
 
 
+NLP_FUNCTIONS = ("compiled", "interpreted")
+"""The allowed ``MPCConfig.nlp_functions``."""
+
+RESULT_NEUTRAL_FIELDS = ("nlp_functions",)
+"""``MPCConfig`` fields that change how fast a plan is found, never the plan (tested bit
+for bit): a sweep's manifest leaves them out, so that a run made either way stays valid."""
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Tuning of the truck's MPCs. SI units; see ``policies.mpc`` for the symbols and
@@ -112,14 +120,6 @@ class MPCConfig:
         counts = ("current_lane_vehicles", "target_lane_vehicles", "max_iterations")
         check_integers(self, (*counts, "funnel_steps"), 1)
         check_choice("MPCConfig", "nlp_functions", self.nlp_functions, NLP_FUNCTIONS)
-
-
-NLP_FUNCTIONS = ("compiled", "interpreted")
-"""The allowed ``MPCConfig.nlp_functions``."""
-
-RESULT_NEUTRAL_FIELDS = ("nlp_functions",)
-"""``MPCConfig`` fields that change how fast a plan is found, never the plan (tested bit
-for bit): a sweep's manifest leaves them out, so that a run made either way stays valid."""
 
 
 KEEP_LANE_PARAMETERS = ("leader_rear", "band_low", "band_high")
