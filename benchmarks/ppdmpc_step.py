@@ -7,9 +7,10 @@ on the model predictor and reports the truck's control step (all three controlle
 Algorithm 1 iterations and predictions, and the decision manager): median and p90 in ms,
 with the share spent in IPOPT. With ``--reference`` each controller also runs with the NLP
 functions interpreted (``MPCConfig(nlp_functions="interpreted")``), seed by seed before the
-compiled default, and the ratio is printed; the two must drive identically. Then times one
-prediction of 10 cars over 30 steps for each predictor, the compiled model predictor beside
-its step-by-step reference loop, and ends with the speed targets (``benchmarks/targets.py``)
+compiled default, and the ratio is printed; the two must drive identically. An untimed
+control step per controller and mode first builds the solvers. Then times one prediction of
+10 cars over 30 steps for each predictor, the compiled model predictor beside its
+step-by-step reference loop, and ends with the speed targets (``benchmarks/targets.py``)
 beside this run's figures.
 """
 
@@ -37,11 +38,25 @@ def episode_steps(controller: str, seed: int, sigma: float, nlp_functions: str):
     return steps, [d.solve_time for d in result.diagnostics], result.actions
 
 
+def warm_up(controller: str, sigma: float, nlp_functions: str) -> None:
+    """One untimed control step, so that no timed step pays for building the solvers (or
+    loading their compiled functions) and the kernels' first compilation."""
+    env = marl_highway.parallel_env(num_cars=10)
+    truck = make_policies(
+        env.config, controller, "model", sigma, mpc=MPCConfig(nlp_functions=nlp_functions)
+    )["truck"]
+    observations, _ = env.reset(seed=0)
+    truck.reset(seed=0)
+    truck.act(observations["truck"])
+
+
 def control_steps(controller: str, seeds: int, sigma: float, reference: bool) -> dict:
     """Per NLP-function mode: step and IPOPT times (s) of every control step and every
     episode's actions. With ``reference`` each seed runs interpreted, then compiled, so that
     the machine's drift falls on both alike."""
     modes = ("interpreted", "compiled") if reference else ("compiled",)
+    for mode in modes:
+        warm_up(controller, sigma, mode)
     runs = {mode: ([], [], []) for mode in modes}
     for seed in range(seeds):
         for mode in modes:
