@@ -1,18 +1,19 @@
 """Solve times of the truck's NMPCs: ours (SX + nlpsol, compiled functions) beside the same
 solver with interpreted functions and the same NLP in casadi.Opti.
 
-    taskset -c 0 python benchmarks/mpc_solve.py [--episodes 2] [--steps 40]
+    taskset -c 0 python benchmarks/mpc_solve.py [--episodes 2] [--steps 40] [--linear-solver spral]
 
 Records the problems the MPC truck meets in closed loop (10 cars, N = 30, constant-velocity
 predictions), then re-solves every recorded problem per controller: cold (straight-line
 guess), warm (the shifted previous solution, primal and dual), both again with the NLP's
 functions interpreted (``MPCConfig(nlp_functions="interpreted")``, the reference of the
 compiled default) and with the same objective and constraints written for ``casadi.Opti``,
-the formulation of the paper's prior public code. Prints median and p90 solve time and
-IPOPT iterations, the ratios interpreted / ours and Opti / ours, how many interpreted solves
+the formulation of the paper's prior public code, and with ``--linear-solver`` with another
+IPOPT linear solver than the default MUMPS (``MPCConfig.linear_solver``). Prints median and
+p90 solve time and IPOPT iterations, the ratios of each to ours, how many interpreted solves
 reached our primal solution bit for bit, the largest relative difference of the optimal
-costs against Opti (both must reach the same optimum), and the whole control step (all
-controllers and the decision manager).
+costs against Opti and the other linear solver (all must reach the same optimum), and the
+whole control step (all controllers and the decision manager).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from policies import (
     Solution,
 )
 from policies.mpc import NU, NX
+from policies.mpc.config import LINEAR_SOLVERS
 from policies.mpc.formulation import expressions, ipopt_options
 from policies.mpc.parameters import references, variable_bounds
 
@@ -138,6 +140,12 @@ def largest_relative_difference(ours: list[float], theirs: list[float]) -> float
     return float(gap.max())
 
 
+def record(tables: tuple[dict, ...], name: str, *values: float) -> None:
+    """Append one solve's ``values`` (time, iterations, cost) to ``tables[i][name]``."""
+    for table, value in zip(tables, values, strict=True):
+        table[name].append(value)
+
+
 def summary(values: list[float]) -> tuple[float, float]:
     return float(np.median(values)), float(np.percentile(values, 90))
 
@@ -146,6 +154,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--steps", type=int, default=40)
+    parser.add_argument(
+        "--linear-solver",
+        choices=LINEAR_SOLVERS[1:],
+        help="also solve with this IPOPT linear solver (MPCConfig.linear_solver) beside MUMPS",
+    )
     args = parser.parse_args()
 
     env = marl_highway.parallel_env(num_cars=10)
@@ -165,40 +178,48 @@ def main() -> None:
             observations, *_ = env.step(actions)
 
     controllers = truck.controllers
-    differences: dict[str, list[float]] = {}
     opti = {m: {w: OptiController(controllers[m], w) for w in (False, True)} for m in Maneuver}
-    interpreted_config = MPCConfig(nlp_functions="interpreted")
-    interpreted = {m: LaneController(m, env.config, interpreted_config) for m in Maneuver}
+    # the same solver with one setting changed, per label: the interpreted functions (the
+    # reference of the compiled default) and, if asked, another IPOPT linear solver
+    peer_configs = {"interpreted": MPCConfig(nlp_functions="interpreted")}
+    if args.linear_solver is not None:
+        peer_configs[args.linear_solver] = MPCConfig(linear_solver=args.linear_solver)
+    peers = {
+        label: {m: LaneController(m, env.config, config) for m in Maneuver}
+        for label, config in peer_configs.items()
+    }
+    differences: dict[str, dict[str, list[float]]] = {}
     identical = {"solves": 0, "same": 0}
     rows = []
     for maneuver in Maneuver:
         problems = [p for p in truck.problems if p[0] is maneuver and p[5] is not None]
         if not problems:
             continue
-        variants = [f"{kind}{start}" for kind in ("", "interpreted ", "opti ") for start in STARTS]
+        kinds = ("", *(f"{label} " for label in peers), "opti ")
+        variants = [f"{kind}{start}" for kind in kinds for start in STARTS]
         results: dict[str, list] = {k: [] for k in variants}
         iterations: dict[str, list] = {k: [] for k in results}
         costs: dict[str, list] = {k: [] for k in results}
         controller = controllers[maneuver]
+        tables = (results, iterations, costs)
         for _, x0, u_prev, lane, prediction, guess in problems:
             speed = controller.problem.truck.reference_speed
             for name, start in (("cold", None), ("warm", guess)):
                 solution = controller.solve(x0, u_prev, lane, speed, prediction, start)
-                results[name].append(solution.solve_time)
-                iterations[name].append(solution.iterations)
-                costs[name].append(solution.cost)
-                reference = interpreted[maneuver].solve(x0, u_prev, lane, speed, prediction, start)
-                results[f"interpreted {name}"].append(reference.solve_time)
-                iterations[f"interpreted {name}"].append(reference.iterations)
-                costs[f"interpreted {name}"].append(reference.cost)
-                identical["solves"] += 1
-                identical["same"] += np.array_equal(solution.primal, reference.primal)
-                elapsed, count, cost = opti[maneuver][start is not None].solve(
-                    x0, u_prev, lane, prediction, start
+                record(tables, name, solution.solve_time, solution.iterations, solution.cost)
+                for label, peer in peers.items():
+                    other = peer[maneuver].solve(x0, u_prev, lane, speed, prediction, start)
+                    record(
+                        tables, f"{label} {name}", other.solve_time, other.iterations, other.cost
+                    )
+                    if label == "interpreted":
+                        identical["solves"] += 1
+                        identical["same"] += np.array_equal(solution.primal, other.primal)
+                record(
+                    tables,
+                    f"opti {name}",
+                    *opti[maneuver][start is not None].solve(x0, u_prev, lane, prediction, start),
                 )
-                results[f"opti {name}"].append(elapsed)
-                iterations[f"opti {name}"].append(count)
-                costs[f"opti {name}"].append(cost)
         for name in results:
             median, p90 = summary(results[name])
             rows.append(
@@ -211,14 +232,19 @@ def main() -> None:
                     float(np.median(iterations[name])),
                 )
             )
-        differences[maneuver.value] = [
-            largest_relative_difference(costs[name], costs[f"opti {name}"]) for name in STARTS
-        ]
-        for reference, label in (("interpreted", "interp"), ("opti", "opti")):
+        differences[maneuver.value] = {
+            reference: [
+                largest_relative_difference(costs[name], costs[f"{reference} {name}"])
+                for name in STARTS
+            ]
+            for reference in ("opti", *(label for label in peers if label != "interpreted"))
+        }
+        for reference in (*peers, "opti"):
             cold, warm = (
                 summary(results[f"{reference} {start}"])[0] / summary(results[start])[0]
                 for start in STARTS
             )
+            label = "interp" if reference == "interpreted" else reference
             rows.append((maneuver.value, f"ratio {label}/ours", 0, cold, warm, float("nan")))
     print(f"{'ctrl':<5} {'variant':<18} {'n':>4} {'median ms':>10} {'p90 ms':>8} {'iters':>6}")
     for ctrl, name, count, median, p90, iters in rows:
@@ -230,9 +256,12 @@ def main() -> None:
         f"compiled and interpreted functions, the same primal solution bit for bit: "
         f"{identical['same']} of {identical['solves']} solves"
     )
-    print("largest relative cost difference, ours against Opti (the same NLP), cold / warm:")
-    for ctrl, (cold, warm) in differences.items():
-        print(f"{ctrl:<5} {cold:.1e} / {warm:.1e}")
+    for reference in next(iter(differences.values()), {}):
+        what = "the same NLP" if reference == "opti" else f"linear solver {reference}"
+        print(f"largest relative cost difference, ours against {reference} ({what}), cold / warm:")
+        for ctrl, by_reference in differences.items():
+            cold, warm = by_reference[reference]
+            print(f"{ctrl:<5} {cold:.1e} / {warm:.1e}")
     median, p90 = summary(step_times)
     print(
         f"control step (all controllers + decision): median {1e3 * median:.1f} ms, "

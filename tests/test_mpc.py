@@ -263,3 +263,40 @@ def test_bad_mpc_config_names_the_field():
     with pytest.raises(ValueError, match="slack_weight"):
         MPCConfig(slack_weight=-1.0)
     assert replace(MPCConfig(), horizon=10).horizon == 10
+
+
+@pytest.mark.parametrize("maneuver", [Maneuver.KEEP, Maneuver.RIGHT])
+def test_spral_reaches_the_optimum_of_mumps(controllers, maneuver):
+    """Another linear solver rounds differently, so the plans are not bit for bit the same,
+    but they are the same optimum to IPOPT's tolerance."""
+    from policies import MPCConfig
+
+    spral = LaneController(maneuver, ENV, MPCConfig(linear_solver="spral"))
+    y = ROAD.lane_centre(0)
+    cars = np.stack([constant_speed(30.0, y, V_REF - 3.0), constant_speed(-25.0, y, V_REF)], axis=1)
+    solutions = [
+        c.solve(truck_state(), np.zeros(2), 1, V_REF, prediction(cars))
+        for c in (controllers[maneuver], spral)
+    ]
+    assert all(s.success for s in solutions), [s.status for s in solutions]
+    reference, other = solutions
+    assert abs(other.cost - reference.cost) <= 1e-4 * abs(reference.cost)
+    np.testing.assert_allclose(other.states, reference.states, atol=1e-2)
+
+
+def test_a_linear_solver_ipopt_cannot_load_is_refused_when_the_controller_is_built():
+    from policies import MPCConfig
+    from policies.mpc.formulation import linear_solver_loads
+
+    if linear_solver_loads("ma27"):
+        pytest.skip("HSL's library is installed here")
+    config = MPCConfig(linear_solver="ma27")  # a valid name: whether it loads is the machine's
+    with pytest.raises(ValueError, match=r"linear_solver = 'ma27'.*libhsl"):
+        LaneController(Maneuver.KEEP, ENV, config)
+    with pytest.raises(ValueError, match=r"linear_solver = 'pardiso'.*'mumps', 'spral'"):
+        MPCConfig(linear_solver="pardiso")
+    # the default still builds and solves in the same process
+    solution = LaneController(Maneuver.KEEP, ENV).solve(
+        truck_state(), np.zeros(2), 1, V_REF, no_traffic()
+    )
+    assert solution.success

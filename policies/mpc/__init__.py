@@ -6,8 +6,9 @@ the only CasADi code), ``parameters`` (a prediction turned into per-stage parame
 ``controller`` (``LaneController``, which ties them).
 
 One CasADi NLP per controller ``j in {nc, lc, rc}``, built once from SX expressions and
-solved with IPOPT (``nlpsol``); parameterised by the initial state, the references, the
-previous input and the predicted trajectories of the surrounding vehicles.
+solved with IPOPT (``nlpsol``; its linear solver MUMPS unless ``MPCConfig.linear_solver``
+says otherwise); parameterised by the initial state, the references, the previous input and
+the predicted trajectories of the surrounding vehicles.
 
 Decision vector (stage-major, so that warm starts shift stage by stage)::
 

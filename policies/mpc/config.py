@@ -35,6 +35,10 @@ class Maneuver(str, Enum):
 NLP_FUNCTIONS = ("compiled", "interpreted")
 """The allowed ``MPCConfig.nlp_functions``."""
 
+LINEAR_SOLVERS = ("mumps", "spral", "ma27", "ma57", "ma77", "ma86", "ma97")
+"""The allowed ``MPCConfig.linear_solver``: the two IPOPT brings (MUMPS, SPRAL) and HSL's,
+which IPOPT loads at run time from ``libhsl.so`` when it is on the library path."""
+
 RESULT_NEUTRAL_FIELDS = ("nlp_functions",)
 """``MPCConfig`` fields that change how fast a plan is found, never the plan (tested bit
 for bit): a sweep's manifest leaves them out, so that a run made either way stays valid."""
@@ -95,6 +99,12 @@ class MPCConfig:
     machine and cached, ``policies.mpc.codegen``; without a C compiler it warns and
     interprets) or ``"interpreted"`` (CasADi's virtual machine). The results are the same
     bit for bit; compiled solves are about 1.25x faster."""
+    linear_solver: str = "mumps"
+    """IPOPT's sparse linear solver for the Newton steps (``LINEAR_SOLVERS``). MUMPS and SPRAL
+    come with CasADi's IPOPT; HSL's (``ma27``, ``ma57``, ...) need HSL's library, which its
+    licence keeps out of this package: IPOPT loads ``libhsl.so`` from the library path, and a
+    controller built with a solver IPOPT cannot load raises. Another solver rounds differently,
+    so the plans agree to IPOPT's tolerance, not bit for bit."""
 
     def __post_init__(self) -> None:
         check_integer("MPCConfig", "horizon", self.horizon, 2, 200)
@@ -120,6 +130,7 @@ class MPCConfig:
         counts = ("current_lane_vehicles", "target_lane_vehicles", "max_iterations")
         check_integers(self, (*counts, "funnel_steps"), 1)
         check_choice("MPCConfig", "nlp_functions", self.nlp_functions, NLP_FUNCTIONS)
+        check_choice("MPCConfig", "linear_solver", self.linear_solver, LINEAR_SOLVERS)
 
 
 KEEP_LANE_PARAMETERS = ("leader_rear", "band_low", "band_high")

@@ -12,7 +12,7 @@ import numpy as np
 
 from marl_highway.config import EnvConfig
 from policies.mpc.config import LaneProblem, Maneuver, MPCConfig
-from policies.mpc.formulation import build_solvers, linearised_model
+from policies.mpc.formulation import build_solvers, check_linear_solver, linearised_model
 from policies.mpc.parameters import references, stage_parameters, variable_bounds
 from policies.mpc.terminal import solve_dare, terminal_weights
 from policies.mpc.warmstart import Solution, initial_guess, shift
@@ -50,6 +50,7 @@ class LaneController:
         self.problem = LaneProblem(
             Maneuver(maneuver), env, MPCConfig() if config is None else config
         )
+        check_linear_solver(self.problem.config.linear_solver)  # here, not at the first solve
         self.terminal_matrix = terminal_matrix(self.problem)
         self.variable_bounds = variable_bounds(self.problem)  # the same for every solve
         self._solvers: dict[str, Any] | None = None

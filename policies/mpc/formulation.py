@@ -7,6 +7,7 @@ by name through ``StageLayout``, the decision vector is laid out by ``DecisionLa
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import casadi
@@ -15,6 +16,7 @@ import numpy as np
 from marl_highway.config import TruckConfig
 from marl_highway.costs import stage_cost
 from marl_highway.dynamics import rk4_step, truck_derivatives
+from marl_highway.validation import require
 from policies.mpc.codegen import compiled_library, warn_interpreted
 from policies.mpc.config import NU, NX, LaneProblem, Maneuver
 
@@ -139,6 +141,7 @@ def ipopt_options(problem: LaneProblem, warm: bool) -> dict[str, Any]:
         "ipopt.acceptable_tol": 10 * cfg.tolerance,
         "ipopt.acceptable_iter": 5,
         "error_on_fail": False,
+        "ipopt.linear_solver": cfg.linear_solver,
     }
     if warm:
         push = cfg.warm_bound_push
@@ -156,6 +159,34 @@ def ipopt_options(problem: LaneProblem, warm: bool) -> dict[str, Any]:
     return options
 
 
+@functools.cache
+def linear_solver_loads(linear_solver: str) -> bool:
+    """Whether IPOPT can use ``linear_solver`` in this process: HSL's solvers are loaded at
+    run time, and without their library IPOPT stops every solve with ``Invalid_Option``."""
+    x = casadi.SX.sym("x")
+    options = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
+    probe = casadi.nlpsol(
+        "linear_solver_probe",
+        "ipopt",
+        {"x": x, "f": (x - 1.0) ** 2},
+        {**options, "ipopt.linear_solver": linear_solver},
+    )
+    probe(x0=0.0)
+    return bool(probe.stats()["success"])
+
+
+def check_linear_solver(linear_solver: str) -> None:
+    """Raise ``ValueError`` naming ``MPCConfig.linear_solver`` unless IPOPT can use it."""
+    require(
+        linear_solver_loads(linear_solver),
+        "MPCConfig",
+        "linear_solver",
+        linear_solver,
+        "IPOPT cannot load it here (HSL's solvers need HSL's libhsl.so on the library path, "
+        "e.g. in LD_LIBRARY_PATH); 'mumps' and 'spral' come with CasADi",
+    )
+
+
 def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str, Any]:
     """The cold- and warm-start IPOPT solvers of the NLP and its constraint bounds;
     ``compiled`` says whether they evaluate the compiled functions (``MPCConfig.nlp_functions``).
@@ -164,6 +195,7 @@ def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str
     ``per_stage`` flattened column-major (stage by stage).
     """
     cfg = problem.config
+    check_linear_solver(cfg.linear_solver)
     n, m = cfg.horizon, problem.num_constraints
     states = casadi.SX.sym("X", NX, n + 1)
     inputs = casadi.SX.sym("U", NU, n)
