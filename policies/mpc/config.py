@@ -36,8 +36,8 @@ NLP_FUNCTIONS = ("compiled", "interpreted")
 """The allowed ``MPCConfig.nlp_functions``."""
 
 LINEAR_SOLVERS = ("mumps", "spral", "ma27", "ma57", "ma77", "ma86", "ma97")
-"""The allowed ``MPCConfig.linear_solver``: the two IPOPT brings (MUMPS, SPRAL) and HSL's,
-which IPOPT loads at run time from ``libhsl.so`` when it is on the library path."""
+"""The allowed ``MPCConfig.linear_solver``: the two CasADi's IPOPT ships with (MUMPS, SPRAL)
+and HSL's, which IPOPT loads at run time from ``libhsl.so`` when it is on the library path."""
 
 RESULT_NEUTRAL_FIELDS = ("nlp_functions",)
 """``MPCConfig`` fields that change how fast a plan is found, never the plan (tested bit
