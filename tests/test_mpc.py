@@ -284,8 +284,9 @@ def test_spral_reaches_the_optimum_of_mumps(controllers, maneuver):
     np.testing.assert_allclose(other.states, reference.states, atol=1e-2)
 
 
-def test_a_linear_solver_ipopt_cannot_load_is_refused_when_the_controller_is_built():
+def test_a_linear_solver_ipopt_cannot_load_is_refused_when_the_controller_is_built(monkeypatch):
     from policies import MPCConfig
+    from policies.mpc import formulation
     from policies.mpc.formulation import linear_solver_loads
 
     if linear_solver_loads("ma27"):
@@ -300,3 +301,9 @@ def test_a_linear_solver_ipopt_cannot_load_is_refused_when_the_controller_is_bui
         truck_state(), np.zeros(2), 1, V_REF, no_traffic()
     )
     assert solution.success
+    # the setting reaches IPOPT: past the check, every solve stops as IPOPT cannot load it,
+    # a counted failure rather than an exception
+    monkeypatch.setattr(formulation, "linear_solver_loads", lambda name: True)
+    unchecked = LaneController(Maneuver.KEEP, ENV, config)
+    failed = unchecked.solve(truck_state(), np.zeros(2), 1, V_REF, no_traffic())
+    assert not failed.success and failed.status == "Invalid_Option"

@@ -195,7 +195,7 @@ def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str
     ``per_stage`` flattened column-major (stage by stage).
     """
     cfg = problem.config
-    check_linear_solver(cfg.linear_solver)
+    check_linear_solver(cfg.linear_solver)  # again where an unpickled controller rebuilds
     n, m = cfg.horizon, problem.num_constraints
     states = casadi.SX.sym("X", NX, n + 1)
     inputs = casadi.SX.sym("U", NU, n)
