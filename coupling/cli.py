@@ -1,8 +1,12 @@
 """The ``marl-highway`` command line.
 
-Exit codes: 0 done, 1 some episode raised (``evaluate``), 2 a bad argument or an output
-folder holding another experiment (nothing is run or written), 130 / 143 interrupted by
-SIGINT / SIGTERM (every finished episode is kept; the message says how to resume).
+Exit codes: 0 done; 1 an internal error (a one-line message; ``--debug`` prints the
+traceback) or, for ``evaluate``, some episode raised; 2 a bad argument or an output folder
+holding another experiment (nothing is run or written); 130 / 143 interrupted by SIGINT /
+SIGTERM (every finished episode is kept; the message says how to resume).
+
+Each command first checks every argument (a bad one is exit 2 and nothing runs), then runs;
+an error raised while running is never reported as a bad argument.
 """
 
 from __future__ import annotations
@@ -17,9 +21,11 @@ import shlex
 import sys
 import tempfile
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import marl_highway
 from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment import SweepSettings, SweepTask, TableIEpisode, run_summary
 from coupling.experiment.sweep import pending_tasks, run_sweep
@@ -39,6 +45,15 @@ PROGRESS_WIDTH = 100
 
 class UsageError(Exception):
     """A bad argument found after parsing (e.g. an output path that cannot be written)."""
+
+
+def _checked(build: Callable[[], object]) -> object:
+    """``build()``, with a configuration's ``ValueError`` turned into a ``UsageError`` that
+    names the flag behind the field: argument checks happen before anything runs."""
+    try:
+        return build()
+    except ValueError as error:
+        raise UsageError(_with_flag(str(error))) from None
 
 
 # -- argument types: argparse turns their errors into "argument --flag: ..." and exit code 2 ------
@@ -188,7 +203,7 @@ def _warn(message: str) -> None:
 
 
 # -- run ------------------------------------------------------------------------------------------
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace) -> Callable[[], int]:
     if args.gif is not None:
         _check_file("--gif", args.gif)
     uses_predictor = args.controller in USES_PREDICTOR
@@ -206,7 +221,18 @@ def _run(args: argparse.Namespace) -> int:
     episode = TableIEpisode(options, predictor or DEFAULT_PREDICTOR)
     if args.overlay and args.gif is None:
         raise UsageError("argument --overlay: draws on the GIF; expected --gif FILE with it")
+    _checked(lambda: marl_highway.make_config(**options))
     task = SweepTask(args.controller, sigma, args.seed, exchange)
+    return lambda: _run_episode(args, episode, task, predictor, sigma)
+
+
+def _run_episode(
+    args: argparse.Namespace,
+    episode: TableIEpisode,
+    task: SweepTask,
+    predictor: str | None,
+    sigma: float | None,
+) -> int:
     summary = run_summary(episode, task, args.gif, overlays=args.overlay)
     summary.update(predictor=predictor, sigma=sigma)
     if args.json:
@@ -284,7 +310,7 @@ def _resume_command(argv: Sequence[str]) -> str:
     return shlex.join(["marl-highway", *kept])
 
 
-def _evaluate(args: argparse.Namespace) -> int:
+def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
     predictor_controllers = [c for c in args.controllers if c in USES_PREDICTOR]
     if not predictor_controllers and (args.predictor is not None or args.sigmas is not None):
         _warn(
@@ -296,23 +322,29 @@ def _evaluate(args: argparse.Namespace) -> int:
         exchanges = args.exchange or list(DEFAULT_EXCHANGES)
     elif args.exchange is not None:
         _warn("one truck has no other truck to predict; --exchange ignored")
-    settings = SweepSettings(
-        controllers=tuple(args.controllers),
-        sigmas=tuple(DEFAULT_SIGMAS if args.sigmas is None else args.sigmas),
-        scenarios=args.scenarios,
-        first_seed=args.first_seed,
-        predictor=args.predictor or DEFAULT_PREDICTOR,
-        num_cars=args.cars,
-        max_time=args.max_time,
-        num_trucks=args.trucks,
-        exchanges=tuple(exchanges),
+    settings = _checked(
+        lambda: SweepSettings(
+            controllers=tuple(args.controllers),
+            sigmas=tuple(DEFAULT_SIGMAS if args.sigmas is None else args.sigmas),
+            scenarios=args.scenarios,
+            first_seed=args.first_seed,
+            predictor=args.predictor or DEFAULT_PREDICTOR,
+            num_cars=args.cars,
+            max_time=args.max_time,
+            num_trucks=args.trucks,
+            exchanges=tuple(exchanges),
+        )
     )
     _check_folder("--out", args.out)
-    argv = args.argv
     if args.overwrite:
         total = len(settings.tasks)
     else:
-        total = pending_tasks(settings, args.out, retry_errors=args.retry_errors)
+        total = _checked(lambda: pending_tasks(settings, args.out, retry_errors=args.retry_errors))
+    return lambda: _run_sweep(args, settings, total)
+
+
+def _run_sweep(args: argparse.Namespace, settings: SweepSettings, total: int) -> int:
+    argv = args.argv
     progress = Progress(total)
     command = shlex.join(["marl-highway", *argv]) if args.record_command else None
     try:
@@ -366,6 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="marl-highway",
         description="Multi-agent highway: a truck-trailer among cooperative IDM cars.",
+    )
+    parser.add_argument(
+        "--debug", action="store_true", help="print the traceback of an internal error"
     )
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="run one episode and print a summary")
@@ -474,6 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` (default ``sys.argv[1:]``), check the arguments, run; the exit code."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     # the first run on a machine compiles the MPC's functions for a minute or two: say so
     logging.getLogger("policies.mpc.codegen").setLevel(logging.INFO)
@@ -482,13 +518,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.argv = argv
     try:
-        return args.handler(args)
+        command = args.handler(args)
     except UsageError as error:
         print(f"marl-highway: error: {error}", file=sys.stderr)
         return 2
-    except ValueError as error:
-        print(f"marl-highway: error: {_with_flag(str(error))}", file=sys.stderr)
+    try:
+        return command()
+    except UsageError as error:  # an argument only the run could check (--out's settings)
+        print(f"marl-highway: error: {error}", file=sys.stderr)
         return 2
+    except Exception as error:
+        if args.debug:
+            traceback.print_exc()
+        else:
+            logging.getLogger(__name__).debug("internal error", exc_info=True)
+        hint = "" if args.debug else " (rerun with --debug for the traceback)"
+        print(
+            f"marl-highway: internal error: {type(error).__name__}: {error}{hint}",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -88,6 +88,15 @@ class _View:
         centre = int(np.clip(np.floor(self.row(y)), 0, self.height - 1))
         return int(np.clip(centre - thickness // 2, 0, self.height - thickness))
 
+    def columns(self, x_start: float, x_end: float) -> tuple[int, int] | None:
+        """The first and last pixel column of the road span ``[x_start, x_end]`` m, clipped
+        to the frame; None if no column of it is in view. Columns are whole pixels so that a
+        span starting in the frame's last fractional column still gives ``first <= last``."""
+        left, right = np.clip([self.column(x_start), self.column(x_end)], -1, self.width + 1)
+        first = max(int(np.floor(left)), 0)
+        last = min(int(np.ceil(right)) - 1, self.width - 1)
+        return (first, last) if first <= last else None
+
     def points(self, points: np.ndarray) -> list[tuple[float, float]]:
         points = np.asarray(points, dtype=np.float64)
         return list(zip(self.column(points[:, 0]), self.row(points[:, 1]), strict=True))
@@ -99,12 +108,12 @@ def _draw_road(draw: ImageDraw.ImageDraw, world: World, view: _View, verge: floa
     draw.rectangle(
         (0, round(view.row(road.width)), view.width - 1, round(view.row(0.0)) - 1), fill=ASPHALT
     )
-    exit_column = view.column(road.exit_position)
-    if exit_column < view.width:  # the exit lane beyond lane 0, from the exit on
+    exit_strip = view.columns(road.exit_position, np.inf)
+    if exit_strip is not None:  # the exit lane beyond lane 0, from the exit on
         draw.rectangle(
-            (max(exit_column, 0), round(view.row(0.0)), view.width - 1, view.height - 1),
-            fill=EXIT,
+            (exit_strip[0], round(view.row(0.0)), exit_strip[1], view.height - 1), fill=EXIT
         )
+        exit_column = round(view.column(road.exit_position))
         if exit_column >= 0:
             draw.rectangle((exit_column - 1, 0, exit_column + 1, view.height - 1), fill=EXIT)
     thickness = max(1, round(0.15 * view.scale))
@@ -118,10 +127,9 @@ def _draw_road(draw: ImageDraw.ImageDraw, world: World, view: _View, verge: floa
             draw.rectangle((0, top, view.width - 1, bottom), fill=MARKING)
             continue
         for start in dash_starts:
-            left, right = view.column(start), view.column(start + dash)
-            if right >= 0 and left < view.width:
-                box = (max(left, 0), top, min(right, view.width - 1), bottom)
-                draw.rectangle(box, fill=MARKING)
+            span = view.columns(start, start + dash)
+            if span is not None:
+                draw.rectangle((span[0], top, span[1], bottom), fill=MARKING)
     font = ImageFont.load_default()
     first_post = np.ceil(view.x_start / POST_SPACING) * POST_SPACING
     for post in np.arange(first_post, view.x_start + view.width / view.scale, POST_SPACING):

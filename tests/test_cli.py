@@ -79,3 +79,24 @@ def test_unknown_controller_is_named(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "--controllers", "dc-mpc,warp-drive"])
     assert "warp-drive" in capsys.readouterr().err
+
+
+def test_an_internal_error_is_exit_1_with_one_line_and_a_traceback_under_debug(
+    monkeypatch, tmp_path, capsys
+):
+    """Only bad arguments are exit 2; an error while running (here a ValueError from deep in
+    the episode, as the render crash was) is exit 1, traceback-free unless --debug."""
+    import coupling.experiment.episodes as episodes
+
+    def broken(*args, **kwargs):
+        raise ValueError("x1 must be greater than or equal to x0")
+
+    monkeypatch.setattr(episodes, "run_summary", broken)
+    monkeypatch.setattr("coupling.cli.run_summary", broken)
+    argv = ["run", "--cars", "2", "--max-time", "0.4", "--gif", str(tmp_path / "x.gif")]
+    assert main(argv) == 1
+    error = capsys.readouterr().err
+    assert "internal error: ValueError: x1 must be" in error and "Traceback" not in error
+    assert "--debug" in error
+    assert main(["--debug", *argv]) == 1
+    assert "Traceback" in capsys.readouterr().err

@@ -114,3 +114,55 @@ def test_human_mode_opens_a_window_and_updates_it():
     assert env._figure is figure and len(figure.axes[0].images) == 1
     assert not np.array_equal(first, figure.axes[0].images[0].get_array())
     env.close()
+
+
+@pytest.mark.parametrize("num_lanes", [2, 3, 6])
+def test_every_frame_renders_wherever_the_truck_is_and_at_any_scale(num_lanes):
+    """Dashes, posts and the exit strip start at fractional columns near the frame's edges;
+    every such frame must render (a dash from column 959.4 once gave a box with x0 > x1)."""
+    from dataclasses import replace
+
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    env = marl_highway.parallel_env(num_cars=4, num_lanes=num_lanes)
+    env.reset(seed=0)
+    world = env.world
+
+    @settings(max_examples=300, deadline=None, derandomize=True)
+    @given(
+        x=st.floats(-50.0, 400.0),
+        fraction=st.sampled_from([0.0, 0.01, 0.4, 0.5, 0.6, 0.99]),
+        scale=st.sampled_from([1.0, 2.5, 3.3, 7.7, 8.0, 12.0]),
+        behind=st.floats(5.0, 80.0),
+        ahead=st.floats(5.0, 120.0),
+    )
+    def renders(x, fraction, scale, behind, ahead):
+        state = world.state.copy()
+        # a joint whose frame edge falls ``fraction`` of a pixel after a dash's start
+        state[:, 0] += np.floor(x * scale) / scale + fraction / scale - state[0, 0]
+        moved = replace(world, state=state)
+        frame = render_frame(moved, pixels_per_metre=scale, behind=behind, ahead=ahead)
+        assert frame.shape[1] == round((behind + ahead) * scale) and frame.dtype == np.uint8
+
+    renders()
+
+
+def test_every_frame_of_whole_episodes_renders_to_a_gif(tmp_path):
+    """Several seeds, the whole episode, past the exit and after cars crash or leave."""
+    from PIL import Image
+
+    from marl_highway import save_gif
+
+    for seed in range(3):
+        env = marl_highway.parallel_env(num_cars=10, render_mode="rgb_array")
+        env.reset(seed=seed)
+        frames = [env.render()]
+        while env.agents:
+            env.step({agent: np.array([0.0, 0.5]) for agent in env.agents})
+            frames.append(env.render())
+        front = env.world.state[0, 0] + env.world.front_length[0]
+        assert front > env.config.road.exit_position  # drove to the exit strip and past it
+        path = save_gif(frames, tmp_path / f"episode_{seed}.gif", fps=5)
+        with Image.open(path) as image:
+            assert image.n_frames == len(frames)
