@@ -335,6 +335,7 @@ def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
             exchanges=tuple(exchanges),
         )
     )
+    _checked(lambda: marl_highway.make_config(**settings.episode.env_options))
     _check_folder("--out", args.out)
     if args.overwrite:
         total = len(settings.tasks)
