@@ -28,9 +28,17 @@ from pathlib import Path
 import marl_highway
 from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment import SweepSettings, SweepTask, TableIEpisode, run_summary
-from coupling.experiment.sweep import pending_tasks, run_sweep
+from coupling.experiment.sweep import pending_tasks, run_sweep, settings_episode
 from coupling.overlays import OVERLAY_KINDS
-from coupling.registry import CONTROLLERS, PREDICTORS, USES_PREDICTOR
+from coupling.registry import (
+    CONTROLLERS,
+    PREDICTORS,
+    USES_PREDICTOR,
+    USES_SIGMA,
+    split_controller,
+    uses_sigma,
+)
+from coupling.tuning import SECTIONS
 from marl_highway.config import MAX_TRUCKS
 from marl_highway.evaluation import Interrupted, SettingsMismatch
 
@@ -39,6 +47,7 @@ DEFAULT_SIGMA = 0.1
 DEFAULT_SIGMAS = (0.1, 0.5, 1.0)
 DEFAULT_EXCHANGE = "broadcast"
 DEFAULT_EXCHANGES = ("constant-velocity", "broadcast")
+DEFAULT_CONTROLLERS = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
 PROGRESS_WIDTH = 100
 """Columns of the progress bar when the terminal reports no width."""
 
@@ -124,8 +133,41 @@ def _name_list(allowed: Sequence[str], what: str) -> Callable[[str], list[str]]:
     return parse
 
 
-_names = _name_list(CONTROLLERS, "controller")
 _exchanges = _name_list(TRUCK_PREDICTIONS, "exchange")
+
+
+def _controller_specs(text: str) -> list[str]:
+    """Comma separated controller specs ``controller[@predictor]``, each once."""
+    specs = [part.strip() for part in text.split(",") if part.strip()]
+    if not specs:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected {CONTROLLER_HELP}")
+    for spec in specs:
+        try:
+            split_controller(spec, DEFAULT_PREDICTOR)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"unknown controller {spec!r}; allowed: {CONTROLLER_HELP}"
+            ) from None
+    if len(set(specs)) != len(specs):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each name once")
+    return specs
+
+
+_controller_specs.__name__ = "controller names"
+CONTROLLER_HELP = (
+    f"{', '.join(CONTROLLERS)}, each optionally with @PREDICTOR ({', '.join(PREDICTORS)})"
+)
+
+
+def _setting(text: str) -> tuple[str, str]:
+    """``KEY=VALUE`` of ``--set``; the key is checked by the settings themselves."""
+    key, equals, value = text.partition("=")
+    if not equals or not key.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; expected SECTION.FIELD=VALUE, e.g. "
+            "mpc.lateral_margin=0.8 (sections: " + ", ".join((*SECTIONS, "cost")) + ")"
+        )
+    return key.strip(), value.strip()
 
 
 def _overlays(text: str) -> tuple[str, ...]:
@@ -210,7 +252,11 @@ def _run(args: argparse.Namespace) -> Callable[[], int]:
     if not uses_predictor and (args.predictor is not None or args.sigma is not None):
         _warn(f"controller {args.controller!r} uses no predictor; --predictor/--sigma ignored")
     predictor = (args.predictor or DEFAULT_PREDICTOR) if uses_predictor else None
-    sigma = (DEFAULT_SIGMA if args.sigma is None else args.sigma) if uses_predictor else None
+    sigma = None
+    if predictor in USES_SIGMA:
+        sigma = DEFAULT_SIGMA if args.sigma is None else args.sigma
+    elif predictor is not None and args.sigma is not None:
+        _warn(f"predictor {predictor!r} adds no noise; --sigma ignored (recorded as null)")
     options: dict = {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time}
     exchange = None
     if args.trucks > 1:
@@ -218,10 +264,12 @@ def _run(args: argparse.Namespace) -> Callable[[], int]:
         exchange = args.exchange or DEFAULT_EXCHANGE
     elif args.exchange is not None:
         _warn("one truck has no other truck to predict; --exchange ignored")
-    episode = TableIEpisode(options, predictor or DEFAULT_PREDICTOR)
     if args.overlay and args.gif is None:
         raise UsageError("argument --overlay: draws on the GIF; expected --gif FILE with it")
-    _checked(lambda: marl_highway.make_config(**options))
+    episode = _checked(
+        lambda: settings_episode(options, predictor or DEFAULT_PREDICTOR, args.settings)
+    )
+    _checked(lambda: marl_highway.make_config(**episode.env_options))
     task = SweepTask(args.controller, sigma, args.seed, exchange)
     return lambda: _run_episode(args, episode, task, predictor, sigma)
 
@@ -311,11 +359,19 @@ def _resume_command(argv: Sequence[str]) -> str:
 
 
 def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
-    predictor_controllers = [c for c in args.controllers if c in USES_PREDICTOR]
+    predictor = args.predictor or DEFAULT_PREDICTOR
+    predictor_controllers = [c for c in args.controllers if c.partition("@")[0] in USES_PREDICTOR]
     if not predictor_controllers and (args.predictor is not None or args.sigmas is not None):
         _warn(
             f"controller(s) {', '.join(args.controllers)} use no predictor; "
             "--predictor/--sigmas ignored"
+        )
+    elif args.sigmas is not None and not any(
+        uses_sigma(c, predictor) for c in predictor_controllers
+    ):
+        _warn(
+            "no controller's predictor adds noise; each episode runs once per seed and is "
+            "reported under every --sigmas value"
         )
     exchanges: list[str] = []
     if args.trucks > 1:
@@ -461,14 +517,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument(
         "--controllers",
-        type=_names,
-        default=["dc-mpc", "dc-mpc-previous-plan", "pp-dmpc"],
-        help="comma separated",
+        type=_controller_specs,
+        default=list(DEFAULT_CONTROLLERS),
+        help=f"comma separated, each one of {CONTROLLER_HELP} "
+        f"(default {','.join(DEFAULT_CONTROLLERS)})",
     )
     sweep.add_argument(
         "--predictor", default=None, choices=PREDICTORS, help=f"default {DEFAULT_PREDICTOR}"
     )
     sweep.add_argument("--cars", type=_integer(0), default=10, help="number of cars (default 10)")
+    sweep.add_argument("--lanes", type=_integer(1), default=3, help="number of lanes (default 3)")
     sweep.add_argument(
         "--max-time", type=_positive_number, default=30.0, help="episode length in s"
     )
@@ -498,7 +556,23 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--retry-errors", action="store_true", help="rerun the episodes recorded as errors"
     )
-    sweep.add_argument("--figures", action="store_true", help="also write the figures")
+    sweep.add_argument(
+        "--figures",
+        action="store_true",
+        help="also write the figures (needs matplotlib: pip install 'marl-highway[viz]')",
+    )
+    for command in (run, sweep):
+        command.add_argument(
+            "--set",
+            dest="settings",
+            type=_setting,
+            action="append",
+            default=[],
+            metavar="SECTION.FIELD=VALUE",
+            help="a tuning setting, repeatable (sections: "
+            + ", ".join((*SECTIONS, "cost"))
+            + "; e.g. mpc.lateral_margin=0.8, idm.yield_law=switch, cost.speed=30)",
+        )
     sweep.add_argument(
         "--no-record-command",
         dest="record_command",

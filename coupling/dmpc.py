@@ -70,8 +70,10 @@ class DMPCResult:
     """The outcome of Algorithm 1 for one controller and step.
 
     ``iterations`` counts planning steps (``p + 1`` at the exit); ``losses`` holds
-    ``L^1, L^2, ...``; ``plans`` every iterate's planned solution and ``predictions`` the
-    predictions ``Xh^0, Xh^1, ...`` (for figures); ``solve_time`` sums the solves, s.
+    ``L^1, L^2, ...`` and ``first_loss`` the four terms of ``L^1`` (``LOSS_COMPONENTS``;
+    empty when the first plan failed); ``plans`` every iterate's planned solution and
+    ``predictions`` the predictions ``Xh^0, Xh^1, ...`` (for figures); ``solve_time`` sums
+    the solves, s.
     """
 
     solution: Solution
@@ -82,6 +84,7 @@ class DMPCResult:
     plans: list[Solution] = field(default_factory=list)
     predictions: list[Prediction] = field(default_factory=list)
     ego_iterates: list[EgoPlan] = field(default_factory=list)
+    first_loss: tuple[float, ...] = ()
 
     @property
     def converged(self) -> bool:
@@ -135,18 +138,30 @@ def blend_predictions(new: Prediction, old: Prediction, weight: float) -> Predic
     )
 
 
+LOSS_COMPONENTS = ("prediction_states", "prediction_inputs", "plan_states", "plan_inputs")
+"""The four terms of the loss, in the paper's order."""
+
+
+def loss_components(
+    prediction: Prediction, previous_prediction: Prediction, plan: EgoPlan, previous_plan: EgoPlan
+) -> tuple[float, float, float, float]:
+    """The four norms of the paper's loss ``L`` between two iterates (``LOSS_COMPONENTS``):
+    ``|Xh - Xh'|``, ``|Uh - Uh'|``, ``|X_e - X_e'|``, ``|U_e - U_e'|``."""
+    states, inputs = _masked(prediction)
+    previous_states, previous_inputs = _masked(previous_prediction)
+    return (
+        float(np.linalg.norm(states - previous_states)),
+        float(np.linalg.norm(inputs - previous_inputs)),
+        float(np.linalg.norm(plan.states - previous_plan.states)),
+        float(np.linalg.norm(plan.inputs - previous_plan.inputs)),
+    )
+
+
 def loss(
     prediction: Prediction, previous_prediction: Prediction, plan: EgoPlan, previous_plan: EgoPlan
 ) -> float:
     """The paper's loss ``L`` between two iterates (eq. loss-function)."""
-    states, inputs = _masked(prediction)
-    previous_states, previous_inputs = _masked(previous_prediction)
-    return float(
-        np.linalg.norm(states - previous_states)
-        + np.linalg.norm(inputs - previous_inputs)
-        + np.linalg.norm(plan.states - previous_plan.states)
-        + np.linalg.norm(plan.inputs - previous_plan.inputs)
-    )
+    return float(sum(loss_components(prediction, previous_prediction, plan, previous_plan)))
 
 
 def predict_and_plan(
@@ -169,21 +184,28 @@ def predict_and_plan(
     ego_weight, prediction_weight = config.weights(prediction.num_vehicles)
     previous_loss = np.inf
     losses: list[float] = []
+    first_loss: tuple[float, ...] = ()
     plans: list[Solution] = []
     predictions = [prediction]
     ego_iterates = [ego]
     solve_time = 0.0
     warm = initial_guess
+
+    def result(chosen: Solution, termination: str) -> DMPCResult:
+        # a failed planning step counts as one: the iteration made it
+        iterations = len(plans) + (termination == SOLVER_FAILURE)
+        kept = keep_iterates
+        return DMPCResult(
+            chosen, iterations, losses, termination, solve_time,
+            plans if kept else [], predictions if kept else [], ego_iterates if kept else [],
+            first_loss,
+        )  # fmt: skip
+
     for _ in range(config.max_iterations + 1):
         solution = plan_for(prediction, warm)
         solve_time += solution.solve_time
         if not solution.success:
-            best = plans[-1] if plans else solution
-            return DMPCResult(
-                best, len(plans) + 1, losses, SOLVER_FAILURE, solve_time,
-                plans if keep_iterates else [], predictions if keep_iterates else [],
-                ego_iterates if keep_iterates else [],
-            )  # fmt: skip
+            return result(plans[-1] if plans else solution, SOLVER_FAILURE)
         plans.append(solution)
         warm = solution
         updated = EgoPlan(
@@ -191,28 +213,18 @@ def predict_and_plan(
             inputs=ego_weight * solution.inputs + (1.0 - ego_weight) * ego.inputs,
         )
         blended = blend_predictions(predict(updated), prediction, prediction_weight)
-        current_loss = loss(blended, prediction, updated, ego)
+        components = loss_components(blended, prediction, updated, ego)
+        current_loss = float(sum(components))
+        if not losses:
+            first_loss = components
         losses.append(current_loss)
         ego, prediction = updated, blended
         if keep_iterates:
             predictions.append(prediction)
             ego_iterates.append(ego)
         if previous_loss < current_loss:
-            termination, chosen = LOSS_INCREASED, plans[-2]
-            break
+            return result(plans[-2], LOSS_INCREASED)
         if current_loss < config.tolerance:
-            termination, chosen = CONVERGED, plans[-1]
-            break
+            return result(plans[-1], CONVERGED)
         previous_loss = current_loss
-    else:
-        termination, chosen = MAX_ITERATIONS, plans[-1]
-    return DMPCResult(
-        chosen,
-        len(plans),
-        losses,
-        termination,
-        solve_time,
-        plans if keep_iterates else [],
-        predictions if keep_iterates else [],
-        ego_iterates if keep_iterates else [],
-    )
+    return result(plans[-1], MAX_ITERATIONS)

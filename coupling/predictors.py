@@ -25,7 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from marl_highway.config import EnvConfig
-from marl_highway.validation import check_number
+from marl_highway.validation import check_choice, check_number
 from marl_highway.world import (
     OBS,
     World,
@@ -155,9 +155,9 @@ class PolicyPredictor:
     def policy_for(self, slot: int) -> Any:
         return self.policies.get(agent_name(slot, self.config.num_trucks), self.default_policy)
 
-    def noise(self, horizon: int, count: int) -> np.ndarray:
-        """``(horizon, count)`` additive noise on the cars' accelerations, m/s^2 (none
-        here; ``ModelPredictor`` draws it)."""
+    def noise(self, horizon: int, count: int, observation: np.ndarray | None = None) -> np.ndarray:
+        """``(horizon, count)`` additive noise on the cars' accelerations, m/s^2, for a
+        prediction from ``observation`` (none here; ``ModelPredictor`` draws it)."""
         return np.zeros((horizon, count))
 
     def groups(self, slots: np.ndarray) -> list[tuple[Any, np.ndarray, np.ndarray]]:
@@ -228,7 +228,7 @@ class PolicyPredictor:
             [ego_plan.states[:horizon], *(np.asarray(t)[:horizon] for t in pinned.values())],
             axis=1,
         )
-        noise = self.noise(horizon, slots.size)
+        noise = self.noise(horizon, slots.size, observation)
         groups = self.groups(slots)
         if not self.reference and len(groups) == 1 and hasattr(groups[0][0], "rollout"):
             states, inputs = groups[0][0].rollout(
@@ -305,15 +305,25 @@ def with_pinned(
     return full_states, full_inputs
 
 
+NOISE_DRAWS = ("per-call", "per-step")
+"""The allowed ``ModelPredictor.noise_draws``."""
+
+
 class ModelPredictor(PolicyPredictor):
     """The paper's predictor: the cars' true cooperative-IDM models conditioned on the ego
     plan, with ``N(0, sigma)`` added to each car's acceleration at every predicted step and
     the result kept within the cars' limits (+-4 m/s^2).
 
-    ``sigma`` in m/s^2. The noise comes from its own generator, which has one seed path:
-    ``reset(seed)`` (``run_episode`` calls it with a seed derived from the episode's, through
-    the truck policy's ``reset``); until a seeded reset it is seeded with 0, so a predictor
-    used without one still gives the same numbers on every run. ``policies`` as in
+    ``sigma`` in m/s^2. ``noise_draws`` says when the noise is drawn anew: ``"per-call"``
+    (every call, the paper's reading: two predictions on the same plan differ by the noise)
+    or ``"per-step"`` (common random numbers within a control step: every call on the same
+    newest observation, e.g. all Algorithm 1 iterates of a step, adds the same draws, so
+    that iterates follow the plan, not the noise; a new observation draws anew).
+
+    The noise comes from its own generator, which has one seed path: ``reset(seed)``
+    (``run_episode`` calls it with a seed derived from the episode's, through the truck
+    policy's ``reset``); until a seeded reset it is seeded with 0, so a predictor used
+    without one still gives the same numbers on every run. ``policies`` as in
     ``PolicyPredictor`` (default: cooperative IDM).
     """
 
@@ -323,22 +333,36 @@ class ModelPredictor(PolicyPredictor):
         sigma: float = 0.1,
         policies: Mapping[str, Any] | None = None,
         reference: bool = False,
+        noise_draws: str = "per-call",
     ) -> None:
         check_number("ModelPredictor", "sigma", sigma, minimum=0)
+        check_choice("ModelPredictor", "noise_draws", noise_draws, NOISE_DRAWS)
         super().__init__(config, policies, reference)
         self.sigma = float(sigma)
+        self.noise_draws = noise_draws
         self.rng = np.random.default_rng(0)
+        self._step_draws: tuple[bytes, np.ndarray] | None = None
 
     def reset(self, seed: int | None = None) -> None:
         """Reseed the noise with ``seed``; ``None`` keeps the current stream, so that a
         predictor is reproducible unless a seed says otherwise."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+        self._step_draws = None
 
-    def noise(self, horizon: int, count: int) -> np.ndarray:
-        if self.sigma > 0:
-            return self.rng.normal(0.0, self.sigma, size=(horizon, count))
-        return np.zeros((horizon, count))
+    def noise(self, horizon: int, count: int, observation: np.ndarray | None = None) -> np.ndarray:
+        if self.sigma == 0:
+            return np.zeros((horizon, count))
+        if self.noise_draws == "per-step" and observation is not None:
+            key = np.ascontiguousarray(observation).tobytes()
+            if self._step_draws is not None and self._step_draws[0] == key:
+                draws = self._step_draws[1]
+                if draws.shape == (horizon, count):
+                    return draws
+            draws = self.rng.normal(0.0, self.sigma, size=(horizon, count))
+            self._step_draws = (key, draws)
+            return draws
+        return self.rng.normal(0.0, self.sigma, size=(horizon, count))
 
 
 class TruckAwarePredictor:

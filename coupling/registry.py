@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from coupling.exchange import TRUCK_PREDICTIONS, OtherTrucks, PlanExchange
@@ -12,8 +13,9 @@ from coupling.predictors import (
     TruckAwarePredictor,
 )
 from coupling.trucks import DCMPCPolicy, PPDMPCPolicy
+from coupling.tuning import Tuning
 from marl_highway.config import EnvConfig
-from marl_highway.validation import check_choice
+from marl_highway.validation import check_choice, require
 from marl_highway.world import agent_name, truck_agents
 from policies import CooperativeIDMPolicy, MPCConfig, MPCTruckPolicy, keep_lane_truck_policy
 
@@ -30,7 +32,30 @@ USES_PREDICTOR = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan")
 
 PREDICTORS = ("model", "policy", "constant-velocity")
 """``model``: the cars' true cooperative IDM plus ``N(0, sigma)`` acceleration noise;
-``policy``: the cars' own policy objects rolled forward; ``constant-velocity``."""
+``policy``: the cars' own policy objects rolled forward (exact: no noise);
+``constant-velocity``."""
+
+USES_SIGMA = ("model",)
+"""The predictors whose predictions depend on ``sigma``."""
+
+
+def split_controller(spec: str, default_predictor: str) -> tuple[str, str | None]:
+    """``(controller, predictor)`` of a controller spec ``"controller[@predictor]"`` (e.g.
+    ``"pp-dmpc@policy"``: PP-DMPC on the cars' own policies); the predictor is
+    ``default_predictor`` without ``@``, and None for a controller that uses none."""
+    controller, _, predictor = str(spec).partition("@")
+    check_choice("", "controller", controller, CONTROLLERS)
+    if controller not in USES_PREDICTOR:
+        require(not predictor, "", "controller", spec, f"{controller!r} uses no predictor")
+        return controller, None
+    predictor = predictor or default_predictor
+    check_choice("", "predictor", predictor, PREDICTORS)
+    return controller, predictor
+
+
+def uses_sigma(spec: str, default_predictor: str) -> bool:
+    """Whether the episodes of the controller spec depend on the predictor noise sigma."""
+    return split_controller(spec, default_predictor)[1] in USES_SIGMA
 
 
 def make_predictor(
@@ -38,11 +63,23 @@ def make_predictor(
     config: EnvConfig,
     sigma: float = 0.1,
     car_policies: dict[str, Any] | None = None,
+    tuning: Tuning | None = None,
 ):
-    """The predictor called ``name`` (see ``PREDICTORS``) for the env ``config``."""
+    """The predictor called ``name`` (see ``PREDICTORS``) for the env ``config``; ``model``
+    and ``policy`` roll ``car_policies`` (agent id -> policy; default cooperative IDM with
+    ``tuning.idm``), ``model`` draws its noise as ``tuning.predictor`` says."""
     check_choice("", "predictor", name, PREDICTORS)
+    tuning = Tuning() if tuning is None else tuning
+    if car_policies is None:
+        cars = CooperativeIDMPolicy(road=config.road, config=tuning.idm)
+        car_policies = {
+            agent_name(slot, config.num_trucks): cars
+            for slot in range(config.num_trucks, config.num_vehicles)
+        }
     if name == "model":
-        return ModelPredictor(config, sigma=sigma)
+        return ModelPredictor(
+            config, sigma=sigma, policies=car_policies, noise_draws=tuning.predictor.noise_draws
+        )
     if name == "policy":
         return PolicyPredictor(config, car_policies)
     return ConstantVelocityPredictor(config.dt)
@@ -58,28 +95,33 @@ def make_truck_policy(
     exchange: PlanExchange | None = None,
     other_trucks: str = "constant-velocity",
     mpc: MPCConfig | None = None,
+    tuning: Tuning | None = None,
 ):
     """The truck's policy called ``name`` (see ``CONTROLLERS``) for the env ``config``;
-    every planner and predictor takes ``dt``, limits and costs from ``config`` and the MPCs
-    their tuning from ``mpc`` (default ``MPCConfig()``). Among several trucks, ``agent``
-    names this one, ``exchange`` is the run's ``PlanExchange`` and ``other_trucks``
-    (``TRUCK_PREDICTIONS``) says how it predicts the others."""
+    every planner and predictor takes ``dt``, limits and costs from ``config``, and its
+    tuning from ``tuning`` (default ``Tuning()``; ``mpc``, if given, replaces its MPC
+    tuning). Among several trucks, ``agent`` names this one, ``exchange`` is the run's
+    ``PlanExchange`` and ``other_trucks`` (``TRUCK_PREDICTIONS``) says how it predicts the
+    others."""
     check_choice("", "controller", name, CONTROLLERS)
+    tuning = Tuning() if tuning is None else tuning
+    if mpc is not None:
+        tuning = replace(tuning, mpc=mpc)
     if name == "keep-lane":
         return keep_lane_truck_policy(config.road, config.truck.reference_speed)
-    mpc = MPCConfig() if mpc is None else mpc
+    mpc, decision = tuning.mpc, tuning.decision
     if name == "mpc":
-        return MPCTruckPolicy(config, mpc)
-    chosen = make_predictor(predictor, config, sigma, car_policies)
+        return MPCTruckPolicy(config, mpc, decision)
+    chosen = make_predictor(predictor, config, sigma, car_policies, tuning)
     if config.num_trucks > 1:
         view = OtherTrucks(other_trucks, config, mpc.horizon, exchange)
         chosen = TruckAwarePredictor(chosen, view)
     coupling = {"agent": agent, "exchange": exchange}
     if name == "dc-mpc":
-        return DCMPCPolicy(chosen, config, mpc, **coupling)
+        return DCMPCPolicy(chosen, config, mpc, decision, **coupling)
     if name == "dc-mpc-previous-plan":
-        return DCMPCPolicy(chosen, config, mpc, conditioning="previous-plan", **coupling)
-    return PPDMPCPolicy(chosen, config, mpc, **coupling)
+        return DCMPCPolicy(chosen, config, mpc, decision, conditioning="previous-plan", **coupling)
+    return PPDMPCPolicy(chosen, config, mpc, decision, tuning.dmpc, **coupling)
 
 
 def make_policies(
@@ -90,16 +132,19 @@ def make_policies(
     other_trucks: str = "constant-velocity",
     exchange: PlanExchange | None = None,
     mpc: MPCConfig | None = None,
+    tuning: Tuning | None = None,
 ) -> dict[str, Any]:
-    """Every agent's policy: all cars on one shared cooperative IDM, every truck on its own
-    ``controller`` (whose ``policy`` predictor, if chosen, rolls that very car policy) with
-    the MPC tuning ``mpc`` (default ``MPCConfig()``).
+    """Every agent's policy: all cars on one shared cooperative IDM (``tuning.idm``), every
+    truck on its own ``controller`` (whose ``model`` or ``policy`` predictor rolls that very
+    car policy) with ``tuning`` (default ``Tuning()``; ``mpc``, if given, replaces its MPC
+    tuning).
 
     With several trucks, each predicts the others by ``other_trucks`` (``TRUCK_PREDICTIONS``)
     and they share ``exchange`` (default: a new ``PlanExchange`` with one step of delay), on
     which each publishes its plans and registers its policy."""
     check_choice("", "other_trucks", other_trucks, TRUCK_PREDICTIONS)
-    cars = CooperativeIDMPolicy(road=config.road)
+    tuning = Tuning() if tuning is None else tuning
+    cars = CooperativeIDMPolicy(road=config.road, config=tuning.idm)
     num_trucks = config.num_trucks
     policies: dict[str, Any] = {
         agent_name(slot, num_trucks): cars for slot in range(num_trucks, config.num_vehicles)
@@ -118,6 +163,7 @@ def make_policies(
             exchange=exchange if num_trucks > 1 else None,
             other_trucks=other_trucks,
             mpc=mpc,
+            tuning=tuning,
         )
         if exchange is not None:
             exchange.register(agent, policies[agent])

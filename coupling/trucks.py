@@ -6,18 +6,20 @@ only in how the prediction and the plan meet (paper Sec. VI-B).
 
 from __future__ import annotations
 
+import copy
 import time
 from typing import Any
 
 import numpy as np
 
-from coupling.dmpc import DMPCConfig, predict_and_plan
+from coupling.dmpc import DMPCConfig, loss_components, predict_and_plan
 from coupling.exchange import PlanExchange
 from coupling.predictors import as_predictor
 from marl_highway.config import EnvConfig
 from marl_highway.validation import check_choice, require
 from policies import (
     DecisionConfig,
+    EgoPlan,
     LaneController,
     MPCConfig,
     MPCTruckPolicy,
@@ -25,6 +27,9 @@ from policies import (
     Solution,
     keep_lane_plan,
 )
+
+TWIN_STREAM = 0x4E4F495345
+"""Mixed into the episode's seed for the noise-floor twin's stream ("NOISE")."""
 
 CONDITIONINGS = ("keep-lane", "previous-plan")
 """What DC-MPC conditions its prediction on: ``keep-lane``, a constant-velocity keep-lane
@@ -147,9 +152,14 @@ class PPDMPCPolicy(PredictingTruckPolicy):
 
     ``dmpc`` holds ``p_max``, the weights and ``epsilon``. ``diagnostics.extra[j]`` carries,
     per controller ``j``: ``iterations``, ``losses`` and ``termination`` (``"converged"``,
-    ``"loss increased"``, ``"p_max reached"`` or ``"solver failure"``). With
+    ``"loss increased"``, ``"p_max reached"`` or ``"solver failure"``) and
+    ``first_loss``, the four terms of ``L^1`` (``coupling.dmpc.LOSS_COMPONENTS``). With
     ``keep_iterates`` the last step's full ``DMPCResult`` per controller is kept in
-    ``last_results`` (for figures).
+    ``last_results`` (for figures). With ``measure_noise_floor`` each run also reports
+    ``noise_floor``: the prediction terms of the loss, ``w (|Xh_a - Xh_b| + |Uh_a -
+    Uh_b|)``, between two predictions on the run's initial plan by a twin of the predictor
+    with a noise stream of its own (so the episode itself is unchanged): what ``L^1`` would
+    be if the plan did not move at all.
     """
 
     def __init__(
@@ -163,11 +173,45 @@ class PPDMPCPolicy(PredictingTruckPolicy):
         keep_iterates: bool = False,
         agent: str | None = None,
         exchange: PlanExchange | None = None,
+        measure_noise_floor: bool = False,
     ) -> None:
         self.dmpc = DMPCConfig() if dmpc is None else dmpc
         self.keep_iterates = keep_iterates
+        self.measure_noise_floor = measure_noise_floor
         self.last_results: dict[str, Any] = {}
+        self.twin: Any = None
         super().__init__(predictor, env, config, decision, history_length, agent, exchange)
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.twin = None
+        if getattr(self, "measure_noise_floor", False):
+            self.twin = copy.deepcopy(self.predictor)
+            reset = getattr(self.twin, "reset", None)
+            if callable(reset):
+                twin_seed = None
+                if seed is not None:
+                    twin_seed = int(
+                        np.random.SeedSequence([seed, TWIN_STREAM]).generate_state(1)[0]
+                    )
+                reset(seed=twin_seed)
+
+    def noise_floor(self, history: np.ndarray, plan: EgoPlan) -> float:
+        """The prediction terms of the loss between two twin predictions on ``plan``; its
+        time is kept out of the step's (``diagnostics.step_time``)."""
+        start = time.perf_counter()
+        first, second = self.twin(history, plan), self.twin(history, plan)
+        _, weight = self.dmpc.weights(first.num_vehicles)
+        terms = loss_components(first, second, plan, plan)
+        self.floor_time += time.perf_counter() - start
+        return float(weight * (terms[0] + terms[1]))
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        self.floor_time = 0.0
+        action = super().act(observation)
+        if self.floor_time and self.diagnostics is not None:
+            self.diagnostics.step_time -= self.floor_time
+        return action
 
     def plan(
         self,
@@ -182,10 +226,11 @@ class PPDMPCPolicy(PredictingTruckPolicy):
         def plan_for(prediction, warm):
             return controller.solve(x0, self.previous_input, lane, speed, prediction, warm)
 
+        initial_plan = self.guess_plan(controller, x0, guess)
         result = predict_and_plan(
             plan_for,
             lambda plan: self.prediction_for(history, plan),
-            self.guess_plan(controller, x0, guess),
+            initial_plan,
             guess,
             self.dmpc,
             self.keep_iterates,
@@ -197,5 +242,8 @@ class PPDMPCPolicy(PredictingTruckPolicy):
             "losses": result.losses,
             "termination": result.termination,
             "solve_time": result.solve_time,
+            "first_loss": list(result.first_loss),
         }
+        if self.twin is not None:
+            extra["noise_floor"] = self.noise_floor(history, initial_plan)
         return result.solution, extra

@@ -213,12 +213,13 @@ class CostWeights:
     theta_2)``, ``R = diag(steer, accel)`` and ``R_d = diag(steer_rate, accel_rate)`` (in the
     paper's notation ``q_y, q_v, q_delta, q_a, q_ddelta, q_da``). The same weights serve the
     env's reward, the closed-loop total cost of the evaluation and the MPC objective. The
-    defaults are the predecessor simulator's ``Q = [0, 40, 300, 5, 5]`` and ``R = [5, 5]``
-    (``docs/parameters.md``).
+    defaults are the predecessor simulator's ``Q = [0, 40, 300, 5, 5]`` and ``R = [5, 5]``,
+    with ``q_y`` scaled from its 6.5 m lanes to ours (``docs/parameters.md``).
     """
 
-    lateral: float = 40.0
-    """``q_y`` in 1/m^2."""
+    lateral: float = 120.0
+    """``q_y`` in 1/m^2: the predecessor's 40 on 6.5 m lanes times (6.5 / 3.75)^2, so that
+    being a given fraction of a lane off costs what it cost there."""
     speed: float = 300.0
     """``q_v`` in s^2/m^2."""
     heading: float = 5.0

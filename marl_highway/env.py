@@ -13,7 +13,7 @@ from pettingzoo import ParallelEnv
 
 from marl_highway.config import EnvConfig, make_config
 from marl_highway.rules import StepJudgement, judge_step, step_rewards, step_terminations
-from marl_highway.scenario import sample_scenario
+from marl_highway.scenario import sample_scenario, scenario_attempt, scenario_generator
 from marl_highway.world import (
     OBS,
     OBSERVATION_FIELDS,
@@ -202,8 +202,9 @@ class HighwayEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        attempt = scenario_attempt(options)
         if seed is not None or self._rng is None:
-            self._rng = np.random.default_rng(seed)
+            self._rng = scenario_generator(seed, attempt)
         self._world = sample_scenario(self.config, self._rng)
         self._steps = 0
         self._truck_costs = np.zeros(self.config.num_trucks)

@@ -120,8 +120,10 @@ def run_episode(
     *,
     record_frames: bool = False,
     overlays: Callable[[], Sequence[Any]] | None = None,
+    options: dict | None = None,
 ) -> EpisodeResult:
-    """Run one episode of ``env`` with ``policies`` (agent id -> ``Policy``) from ``seed``.
+    """Run one episode of ``env`` with ``policies`` (agent id -> ``Policy``) from ``seed``
+    (and ``env.reset``'s ``options``, e.g. ``{"scenario_attempt": 1}``).
 
     Every distinct policy object is reset once with a seed derived from ``seed``. Frames are
     recorded when ``record_frames`` and the env renders ``"rgb_array"``; ``overlays()``,
@@ -129,7 +131,7 @@ def run_episode(
     step's frame (e.g. the truck's plans, from its policy).
     """
     reset_policies(env, policies, seed)
-    observations, infos = env.reset(seed=seed)
+    observations, infos = env.reset(seed=seed, options=options)
     world = env.world
     states, alive, actions_taken, diagnostics, frames = [world.state], [world.alive], [], [], []
     returns = dict.fromkeys(env.possible_agents, 0.0)

@@ -6,7 +6,38 @@ import numpy as np
 
 from marl_highway.config import EnvConfig
 from marl_highway.drivers import DRIVER, DRIVER_FIELDS, sample_drivers
+from marl_highway.validation import check_integer, require
 from marl_highway.world import TRUCK, World
+
+RESET_OPTIONS = ("scenario_attempt",)
+"""The keys ``HighwayEnv.reset(options=...)`` reads."""
+
+
+def scenario_attempt(options: dict | None) -> int:
+    """``options["scenario_attempt"]`` (default 0), checked: which of the seed's samples to
+    draw. Attempt 0 is the seed's own; a verifier that rejects a sample asks for the next
+    (``coupling.experiment.feasibility``). Other keys are ignored, as PettingZoo expects of
+    ``reset``."""
+    options = {} if options is None else options
+    require(
+        isinstance(options, dict),
+        "reset",
+        "options",
+        options,
+        f"expected None or a dict (keys used: {', '.join(RESET_OPTIONS)})",
+    )
+    attempt = options.get("scenario_attempt", 0)
+    check_integer("reset", "options['scenario_attempt']", attempt, 0)
+    return attempt
+
+
+def scenario_generator(seed: int | None, attempt: int = 0) -> np.random.Generator:
+    """The generator of one episode: ``default_rng(seed)`` for attempt 0 (the seed's own
+    sample), ``default_rng([seed, attempt])`` for a resample; everything random in the
+    episode comes from it."""
+    if attempt == 0 or seed is None:
+        return np.random.default_rng(seed)
+    return np.random.default_rng([seed, attempt])
 
 
 def _platoon_centres(length: float, gaps: np.ndarray, anchor: float, middle: int) -> np.ndarray:

@@ -41,18 +41,24 @@ class DecisionConfig:
     """``m``, previous decisions remembered."""
     forgetting: float = 0.9
     """``rho`` in [0, 1], weight of a decision ``i`` steps old is ``rho^i``."""
-    exit_weight: float = 30000.0
-    """``q_s``: of the order of a blocked lane change's optimal cost, so that far from the
-    exit the truck already prefers ``rc``, whose constraints let it only lean towards the
-    marker (gauge) until the prediction shows a gap."""
+    exit_weight: float | None = None
+    """``q_s``; None derives it from the planner (``derived_exit_weight``): twice the cost
+    of a blocked lane change over the horizon, divided by ``f_s`` at the start, so that
+    from the start the truck prefers the lane change, whose constraints let it only lean
+    towards the marker (gauge) until the prediction shows a gap."""
+    blocked_margin: float = 2.0
+    """How many blocked lane changes' costs ``q_s f_s`` is worth at the start when
+    ``exit_weight`` is derived."""
     exit_horizon: float = 2000.0
     """``d_max`` in m (larger than the initial distance to the exit)."""
     exit_exponent: float = 0.4
     """``gamma`` in [0, 1]."""
 
     def __post_init__(self) -> None:
-        weights = ("cost_weight", "switch_weight", "exit_weight", "exit_horizon")
+        weights = ("cost_weight", "switch_weight", "exit_horizon", "blocked_margin")
         check_numbers(self, weights, positive=False)
+        if self.exit_weight is not None:
+            check_number("DecisionConfig", "exit_weight", self.exit_weight, minimum=0)
         check_integers(self, ("memory",), 0)
         check_number("DecisionConfig", "exit_exponent", self.exit_exponent, minimum=0, maximum=1)
         check_number("DecisionConfig", "forgetting", self.forgetting, minimum=0, maximum=1)
@@ -62,6 +68,26 @@ def exit_cost(distance_to_exit: float, config: DecisionConfig) -> float:
     """``1 - (d / d_max)^gamma``, clipped to [0, 1]: 0 far from the exit, 1 at it."""
     ratio = min(max(distance_to_exit / config.exit_horizon, 0.0), 1.0)
     return 1.0 - ratio**config.exit_exponent
+
+
+def blocked_lane_change_cost(env: EnvConfig, controller: LaneController) -> float:
+    """The objective of a lane change that stays blocked over the whole horizon: the joint
+    held at the deepest lean the constraints allow beside a car centred in the target lane
+    (its half width, the lateral margin ``d_y`` and the span ``d_w`` from the target lane's
+    centre), at the reference speed: ``(N q_y + P_yy) e^2``."""
+    problem = controller.problem
+    lean_error = 0.5 * env.car.width + problem.config.lateral_margin + problem.span
+    stages = problem.config.horizon * env.cost.lateral
+    return float((stages + controller.terminal_matrix[1, 1]) * lean_error**2)
+
+
+def derived_exit_weight(
+    env: EnvConfig, controller: LaneController, config: DecisionConfig
+) -> float:
+    """``q_s`` such that ``q_s f_s`` at the truck's start (``exit_position`` ahead) is
+    ``blocked_margin`` blocked lane changes (``blocked_lane_change_cost``)."""
+    start = exit_cost(env.road.exit_position, config)
+    return config.blocked_margin * blocked_lane_change_cost(env, controller) / max(start, 1e-9)
 
 
 def decide(
@@ -155,6 +181,9 @@ class MPCTruckPolicy:
         check_integer(type(self).__name__, "history_length", history_length, 1)
         self.history_length = history_length
         self.controllers = {m: LaneController(m, env, self.config) for m in Maneuver}
+        if self.decision.exit_weight is None:
+            weight = derived_exit_weight(env, self.controllers[Maneuver.RIGHT], self.decision)
+            self.decision = replace(self.decision, exit_weight=weight)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:

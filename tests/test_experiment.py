@@ -113,9 +113,30 @@ def test_table_one_formatter_on_hand_made_rows():
         "| DC-MPC | 100/50 | 0/50 | 22.1/21.0 | 50.0/100.0 | --- | --- |\n"
         "| PP-DMPC | 100/100 | 0/0 | 21.1/21.5 | 33.0/40.0 | 2.50/2.50 | 75.0/25.0 |\n"
     )
-    assert format_table(summarize(rows)) == expected
+    summary = summarize(rows)
+    table = format_table(summary)
+    assert table.startswith(expected)
+    # paired per seed: (60 - 90) / 90 and (72 - 110) / 110; (80 - 100) / 100, (80 - 300) / 300
+    closed_loop = summary["comparisons"]["0.1"]["pp-dmpc vs dc-mpc"]["closed_loop"]
+    assert closed_loop["median_pct"] == pytest.approx(100 * (-30 / 90 - 38 / 110) / 2)
+    assert (closed_loop["wins"], closed_loop["ties"], closed_loop["losses"]) == (2, 0, 0)
+    low, high = closed_loop["ci95_pct"]  # two seeds: the interval spans the two differences
+    assert low == pytest.approx(-100 * 38 / 110) and high == pytest.approx(-100 * 30 / 90)
+    noisy = summary["comparisons"]["1.0"]["pp-dmpc vs dc-mpc"]["closed_loop"]
+    assert noisy["median_pct"] == pytest.approx(100 * (-0.2 - 220 / 300) / 2)
+    assert summary["comparisons"]["0.1"]["pp-dmpc vs dc-mpc"]["objective"] is None  # not recorded
+    assert "| PP-DMPC vs DC-MPC | 0.1 | -33.9 [-34.5, -33.3] | 2 / 0 / 0 | --- | --- |" in table
 
 
+COMMITTED = Path(__file__).resolve().parent.parent / "docs" / "results"
+needs_committed_run = pytest.mark.skipif(
+    not (COMMITTED / "manifest.json").exists(),
+    reason="no committed Table I run in docs/results: after a change of the model it is rerun "
+    "(the previous one is kept in docs/archive)",
+)
+
+
+@needs_committed_run
 def test_the_committed_table_one_run_is_reproduced_by_this_code():
     """One row of docs/results, rerun: if this fails, the code changed the episodes and the
     committed Table I run (README) is stale; rerun the command in docs/results/summary.json."""
@@ -132,6 +153,7 @@ def test_the_committed_table_one_run_is_reproduced_by_this_code():
     assert comparable([{k: row[k] for k in old}]) == comparable([old])
 
 
+@needs_committed_run
 def test_the_committed_run_was_made_with_the_codes_settings():
     """docs/results/manifest.json names every setting behind the committed rows; if the
     code's configuration defaults change, the committed Table I is stale (rerun it)."""

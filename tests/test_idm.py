@@ -39,8 +39,11 @@ def two_vehicle_world(
     return replace(world, state=state, driver=driver)
 
 
-def car_accel(world) -> float:
-    return float(world_controls(world, np.array([1]))[0, 1])
+SWITCH = IDMConfig(yield_law="switch")
+
+
+def car_accel(world, config: IDMConfig | None = None) -> float:
+    return float(world_controls(world, np.array([1]), config)[0, 1])
 
 
 def free_road_accel(world) -> float:
@@ -66,19 +69,49 @@ def truck_y_at_edge_distance(edge_distance: float, heading: float = -0.03) -> fl
     return LANE + edge_distance - float(y_min)
 
 
-def yields(edge_distance, cooperativeness, truck_x=0.0, heading=-0.03) -> bool:
-    """Whether the car in lane 0, its front behind the truck's, brakes for the truck whose
-    near edge is ``edge_distance`` m from the marker (negative: over it)."""
-    world = two_vehicle_world(
-        truck_y_at_edge_distance(edge_distance, heading), truck_x - 3.0, cooperativeness, truck_x,
+def leaning_world(edge_distance, cooperativeness, car_x=-3.0, heading=-0.03, truck_x=0.0):
+    """The truck with its near edge ``edge_distance`` m from the marker (negative: over it)
+    and one car in lane 0 at ``car_x``."""
+    return two_vehicle_world(
+        truck_y_at_edge_distance(edge_distance, heading), car_x, cooperativeness, truck_x,
         heading,
     )  # fmt: skip
-    accel, free = car_accel(world), free_road_accel(world)
+
+
+def yields(edge_distance, cooperativeness, truck_x=0.0, heading=-0.03, config=SWITCH) -> bool:
+    """Whether the car in lane 0, its front behind the truck's, brakes for the truck whose
+    near edge is ``edge_distance`` m from the marker (negative: over it)."""
+    world = leaning_world(edge_distance, cooperativeness, truck_x - 3.0, heading, truck_x)
+    accel, free = car_accel(world, config), free_road_accel(world)
     assert accel <= free + 1e-12
     return accel < free - 1e-9
 
 
-def test_intention_grows_monotonically_with_the_lean_over_the_band():
+def hand_idm(speed, gap, leader_speed, v0=9.0, headway=1.5, s0=2.0, a=1.5, b=2.0) -> float:
+    """Treiber's IDM written out by hand (the drivers of ``two_vehicle_world``)."""
+    desired = s0 + max(0.0, speed * headway + speed * (speed - leader_speed) / (2 * (a * b) ** 0.5))
+    return a * (1 - (speed / v0) ** 4 - (desired / gap) ** 2)
+
+
+def test_the_idm_law_equals_the_formula_written_out():
+    """An independent check of the car-following law: a car 20 m behind a slower car."""
+    config = EnvConfig(scenario=ScenarioConfig(num_cars=2))
+    world = sample_scenario(config, np.random.default_rng(0))
+    state = world.state.copy()
+    state[:, 1] = 4.5 * LANE  # the truck far away in the left lane, out of play
+    state[0, 1] = 2.5 * LANE
+    state[1] = [0.0, 0.5 * LANE, 8.0, 0.0, 0.0]
+    state[2] = [24.8, 0.5 * LANE, 7.0, 0.0, 0.0]  # 24.8 - 4.8 = 20 m bumper to bumper
+    driver = world.driver.copy()
+    driver[1:] = DriverParams(9.0, 1.5, 2.0, 1.5, 2.0, 1.0).as_array()
+    world = replace(world, state=state, driver=driver)
+    follower = float(world_controls(world, np.array([1]))[0, 1])
+    assert follower == pytest.approx(hand_idm(8.0, 20.0, 7.0), abs=1e-12)
+    leader = float(world_controls(world, np.array([2]))[0, 1])
+    assert leader == pytest.approx(1.5 * (1 - (7.0 / 9.0) ** 4), abs=1e-12)
+
+
+def test_intention_grows_monotonically_with_the_lean_and_the_lateral_speed():
     config = IDMConfig()
     edges = np.linspace(2.0, -2.0, 401)
     values = truck_intention(edges, config)
@@ -89,23 +122,92 @@ def test_intention_grows_monotonically_with_the_lean_over_the_band():
         edges > config.reaction_start - config.reaction_band
     )
     assert np.all((values[inside] > 0) & (values[inside] < 1))
+    speeds = np.linspace(-1.0, 1.0, 201)
+    moving = truck_intention(1.0, config, speeds)
+    assert np.all(np.diff(moving) >= 0)
+    assert np.all(moving[speeds <= 0] == 0.0)  # moving away reads as standing still
+    # read tau seconds ahead: 1 m out at 0.5 m/s is the lean of the edge on the marker
+    assert truck_intention(1.0, config, 0.5) == pytest.approx(truck_intention(0.0, config))
+
+
+def accel_over(values, make_world, config: IDMConfig | None = None) -> np.ndarray:
+    return np.array([car_accel(make_world(v), config) for v in values])
+
+
+def assert_continuous(values: np.ndarray, accel: np.ndarray, slope: float) -> None:
+    """No jump: neighbouring samples differ by at most ``slope`` times their distance."""
+    assert np.all(np.abs(np.diff(accel)) <= slope * np.abs(np.diff(values)) + 1e-9)
+
+
+def test_the_graded_answer_is_continuous_and_monotone_in_the_lean():
+    # from centred to 1.2 m over the marker (at 1.27 m the joint enters the lane: a leader)
+    leans = np.linspace(1.0, -1.2, 221)
+    for c in (0.2, 0.5, 1.0):
+        accel = accel_over(leans, lambda e, c=c: leaning_world(e, c, heading=0.0))
+        assert np.all(np.diff(accel) <= 1e-12), c  # more lean, never less braking
+        assert_continuous(leans, accel, slope=4.0)
+        band = (leans < 0.5) & (leans > -1.0)
+        assert np.all(np.diff(accel[band]) < 0), c  # inside the band every cm counts
+        assert accel[0] == pytest.approx(free_road_accel(leaning_world(1.0, c)), abs=1e-12)
+
+
+def test_the_graded_answer_grows_with_the_lateral_speed_towards_the_lane():
+    headings = np.linspace(0.0, -0.06, 61)  # up to 0.5 m/s towards the car's lane
+    accel = accel_over(headings, lambda h: leaning_world(0.3, 0.6, heading=h))
+    assert np.all(np.diff(accel) <= 1e-12) and accel[-1] < accel[0] - 0.3
+    assert_continuous(headings, accel, slope=400.0)
+    away = car_accel(leaning_world(0.3, 0.6, heading=0.04))
+    assert away == pytest.approx(accel[0], abs=1e-9)  # moving away: the lean alone
+
+
+def test_the_graded_answer_grows_with_cooperativeness_from_none_to_full():
+    cs = np.linspace(0.0, 1.0, 101)
+    accel = accel_over(cs, lambda c: leaning_world(-0.6, c))
+    assert np.all(np.diff(accel) < 0)
+    assert_continuous(cs, accel, slope=10.0)
+    world = leaning_world(-0.6, 0.0)
+    assert accel[0] == pytest.approx(free_road_accel(world), abs=1e-12)  # c = 0: plain IDM
+    # c = 1 at full intention: the truck's rear as its leader, clipped at the limit
+    full = leaning_world(-1.5, 1.0, car_x=-30.0)
+    truck = marl_highway.TruckConfig()
+    gap = (0.0 - truck.l2 * np.cos(0.03)) - (-30.0 + 2.4)
+    expected = min(free_road_accel(full), hand_idm(8.0, gap, 8.0))
+    assert car_accel(full) == pytest.approx(max(expected, -4.0), abs=0.05)
+    alongside = leaning_world(-1.5, 1.0, car_x=-3.0)
+    assert car_accel(alongside) == pytest.approx(-4.0)  # the virtual gap is gone: full brake
+
+
+@pytest.mark.parametrize("heading", [0.0, -0.03])
+def test_a_selfish_car_never_answers_a_lean(heading):
+    for config in (IDMConfig(), SWITCH):
+        for car_x in (-3.0, 4.0):  # behind the truck's front, and just ahead of it
+            for edge in np.linspace(0.6, -1.2, 19):
+                world = leaning_world(float(edge), 0.0, car_x=car_x, heading=heading)
+                assert car_accel(world, config) == pytest.approx(free_road_accel(world)), edge
+
+
+def test_a_car_just_ahead_of_the_truck_front_pulls_ahead_and_one_behind_drops_back():
+    truck_front = marl_highway.TruckConfig().l1
+    ahead = leaning_world(-0.5, 0.8, car_x=truck_front + 2.4 + 1.0)  # rear 1 m ahead
+    behind = leaning_world(-0.5, 0.8, car_x=truck_front - 2.4 - 1.0)  # front 1 m behind
+    far_ahead = leaning_world(-0.5, 0.8, car_x=truck_front + 40.0)
+    assert car_accel(ahead) > free_road_accel(ahead) + 0.2
+    assert car_accel(behind) < free_road_accel(behind) - 0.5
+    assert car_accel(far_ahead) == pytest.approx(free_road_accel(far_ahead))
+    # the turn from one to the other is continuous along the truck
+    positions = np.linspace(truck_front - 8.0, truck_front + 8.0, 161)
+    accel = accel_over(positions, lambda x: leaning_world(-0.5, 0.8, car_x=float(x)))
+    assert_continuous(positions, accel, slope=5.0)
 
 
 @pytest.mark.parametrize("truck_x", [0.0, 6.0])
-def test_a_fully_cooperative_car_yields_at_the_start_of_the_band(truck_x):
+def test_switch_law_a_fully_cooperative_car_yields_at_the_start_of_the_band(truck_x):
     start = IDMConfig().reaction_start
     assert yields(start - 0.02, 1.0, truck_x)
     assert not yields(start + 0.02, 1.0, truck_x)
 
 
-@pytest.mark.parametrize("truck_x", [0.0, 6.0])
-def test_a_selfish_car_never_yields_to_a_lean(truck_x):
-    # from centred to more than a metre over the marker, the joint still in its own lane
-    for edge in np.linspace(0.6, -1.2, 19):
-        assert not yields(float(edge), 0.0, truck_x), edge
-
-
-def test_a_car_yields_once_the_intention_exceeds_one_minus_its_cooperativeness():
+def test_switch_law_a_car_yields_once_the_intention_exceeds_one_minus_its_cooperativeness():
     config = IDMConfig()
     for c in (0.3, 0.6, 0.9):
         threshold = config.reaction_start - config.reaction_band * (1.0 - c)  # iota = 1 - c
@@ -113,13 +215,13 @@ def test_a_car_yields_once_the_intention_exceeds_one_minus_its_cooperativeness()
         assert not yields(threshold + 0.03, c), c
 
 
-def test_no_yielding_to_a_centred_truck_or_to_one_behind():
-    # centred in its lane and heading straight, its edge is 0.6 m from the line
-    centred = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=0.0)
-    assert car_accel(centred) == pytest.approx(free_road_accel(centred))
-    half_width = marl_highway.TruckConfig().width / 2
-    car_ahead = two_vehicle_world(LANE + 0.2 + half_width, 8.0, cooperativeness=1.0)
-    assert car_accel(car_ahead) == pytest.approx(free_road_accel(car_ahead))
+def test_no_answer_to_a_centred_truck_or_to_one_behind():
+    for config in (IDMConfig(), SWITCH):
+        # centred in its lane and heading straight, its edge is 0.6 m from the line
+        centred = two_vehicle_world(1.5 * LANE, -3.0, cooperativeness=1.0, truck_heading=0.0)
+        assert car_accel(centred, config) == pytest.approx(free_road_accel(centred))
+        behind = leaning_world(-0.5, 1.0, car_x=40.0)  # the truck entirely behind the car
+        assert car_accel(behind, config) == pytest.approx(free_road_accel(behind))
 
 
 def test_a_selfish_car_follows_the_truck_once_its_joint_is_in_the_lane():
@@ -210,16 +312,18 @@ def test_bad_idm_config_names_the_field():
 
 
 def assert_kernel_is_reference(scene, index, driver, road, cooperative):
-    """The compiled law gives the numpy reference's controls to 1e-9 on these arguments."""
+    """The compiled law gives the numpy reference's controls to 1e-9 on these arguments,
+    under either yield law."""
     from policies import cooperative_idm_controls
 
-    arguments = (scene, index, driver, road, IDMConfig(), cooperative)
-    np.testing.assert_allclose(
-        cooperative_idm_controls(*arguments),
-        cooperative_idm_controls(*arguments, reference=True),
-        rtol=0,
-        atol=1e-9,
-    )
+    for config in (IDMConfig(), SWITCH):
+        arguments = (scene, index, driver, road, config, cooperative)
+        np.testing.assert_allclose(
+            cooperative_idm_controls(*arguments),
+            cooperative_idm_controls(*arguments, reference=True),
+            rtol=0,
+            atol=1e-9,
+        )
 
 
 def test_the_compiled_law_equals_the_numpy_reference():

@@ -126,7 +126,11 @@ def test_free_gap_in_target_lane_changes_lane(controllers, maneuver):
     cars = np.stack([constant_speed(45.0, y, V_REF), constant_speed(-40.0, y, V_REF)], axis=1)
     solution = controllers[maneuver].solve(truck_state(), np.zeros(2), 1, V_REF, prediction(cars))
     assert solution.success, solution.status
-    assert abs(solution.states[-1, 1] - y) < 0.2
+    # by the horizon's end the whole truck is inside the target lane (its joint within the
+    # lane shrunk by the truck's half width and span margin), still heading on
+    half_span = 0.5 * TRUCK.width + 0.1
+    low, high = target_lane * ROAD.lane_width, (target_lane + 1) * ROAD.lane_width
+    assert low + half_span <= solution.states[-1, 1] <= high - half_span
     assert np.all(solution.slacks < 1e-6)
 
 

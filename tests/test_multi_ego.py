@@ -579,6 +579,13 @@ RESULTS = Path(__file__).resolve().parent.parent / "docs" / "results" / "multi_e
 TRUCK_TIMING = ("step_compute_ms_median", "step_compute_ms_p90", "other_truck_policy_s")
 
 
+needs_committed_run = pytest.mark.skipif(
+    not (RESULTS / "manifest.json").exists(),
+    reason="no committed multi-ego run in docs/results/multi_ego: after a change of the model "
+    "it is rerun (the previous one is kept in docs/archive)",
+)
+
+
 def committed_settings():
     from coupling.experiment import SweepSettings
 
@@ -587,6 +594,7 @@ def committed_settings():
     return stored, SweepSettings(**values)
 
 
+@needs_committed_run
 def test_the_committed_multi_ego_run_was_made_with_the_codes_settings():
     """docs/results/multi_ego/manifest.json names every setting behind the committed rows;
     when the code's defaults drift from it, the committed table is stale (rerun it)."""
@@ -600,6 +608,7 @@ def test_the_committed_multi_ego_run_was_made_with_the_codes_settings():
     assert {row["manifest_hash"] for row in rows} == {manifest_hash(stored)}
 
 
+@needs_committed_run
 def test_a_committed_multi_ego_row_is_reproduced_by_this_code():
     """The shortest committed broadcast episode (both trucks merge within 9.6 s), rerun: if
     this fails, the code changed the episodes and docs/results/multi_ego is stale."""

@@ -11,19 +11,23 @@ import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 import marl_highway
+from coupling.dmpc import LOSS_COMPONENTS
+from coupling.experiment.feasibility import Verification, verify_scenario
 from coupling.overlays import check_overlays, trucks_overlays
-from coupling.registry import USES_PREDICTOR, make_policies
+from coupling.registry import make_policies, split_controller, uses_sigma
+from coupling.tuning import Tuning
 
 
 @dataclass(frozen=True)
 class SweepTask:
-    """One episode of a sweep: a controller on a scenario seed at a predictor noise level
-    ``sigma`` (m/s^2; None for a controller that uses no predictor); with several trucks,
+    """One episode of a sweep: a controller spec (``coupling.registry.split_controller``)
+    on a scenario seed at a predictor noise level ``sigma`` (m/s^2; None where the
+    episode does not depend on it: no predictor, or one without noise); with several trucks,
     ``exchange`` says how each truck predicts the others (``coupling.TRUCK_PREDICTIONS``)."""
 
     controller: str
@@ -46,16 +50,18 @@ def sweep_tasks(
     sigmas: Sequence[float],
     seeds: Iterable[int],
     exchanges: Sequence[str | None] = (None,),
+    predictor: str = "model",
 ) -> list[SweepTask]:
     """The paired design: every controller, sigma and exchange on the same seeds, seed by
     seed, so that any prefix of the sweep is a complete paired design over its first seeds.
-    A controller that uses no predictor (not in ``USES_PREDICTOR``) runs once per seed (and
-    exchange), with sigma None: its episode does not depend on sigma."""
+    A controller spec whose episode does not depend on sigma (no predictor, or one without
+    noise; ``predictor`` is the default) runs once per seed (and exchange), with sigma
+    None."""
     tasks = []
     for seed in seeds:
         for controller in controllers:
             for exchange in exchanges:
-                if controller in USES_PREDICTOR:
+                if uses_sigma(controller, predictor):
                     tasks += [SweepTask(controller, float(s), int(seed), exchange) for s in sigmas]
                 else:
                     tasks.append(SweepTask(controller, None, int(seed), exchange))
@@ -86,10 +92,16 @@ ROW_FIELDS = (
     "completion_time_s",
     "time_s",
     "steps",
+    "scenario_attempt",
+    "scenario_rejected",
     "total_cost",
     "mean_iterations",
     "convergence_rate",
     "solver_failures",
+    "objective_total",
+    "objective_missing_steps",
+    *(f"first_loss_{name}" for name in LOSS_COMPONENTS),
+    "noise_floor",
     *TIMING_FIELDS,
     "error",
 )
@@ -124,7 +136,19 @@ def planner_metrics(
         metrics["other_truck_reads"] = int(exchange["reads"])
         metrics["exchange_fallbacks"] = int(exchange["fallbacks"])
         metrics["other_truck_policy_s"] = float(exchange["policy_time_s"])
+    chosen = np.array([d.costs.get(d.decision, np.inf) for d in diagnostics])
+    metrics["objective_total"] = float(chosen[np.isfinite(chosen)].sum())
+    metrics["objective_missing_steps"] = int((~np.isfinite(chosen)).sum())
     runs = [run for d in diagnostics for run in d.extra.values() if "termination" in run]
+    first = [run["first_loss"] for run in runs if run.get("first_loss")]
+    if first:
+        medians = np.median(np.array(first), axis=0)
+        metrics.update(
+            {f"first_loss_{n}": float(v) for n, v in zip(LOSS_COMPONENTS, medians, strict=True)}
+        )
+    floors = [run["noise_floor"] for run in runs if "noise_floor" in run]
+    if floors:
+        metrics["noise_floor"] = float(np.median(floors))
     if runs:
         metrics["mean_iterations"] = float(np.mean([run["iterations"] for run in runs]))
         metrics["convergence_rate"] = float(
@@ -184,32 +208,68 @@ def process_usage() -> dict[str, float | int]:
     return {"pid": os.getpid(), "peak_rss_mb": peak * scale}
 
 
+class Played(NamedTuple):
+    """What ``TableIEpisode.play`` returns."""
+
+    result: marl_highway.EpisodeResult
+    policies: dict
+    env: marl_highway.HighwayEnv
+    verification: Verification | None
+
+
 @dataclass(frozen=True)
 class TableIEpisode:
     """The row function of the sweep (picklable): the forced lane change with the env
-    keywords ``env_options``, IDM cars, the task's truck controller on ``predictor`` at the
-    task's sigma, its noise seeded by the scenario seed."""
+    keywords ``env_options``, IDM cars, the task's truck controller on its predictor (the
+    spec's, else ``predictor``) at the task's sigma, its noise seeded by the scenario seed,
+    every policy tuned by ``tuning``."""
 
     env_options: dict[str, Any] = field(default_factory=lambda: {"num_cars": 10})
     predictor: str = "model"
+    tuning: Tuning = field(default_factory=Tuning)
+    measure_noise_floor: bool = True
+    """PP-DMPC trucks also report each run's noise floor (``coupling.PPDMPCPolicy``); a
+    diagnostic: the episode is the same either way."""
+    verify_scenarios: bool = True
+    """Run each seed's first verified scenario (``coupling.experiment.feasibility``): a
+    sample that no scripted oracle solves, or that is not blocking, is resampled."""
+
+    def verification(self, env: marl_highway.HighwayEnv, seed: int) -> Verification | None:
+        """The scenario ``seed`` stands for (None without verification, or with several
+        trucks: the oracle drives one)."""
+        if not self.verify_scenarios or env.config.num_trucks > 1:
+            return None
+        return verify_scenario(env.config, self.tuning.idm, self.tuning.mpc, seed)
 
     def make_env(self, render_mode: str | None = None) -> marl_highway.HighwayEnv:
         return marl_highway.parallel_env(**self.env_options, render_mode=render_mode)
 
-    def play(
-        self, task: SweepTask, record_frames: bool = False, overlays: Sequence[str] = ()
-    ) -> tuple[marl_highway.EpisodeResult, dict, marl_highway.HighwayEnv]:
-        """Run the episode of ``task``; returns the result, the policies and the env. With
-        ``record_frames`` the frames carry the truck's ``overlays`` (``coupling.overlays``)."""
-        kinds = check_overlays(overlays)
-        env = self.make_env("rgb_array" if record_frames else None)
+    def policies(self, env: marl_highway.HighwayEnv, task: SweepTask) -> dict[str, Any]:
+        """Every agent's policy for ``task`` in ``env``."""
+        controller, predictor = split_controller(task.controller, self.predictor)
         policies = make_policies(
             env.config,
-            task.controller,
-            self.predictor,
-            task.sigma,
+            controller,
+            predictor or self.predictor,
+            0.0 if task.sigma is None else task.sigma,
             other_trucks=task.exchange or "constant-velocity",
+            tuning=self.tuning,
         )
+        if self.measure_noise_floor and env.config.num_trucks == 1:
+            truck = policies[env.truck_agents[0]]
+            if hasattr(truck, "measure_noise_floor"):
+                truck.measure_noise_floor = True
+        return policies
+
+    def play(
+        self, task: SweepTask, record_frames: bool = False, overlays: Sequence[str] = ()
+    ) -> Played:
+        """Run the episode of ``task``: the result, the policies, the env and the scenario's
+        verification. With ``record_frames`` the frames carry the truck's ``overlays``
+        (``coupling.overlays``)."""
+        kinds = check_overlays(overlays)
+        env = self.make_env("rgb_array" if record_frames else None)
+        policies = self.policies(env, task)
         trucks = [policies[agent] for agent in env.truck_agents]
         for truck in trucks:
             if "iterates" in kinds and hasattr(truck, "keep_iterates"):
@@ -222,18 +282,20 @@ class TableIEpisode:
             alive = env.world.alive
             return [truck if alive[slot] else None for slot, truck in enumerate(trucks)]
 
+        verification = self.verification(env, task.seed)
         result = marl_highway.run_episode(
             env,
             policies,
             seed=task.seed,
             record_frames=record_frames,
             overlays=(lambda: trucks_overlays(on_road(), kinds)) if kinds else None,
+            options=None if verification is None else {"scenario_attempt": verification.attempt},
         )
-        return result, policies, env
+        return Played(result, policies, env, verification)
 
     def __call__(self, task: SweepTask) -> dict:
         start = time.perf_counter()
-        result, policies, _ = self.play(task)
+        result, policies, _, verification = self.play(task)
         row: dict[str, Any] = dict.fromkeys(ROW_FIELDS)
         row.update(
             controller=task.controller,
@@ -247,6 +309,10 @@ class TableIEpisode:
             steps=result.steps,
             total_cost=result.total_cost,
         )
+        if verification is not None:
+            row.update(
+                scenario_attempt=verification.attempt, scenario_rejected=verification.rejected
+            )
         row.update(planner_metrics(result, policies))
         if result.trucks:
             metrics = [planner_metrics(result, policies, a) for a in result.truck_diagnostics]
@@ -309,9 +375,13 @@ def run_summary(
     truck's ``overlays`` drawn on it. With several trucks the headline keys are the first
     truck's, ``trucks`` lists every truck (``TRUCK_FIELDS``) and ``all_success`` says
     whether every one succeeded."""
-    result, policies, env = episode.play(task, record_frames=gif is not None, overlays=overlays)
+    result, policies, env, verification = episode.play(
+        task, record_frames=gif is not None, overlays=overlays
+    )
     summary = result.summary()
     summary["controller"] = task.controller
+    if verification is not None:
+        summary["scenario_attempt"] = verification.attempt
     metrics = planner_metrics(result, policies)
     summary.update({k: v for k, v in metrics.items() if k in RUN_METRICS})
     if result.trucks:

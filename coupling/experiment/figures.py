@@ -14,7 +14,6 @@ import numpy as np
 
 import marl_highway
 from coupling.experiment.episodes import SweepTask, TableIEpisode
-from coupling.registry import make_policies
 from marl_highway.runner import act_all, reset_policies
 
 
@@ -74,11 +73,13 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
     ``task`` (a PP-DMPC one) with the most iterations, the first such step on a tie (paper
     Fig. 2)."""
     env = episode.make_env()
-    policies = make_policies(env.config, task.controller, episode.predictor, task.sigma)
+    policies = episode.policies(env, task)
     truck = policies[marl_highway.TRUCK_AGENT]
     truck.keep_iterates = True
     reset_policies(env, policies, task.seed)  # as in the sweep's episode of this task
-    observations, _ = env.reset(seed=task.seed)
+    verification = episode.verification(env, task.seed)
+    options = None if verification is None else {"scenario_attempt": verification.attempt}
+    observations, _ = env.reset(seed=task.seed, options=options)
     best = None
     while env.agents:
         actions = act_all(policies, {agent: observations[agent] for agent in env.agents})
@@ -125,5 +126,5 @@ def episode_gif(
     overlays: tuple[str, ...] = GIF_OVERLAYS,
 ) -> Path:
     """A GIF of the sweep's episode ``task`` with the truck's ``overlays``."""
-    result, _, env = episode.play(task, record_frames=True, overlays=overlays)
+    result, _, env, _ = episode.play(task, record_frames=True, overlays=overlays)
     return marl_highway.save_gif(result.frames, path, fps=env.metadata["render_fps"])

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import csv
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from coupling.dmpc import LOSS_COMPONENTS
 from coupling.experiment.episodes import ROW_FIELDS, SweepTask
 
 EPISODES_FILE = "episodes.csv"
@@ -61,7 +62,10 @@ def _parse(name: str, text: str) -> Any:
         return None
     if name in ("success", "collision"):
         return text == "true"
-    if name in ("seed", "steps", "solver_failures"):
+    if name in (
+        "seed", "steps", "solver_failures", "objective_missing_steps", "scenario_attempt",
+        "scenario_rejected",
+    ):  # fmt: skip
         return int(text)
     if name in ("controller", "outcome", "error"):
         return text
@@ -93,8 +97,78 @@ def _mean(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+COST_READINGS = {"closed_loop": "total_cost", "objective": "objective_total"}
+"""The two readings of the paper's "objective (13) for all simulated trajectories": the
+closed-loop stage cost of the driven trajectory (``total_cost``, Table I's column) and the
+sum over the episode of the chosen controller's optimal objective, slack and terminal terms
+included (``objective_total``)."""
+
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0
+
+
+def paired_comparison(
+    rows: Sequence[dict], controller: str, reference: str, sigma: float, field: str
+) -> dict | None:
+    """``controller`` against ``reference`` on the seeds both ran at ``sigma``: the median
+    over seeds of the relative difference ``100 (a - b) / b`` in ``field`` with its 95 %
+    percentile bootstrap interval (``BOOTSTRAP_RESAMPLES`` resamples of the seeds, a fixed
+    seed: the same numbers every time), and the seeds where ``controller`` is lower (wins),
+    equal (ties) and higher (losses). None without a pair."""
+
+    def by_seed(name: str) -> dict[int, float]:
+        return {
+            r["seed"]: r[field]
+            for r in rows
+            if r["controller"] == name
+            and r["sigma"] == sigma
+            and r.get(field) is not None
+            and r["outcome"] != "error"
+        }
+
+    ours, theirs = by_seed(controller), by_seed(reference)
+    seeds = sorted(set(ours) & set(theirs))
+    if not seeds:
+        return None
+    a = np.array([ours[s] for s in seeds], dtype=np.float64)
+    b = np.array([theirs[s] for s in seeds], dtype=np.float64)
+    relative = 100.0 * (a - b) / np.maximum(np.abs(b), 1e-12)
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    resampled = rng.integers(0, len(seeds), size=(BOOTSTRAP_RESAMPLES, len(seeds)))
+    medians = np.median(relative[resampled], axis=1)
+    low, high = np.percentile(medians, [2.5, 97.5])
+    return {
+        "pairs": len(seeds),
+        "median_pct": float(np.median(relative)),
+        "ci95_pct": [float(low), float(high)],
+        "mean_pct": float(np.mean(relative)),
+        "wins": int(np.sum(a < b)),
+        "ties": int(np.sum(a == b)),
+        "losses": int(np.sum(a > b)),
+    }
+
+
+def comparison_pairs(controllers: Sequence[str], reference: str) -> list[tuple[str, str]]:
+    """Which controller is compared with which: every one against the reference, and
+    PP-DMPC against DC-MPC with the previous plan (the ablation of the coupling)."""
+    pairs = [(c, reference) for c in controllers if c != reference]
+    if "pp-dmpc" in controllers and "dc-mpc-previous-plan" in controllers:
+        pairs.append(("pp-dmpc", "dc-mpc-previous-plan"))
+    return pairs
+
+
+def reference_controller(controllers: Sequence[str], preferred: str = "dc-mpc") -> str | None:
+    """The controller costs are relative to: ``preferred`` if it ran, else the first in
+    Table I's order."""
+    if preferred in controllers:
+        return preferred
+    ordered = [c for c in TABLE_ORDER if c in controllers] + sorted(controllers)
+    return ordered[0] if ordered else None
+
+
 def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
-    """Table I aggregates per controller and sigma (``docs/metrics.md``).
+    """Table I aggregates per controller and sigma (``docs/metrics.md``), and the paired
+    comparisons (``paired_comparison``) for both cost readings (``COST_READINGS``).
 
     Rows that carry the per-run lists ``iterations`` and ``converged`` make the iteration
     statistics exact over all Algorithm 1 runs; without them they average the per-episode
@@ -105,6 +179,7 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
     errors = {r.get("key"): r.get("error") for r in rows if r["outcome"] == "error"}
     sigmas = sorted({r["sigma"] for r in valid})
     controllers = sorted({r["controller"] for r in valid})
+    reference = reference_controller(controllers, reference) or reference
     runs: dict[tuple[str, float], dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for row in valid:
         group = runs[row["controller"], float(row["sigma"])]
@@ -165,9 +240,40 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
                     ]
                 ),
                 "solver_failures": int(sum(r["solver_failures"] or 0 for r in group)),
+                "objective_total": _mean(
+                    [r["objective_total"] for r in group if r.get("objective_total") is not None]
+                ),
+                "noise_floor_median": _median(
+                    [r["noise_floor"] for r in group if r.get("noise_floor") is not None]
+                ),
+                "first_loss_median": {
+                    name: _median(
+                        [
+                            r[f"first_loss_{name}"]
+                            for r in group
+                            if r.get(f"first_loss_{name}") is not None
+                        ]
+                    )
+                    for name in LOSS_COMPONENTS
+                },
+                "outcomes": dict(sorted(Counter(r["outcome"] for r in group).items())),
             }
         summary["results"][controller] = per_sigma
+    summary["comparisons"] = {
+        repr(sigma): {
+            f"{a} vs {b}": {
+                reading: paired_comparison(valid, a, b, sigma, field)
+                for reading, field in COST_READINGS.items()
+            }
+            for a, b in comparison_pairs(controllers, reference)
+        }
+        for sigma in sigmas
+    }
     return summary
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
 
 
 def _joined(values: list[Any], digits: int) -> str:
@@ -189,14 +295,58 @@ CONTROLLER_NAMES = {
     "dc-mpc": "DC-MPC",
     "dc-mpc-previous-plan": "DC-MPC, previous plan",
     "pp-dmpc": "PP-DMPC",
+    "pp-dmpc@policy": "PP-DMPC, cars' own policies",
     "mpc": "MPC",
     "keep-lane": "Keep lane",
 }
 
 
-def format_table(
-    summary: dict, order: Sequence[str] = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
-) -> str:
+def display_name(spec: str) -> str:
+    """A controller spec as the tables name it."""
+    if spec in CONTROLLER_NAMES:
+        return CONTROLLER_NAMES[spec]
+    controller, _, predictor = spec.partition("@")
+    name = CONTROLLER_NAMES.get(controller, controller)
+    return f"{name} ({predictor} predictor)" if predictor else name
+
+
+def format_comparisons(summary: dict) -> list[str]:
+    """The paired comparisons as Markdown lines: one row per pair and sigma."""
+    comparisons = summary.get("comparisons") or {}
+    if not any(comparisons.values()):
+        return []
+    lines = [
+        "",
+        "Paired per scenario, relative to the second controller: median of 100 (a - b) / b "
+        "over the seeds both ran, [95 % bootstrap interval], and wins / ties / losses of the "
+        "first (lower cost is a win). Closed loop: the driven trajectory's stage cost (the "
+        "table's column); objective: the sum of the chosen controller's optimal objective.",
+        "",
+        "| Pair | sigma_a | Closed loop: median (%) [95 % CI] | W / T / L | "
+        "Objective: median (%) [95 % CI] | W / T / L |",
+        "|---|---|---|---|---|---|",
+    ]
+    for sigma, pairs in comparisons.items():
+        for pair, readings in pairs.items():
+            a, _, b = pair.partition(" vs ")
+            cells = []
+            for reading in COST_READINGS:
+                result = readings.get(reading)
+                if result is None:
+                    cells += ["---", "---"]
+                    continue
+                low, high = result["ci95_pct"]
+                cells.append(f"{result['median_pct']:+.1f} [{low:+.1f}, {high:+.1f}]")
+                cells.append(f"{result['wins']} / {result['ties']} / {result['losses']}")
+            title = f"{display_name(a)} vs {display_name(b)}"
+            lines.append(f"| {title} | {float(sigma):g} | " + " | ".join(cells) + " |")
+    return lines
+
+
+TABLE_ORDER = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc", "pp-dmpc@policy")
+
+
+def format_table(summary: dict, order: Sequence[str] = TABLE_ORDER) -> str:
     """Table I as Markdown: one row per controller, each cell ``a/b/c`` over the sigmas."""
     sigmas = summary["sigmas"]
     controllers = [c for c in order if c in summary["results"]]
@@ -215,15 +365,15 @@ def format_table(
         for _, key, digits in TABLE_COLUMNS:
             values = [summary["results"][controller].get(repr(s), {}).get(key) for s in sigmas]
             cells.append(_joined(values, digits))
-        name = CONTROLLER_NAMES.get(controller, controller)
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {display_name(controller)} | " + " | ".join(cells) + " |")
     if summary.get("sigma_independent"):
-        names = ", ".join(CONTROLLER_NAMES.get(c, c) for c in summary["sigma_independent"])
+        names = ", ".join(display_name(c) for c in summary["sigma_independent"])
         lines += [
             "",
-            f"{names}: no predictor, so each episode ran once per seed and its result is "
-            "reported under every sigma_a.",
+            f"{names}: no predictor noise, so each episode ran once per seed and its result "
+            "is reported under every sigma_a.",
         ]
+    lines += format_comparisons(summary)
     if summary.get("errors"):
         lines += ["", f"{summary['errors']} episode(s) raised and are left out of the table:"]
         lines += [f"- {r['key']}: {r['error']}" for r in summary.get("error_rows", [])]

@@ -10,12 +10,11 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import marl_highway
-from coupling.dmpc import DMPCConfig
 from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment.episodes import SweepTask, TableIEpisode, sweep_tasks
 from coupling.experiment.multi_ego import (
@@ -32,8 +31,9 @@ from coupling.experiment.summary import (
     task_rows,
     write_episodes_csv,
 )
-from coupling.registry import CONTROLLERS, PREDICTORS
-from marl_highway.config import MAX_TRUCKS, make_config
+from coupling.registry import CONTROLLERS, PREDICTORS, split_controller
+from coupling.tuning import Tuning, tuning_dict
+from marl_highway.config import MAX_TRUCKS, CostWeights, make_config
 from marl_highway.evaluation import evaluate, manifest_hash, read_rows
 from marl_highway.validation import (
     check_choice,
@@ -42,9 +42,7 @@ from marl_highway.validation import (
     check_number,
     require,
 )
-from policies.idm import IDMConfig
-from policies.mpc.config import RESULT_NEUTRAL_FIELDS, MPCConfig
-from policies.truck import DecisionConfig
+from policies.mpc.config import RESULT_NEUTRAL_FIELDS
 
 TIMING_TOTALS = ("wall_s", "planner_s", "prediction_s", "simulation_s")
 
@@ -60,6 +58,7 @@ class SweepSettings:
     first_seed: int = 0
     predictor: str = "model"
     num_cars: int = 10
+    num_lanes: int = 3
     max_time: float = 30.0
     """s."""
     num_trucks: int = 1
@@ -67,9 +66,33 @@ class SweepSettings:
     exchanges: tuple[str, ...] = ()
     """With several trucks, how each predicts the others (``TRUCK_PREDICTIONS``), each
     swept; empty with one truck."""
+    settings: tuple[tuple[str, str], ...] = ()
+    """Tuning settings ``("section.field", value)`` applied to every episode
+    (``coupling.tuning``; ``cost.FIELD`` sets the env's ``CostWeights``)."""
 
     def __post_init__(self) -> None:
-        check_choices("SweepSettings", "controllers", self.controllers, CONTROLLERS)
+        require(
+            isinstance(self.controllers, tuple) and len(self.controllers) > 0,
+            "SweepSettings",
+            "controllers",
+            self.controllers,
+            "expected one or more controller specs",
+        )
+        for spec in self.controllers:
+            try:
+                split_controller(spec, self.predictor)
+            except ValueError as error:
+                raise ValueError(
+                    f"SweepSettings.controllers = {spec!r} is not allowed; expected one of "
+                    f"{', '.join(CONTROLLERS)}, optionally with @PREDICTOR ({error})"
+                ) from None
+        require(
+            len(set(self.controllers)) == len(self.controllers),
+            "SweepSettings",
+            "controllers",
+            self.controllers,
+            "expected each one once",
+        )
         require(
             len(self.sigmas) > 0,
             "SweepSettings",
@@ -102,6 +125,7 @@ class SweepSettings:
             )
         else:
             check_choices("SweepSettings", "exchanges", self.exchanges, TRUCK_PREDICTIONS)
+        _ = self.episode  # building it validates the settings
 
     @property
     def multi_ego(self) -> bool:
@@ -112,26 +136,74 @@ class SweepSettings:
     def tasks(self) -> list[SweepTask]:
         seeds = range(self.first_seed, self.first_seed + self.scenarios)
         exchanges = self.exchanges if self.multi_ego else (None,)
-        return sweep_tasks(self.controllers, self.sigmas, seeds, exchanges)
+        return sweep_tasks(self.controllers, self.sigmas, seeds, exchanges, self.predictor)
+
+    @property
+    def tuning(self) -> Tuning:
+        """The code's tuning with the ``settings`` of the tuning sections applied."""
+        return settings_tuning(self.settings)
 
     @property
     def episode(self) -> TableIEpisode:
-        options: dict[str, Any] = {"num_cars": self.num_cars, "max_time": self.max_time}
+        options: dict[str, Any] = {
+            "num_cars": self.num_cars,
+            "num_lanes": self.num_lanes,
+            "max_time": self.max_time,
+        }
         if self.multi_ego:
             options["num_trucks"] = self.num_trucks
-        return TableIEpisode(options, self.predictor)
+        return settings_episode(options, self.predictor, self.settings)
 
 
-def code_defaults() -> dict[str, Any]:
-    """The planner's, predictor's and cars' configuration defaults, which every episode of
-    a sweep uses: a change to any of them changes rows."""
-    mpc = {k: v for k, v in asdict(MPCConfig()).items() if k not in RESULT_NEUTRAL_FIELDS}
-    return {
-        "mpc": mpc,
-        "decision": asdict(DecisionConfig()),
-        "dmpc": asdict(DMPCConfig()),
-        "idm": asdict(IDMConfig()),
-    }
+def is_cost(key: str) -> bool:
+    """Whether a setting is one of the env's cost weights (``cost.FIELD``)."""
+    return str(key).startswith("cost.")
+
+
+def settings_tuning(settings: Sequence[tuple[str, Any]]) -> Tuning:
+    """The code's tuning with the tuning sections' ``settings`` applied."""
+    return Tuning().with_settings({k: v for k, v in settings if not is_cost(k)})
+
+
+def settings_cost(settings: Sequence[tuple[str, Any]]) -> CostWeights | None:
+    """The env's cost weights with the ``cost.FIELD`` settings applied; None without any."""
+    names = [f.name for f in fields(CostWeights)]
+    changes: dict[str, float] = {}
+    for key, value in settings:
+        if not is_cost(key):
+            continue
+        name = key.partition(".")[2]
+        require(
+            name in names,
+            "",
+            "setting",
+            key,
+            f"expected cost.FIELD, FIELD one of {', '.join(names)}",
+        )
+        try:
+            changes[name] = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{key} = {value!r} is not allowed; expected a number") from None
+    return CostWeights(**changes) if changes else None
+
+
+def settings_episode(
+    options: dict[str, Any], predictor: str, settings: Sequence[tuple[str, Any]] = ()
+) -> TableIEpisode:
+    """The sweep's episode function for the env keywords ``options``, the default
+    ``predictor`` and tuning ``settings`` (``SweepSettings.settings``); validates them."""
+    cost = settings_cost(settings)
+    options = dict(options) if cost is None else {**options, "cost": cost}
+    return TableIEpisode(options, predictor, settings_tuning(settings))
+
+
+def code_defaults(tuning: Tuning | None = None) -> dict[str, Any]:
+    """The planner's, predictor's and cars' configuration (the code's defaults, or
+    ``tuning``), which every episode of a sweep uses: a change to any of them changes
+    rows. MPC fields that change only speed (``RESULT_NEUTRAL_FIELDS``) are left out."""
+    sections = tuning_dict(Tuning() if tuning is None else tuning)
+    sections["mpc"] = {k: v for k, v in sections["mpc"].items() if k not in RESULT_NEUTRAL_FIELDS}
+    return sections
 
 
 def sweep_manifest(settings: SweepSettings) -> dict[str, Any]:
@@ -139,7 +211,7 @@ def sweep_manifest(settings: SweepSettings) -> dict[str, Any]:
     full configuration, the code's configuration defaults (and their hash) and the package
     version. Building it validates the env configuration."""
     env = make_config(**settings.episode.env_options)
-    defaults = code_defaults()
+    defaults = code_defaults(settings.tuning)
     return {
         "experiment": "multi-ego" if settings.multi_ego else "table-i",
         "settings": asdict(settings),

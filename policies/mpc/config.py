@@ -14,7 +14,14 @@ from enum import Enum
 import numpy as np
 
 from marl_highway.config import KMH, CostWeights, EnvConfig, RoadConfig, TruckConfig
-from marl_highway.validation import check_choice, check_integer, check_integers, check_numbers
+from marl_highway.validation import (
+    check_choice,
+    check_integer,
+    check_integers,
+    check_number,
+    check_numbers,
+    require,
+)
 
 NX, NU = 5, 2
 """Sizes of the truck's state ``[p_x, p_y, v_x, theta_1, theta_2]`` and input ``[delta, a]``."""
@@ -69,8 +76,10 @@ class MPCConfig:
     """``d_rear`` in m between the trailer's rear and a vehicle behind it in the target lane."""
     lateral_margin: float = 0.3
     """``d_y`` in m kept laterally from a vehicle alongside."""
-    funnel_steps: int = 15
-    """Stages over which ``nc``'s lane band narrows from the truck's position to the lane."""
+    funnel_steps: int = 30
+    """Stages over which ``nc``'s lane band narrows from the truck's position to the lane
+    (and its headway constraint from the current gap to the full headway): no faster than
+    the truck moves laterally, about half a lane over the horizon at 1 degree of steering."""
     window_sharpness: float = 0.3
     """1/m, slope of the tanh window edges: gentler than the paper's 1/m, so that the solver
     feels the way out of a window a few metres before it reaches the edge."""
@@ -86,6 +95,16 @@ class MPCConfig:
     """Nearest vehicles in the target lane constrained by ``lc``/``rc``."""
     consider_range: float = 80.0
     """m; vehicles farther than this from the truck are not constrained."""
+    gap_speed_reference: bool = True
+    """Give ``lc`` / ``rc`` the speed reference at which the truck is alongside a predicted
+    gap of the target lane at the horizon's end (``policies.mpc.gaps``); False: ``v_ref``
+    for every controller, as in the paper's ``x_r``."""
+    gap_slowdown: float = 0.5
+    """The slowest speed the gap reference may ask for, as a fraction of ``v_ref`` below it."""
+    gap_speed_step: float = 0.25
+    """m/s between the candidate speeds of the gap reference."""
+    gap_ramp_accel: float = 1.0
+    """m/s^2 at which a candidate speed of the gap reference is reached from the current one."""
     max_iterations: int = 150
     """IPOPT ``max_iter``."""
     tolerance: float = 1e-4
@@ -117,8 +136,18 @@ class MPCConfig:
             "tolerance",
             "warm_mu_init",
             "warm_bound_push",
+            "gap_speed_step",
+            "gap_ramp_accel",
         )
         check_numbers(self, positive)
+        check_number("MPCConfig", "gap_slowdown", self.gap_slowdown, minimum=0.0, maximum=1.0)
+        require(
+            isinstance(self.gap_speed_reference, bool),
+            "MPCConfig",
+            "gap_speed_reference",
+            self.gap_speed_reference,
+            "expected True or False",
+        )
         margins = (
             "slack_linear_weight",
             "time_headway",

@@ -13,6 +13,7 @@ import numpy as np
 from marl_highway.config import EnvConfig
 from policies.mpc.config import LaneProblem, Maneuver, MPCConfig
 from policies.mpc.formulation import build_solvers, check_linear_solver, linearised_model
+from policies.mpc.gaps import gap_speed_reference
 from policies.mpc.parameters import references, stage_parameters, variable_bounds
 from policies.mpc.terminal import solve_dare, terminal_weights
 from policies.mpc.warmstart import Solution, initial_guess, shift
@@ -111,6 +112,9 @@ class LaneController:
         if not np.all(np.isfinite(prediction.states[prediction.valid])):
             guess_primal = guess.primal if guess is not None else self.initial_guess(x0)
             return self._failure(guess_primal, "non-finite prediction", 0, 0.0)
+        speed_reference = gap_speed_reference(
+            self.problem, x0, lane, prediction, float(speed_reference)
+        )
         parameters = np.concatenate(
             [
                 x0,
@@ -164,6 +168,7 @@ class LaneController:
             primal=primal,
             lam_x=np.array(result["lam_x"]).ravel(),
             lam_g=np.array(result["lam_g"]).ravel(),
+            speed_reference=speed_reference,
         )
 
     def _failure(

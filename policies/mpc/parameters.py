@@ -31,7 +31,9 @@ def stage_parameters(
         leader_rear = rear.min(axis=1) if rear.shape[1] else np.full(n, np.inf)
         far = x0[0] + NO_LEADER_DISTANCE
         leader_rear = np.where(np.isfinite(leader_rear), leader_rear, far)
-        return np.vstack([leader_rear, *lane_band(problem, x0[1], lane)])
+        return np.vstack(
+            [headway_funnel(problem, x0, leader_rear), *lane_band(problem, x0[1], lane)]
+        )
 
     layout = problem.stage_layout
     target = lane + problem.maneuver.lane_offset
@@ -55,6 +57,7 @@ def stage_parameters(
     params[layout.rows("a3")] = low - problem.span
     params[layout.rows("beta")] = 1.0
     front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
+    marker = (lane + (0 if to_right else 1)) * road.lane_width  # between lane and target
     for slot, (i, beta) in enumerate(chosen):
         y_low, y_high = lateral_extent(prediction, i)
         if beta > 0:
@@ -63,17 +66,36 @@ def stage_parameters(
         else:
             a3 = high + problem.span
             edge = y_low - cfg.lateral_margin
+        a0 = np.where(valid[:, i], edge - a3, 0.0)
+        shift = window_shift(a0, a3, beta, marker - beta * problem.span, cfg.window_sharpness)
         values = {
             "p_x": states[:, i, 0],
-            "a0": np.where(valid[:, i], edge - a3, 0.0),
-            "a1": truck.l1 + prediction.rear_length[i] + front_margin,
-            "a2": truck.l2 + prediction.front_length[i] + cfg.rear_margin,
+            "a0": a0,
+            "a1": truck.l1 + prediction.rear_length[i] + front_margin + shift,
+            "a2": truck.l2 + prediction.front_length[i] + cfg.rear_margin + shift,
             "a3": a3,
             "beta": beta,
         }
         for name, value in values.items():
             params[layout.row(name, slot)] = value
     return params
+
+
+def window_shift(
+    a0: np.ndarray, a3: float, beta: float, boundary_at_marker: float, sharpness: float
+) -> np.ndarray:
+    """``(N,)`` m by which a window's edges move out so that the smoothed boundary lets the
+    joint reach the marker only outside the nominal window ``[x_i - a1, x_i + a2]``.
+
+    Near an edge the tanh pair is ``(1 + tanh(sharpness d)) / 2`` of the window's height,
+    ``d`` m inside it; the joint reaches the marker where the boundary is
+    ``boundary_at_marker`` (the marker less ``beta d_w``), at the fraction ``f* = (that -
+    a3) / a0`` of the height, so at ``d* = atanh(2 f* - 1) / sharpness`` inside: without the
+    shift a plan could merge ``d*`` m (about 2.7 m at 0.3 /m) closer than the keep-lane
+    headway allows, which ``nc`` then meets with slack."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fraction = np.where(a0 != 0.0, (boundary_at_marker - a3) / a0, 0.5)
+    return np.arctanh(np.clip(2.0 * fraction - 1.0, 0.0, 0.995)) / sharpness
 
 
 def lateral_extent(prediction: Prediction, vehicle: int) -> tuple[np.ndarray, np.ndarray]:
@@ -96,6 +118,21 @@ def lateral_extent(prediction: Prediction, vehicle: int) -> tuple[np.ndarray, np
         )
     )
     return y_low, y_high
+
+
+def headway_funnel(problem: LaneProblem, x0: np.ndarray, leader_rear: np.ndarray) -> np.ndarray:
+    """``nc``'s leader rear ``(N,)`` in m, moved ahead where the truck starts closer to its
+    leader than the headway constraint allows (just after merging into a short gap): by the
+    violation at the start, shrinking linearly to none over ``funnel_steps``. So the
+    keep-lane plan is asked to open the gap, not to have done so already, and its cost
+    stays a plan's cost rather than a slack's."""
+    cfg, truck = problem.config, problem.truck
+    speed = max(float(x0[2]), 0.0)
+    headway = truck.l1 + cfg.distance_margin + cfg.time_headway * speed
+    # at the first constrained stage, driving on at the current speed
+    violation = max(float(x0[0]) + speed * problem.dt + headway - float(leader_rear[0]), 0.0)
+    fraction = np.minimum(np.arange(cfg.horizon) / cfg.funnel_steps, 1.0)
+    return leader_rear + violation * (1.0 - fraction)
 
 
 def lane_band(problem: LaneProblem, p_y: float, lane: int) -> tuple[np.ndarray, np.ndarray]:

@@ -25,6 +25,8 @@ class Solution:
         success: status is success or acceptable and everything is finite.
         solve_time: wall time of the solve in s.
         primal, lam_x, lam_g: IPOPT's primal and dual vectors (for warm starts).
+        speed_reference: the speed reference in m/s the plan tracked (``lc`` / ``rc``: the
+            gap's, ``policies.mpc.gaps``); NaN for a guess or a failed solve.
     """
 
     states: np.ndarray
@@ -38,6 +40,7 @@ class Solution:
     primal: np.ndarray
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
+    speed_reference: float = float("nan")
 
 
 def rollout(problem: LaneProblem, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:

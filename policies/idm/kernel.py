@@ -1,0 +1,340 @@
+"""The cooperative IDM law (``policies.idm.law``) compiled with numba: one acting vehicle
+at a time over the rows of its scene, for simulation and prediction.
+
+``reference`` holds the numpy implementation the kernel is checked against (they agree to
+rounding, about 1e-15 m/s^2).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from marl_highway.config import RoadConfig
+from marl_highway.drivers import DRIVER, DriverParams
+from marl_highway.dynamics import rk4_vehicles
+from marl_highway.geometry import footprint_extent
+from marl_highway.world import OBS, table_kernel
+from policies.idm.law import IDMConfig
+
+
+def kernel_parameters(road: RoadConfig, config: IDMConfig) -> tuple[float, ...]:
+    """The scalar arguments of ``idm_kernel`` after ``scene, self_index, driver`` (the
+    trailing ``cooperative`` flag is the caller's)."""
+    return (
+        float(road.lane_width),
+        int(road.num_lanes),
+        float(config.reaction_start),
+        float(config.reaction_band),
+        float(config.anticipation),
+        float(config.split_ramp),
+        float(config.min_gap),
+        float(config.accel_limit),
+        float(config.lateral_gain),
+        float(config.heading_gain),
+        config.yield_law == "graded",
+    )
+
+
+_PRESENT, _IS_TRUCK = OBS["present"], OBS["is_truck"]
+_PX, _PY, _VX, _TH1 = (OBS[n] for n in ("p_x", "p_y", "v_x", "theta_1"))
+_TH2, _FRONT, _REAR, _WIDTH = OBS["theta_2"], OBS["front_length"], OBS["rear_length"], OBS["width"]
+_V0, _T, _S0, _A, _B = (
+    DRIVER[n]
+    for n in ("desired_speed", "time_headway", "jam_distance", "max_accel", "comfort_decel")
+)
+_C = DRIVER["cooperativeness"]
+_EXPONENT = DriverParams.EXPONENT
+
+
+@numba.njit(cache=True)
+def _idm_terms(speed, gap, leader_speed, has_leader, v0, headway, s0, a_max, b):
+    """``(free, interaction)`` terms of the IDM (``law.idm_terms``) for one vehicle."""
+    free = 1.0 - (speed / max(v0, 1e-3)) ** _EXPONENT
+    desired = s0 + max(
+        0.0,
+        speed * headway + speed * (speed - leader_speed) / (2.0 * math.sqrt(max(a_max * b, 1e-9))),
+    )
+    interaction = (desired / max(gap, 1e-3)) ** 2 if has_leader else 0.0
+    return free, interaction
+
+
+@numba.njit(cache=True)
+def _clip(value, low, high):
+    return min(max(value, low), high)
+
+
+@numba.njit(cache=True)
+def _lane_of(p_y, lane_width, num_lanes):
+    return min(max(math.floor(p_y / lane_width), 0.0), num_lanes - 1.0)
+
+
+@numba.njit(cache=True)
+def idm_kernel(
+    scene,
+    self_index,
+    driver,
+    lane_width,
+    num_lanes,
+    reaction_start,
+    reaction_band,
+    anticipation,
+    split_ramp,
+    min_gap,
+    accel_limit,
+    lateral_gain,
+    heading_gain,
+    graded,
+    cooperative,
+):
+    """The compiled cooperative IDM law: ``scene (S, V, F)``, ``self_index (B,)``, ``driver
+    (B, 6)`` -> controls ``(B, 2)``; scalars as returned by ``kernel_parameters``. Loops over
+    the acting vehicles and the rows of their scene."""
+    num_scenes, num_rows = scene.shape[0], scene.shape[1]
+    batch = self_index.shape[0]
+    extents = np.empty((num_scenes, 4, num_rows))
+    for k in range(num_scenes):
+        for j in range(num_rows):
+            row = scene[k, j]
+            extent = footprint_extent(
+                row[_PX], row[_PY], row[_TH1], row[_TH2], row[_FRONT], row[_REAR], row[_WIDTH]
+            )
+            for side in range(4):
+                extents[k, side, j] = extent[side]
+    # Rows in the order of their rear ends, per scene, and the trucks' rows: a leader
+    # search then starts near the acting vehicle and stops once no row can be nearer.
+    # Stable, so that among equal gaps the first row wins, as in a scan in row order.
+    order = np.empty((num_scenes, num_rows), dtype=np.int64)
+    sorted_rear = np.empty((num_scenes, num_rows))
+    trucks = np.full((num_scenes, num_rows), -1, dtype=np.int64)
+    num_trucks = np.zeros(num_scenes, dtype=np.int64)
+    longest = np.zeros(num_scenes)
+    for k in range(num_scenes):
+        order[k] = np.argsort(extents[k, 0], kind="mergesort")
+        sorted_rear[k] = extents[k, 0][order[k]]
+        for j in range(num_rows):
+            if scene[k, j, _PRESENT] > 0.5:
+                longest[k] = max(longest[k], extents[k, 1, j] - extents[k, 0, j])
+                if scene[k, j, _IS_TRUCK] > 0.5:
+                    trucks[k, num_trucks[k]] = j
+                    num_trucks[k] += 1
+    controls = np.empty((batch, 2))
+    for b in range(batch):
+        k = 0 if num_scenes == 1 else b
+        me = self_index[b]
+        x_min, x_max, y_min, y_max = extents[k, 0], extents[k, 1], extents[k, 2], extents[k, 3]
+        own = scene[k, me]
+        speed = own[_VX]
+        own_front = x_max[me]
+        own_rear = x_min[me]
+        own_middle = 0.5 * (own_rear + own_front)
+        lane = _lane_of(own[_PY], lane_width, num_lanes)
+        lane_low = lane * lane_width
+        lane_high = lane_low + lane_width
+        gap = np.inf
+        leader = 0
+        # a row whose middle is ahead of ours has its rear beyond our middle less half the
+        # longest footprint (1 m of slack for rounding)
+        lowest = own_middle - 0.5 * longest[k] - 1.0
+        start = np.searchsorted(sorted_rear[k], lowest)
+        for position in range(start, num_rows):
+            j = order[k, position]
+            if x_min[j] - own_front >= gap:
+                break  # every later row starts at least as far ahead
+            other = scene[k, j]
+            if j == me or not other[_PRESENT] > 0.5:
+                continue
+            if not (y_max[j] > lane_low and y_min[j] < lane_high):
+                continue
+            if other[_IS_TRUCK] > 0.5 and not (
+                _lane_of(other[_PY], lane_width, num_lanes) == lane or x_min[j] > own_front
+            ):
+                continue
+            if 0.5 * (x_min[j] + x_max[j]) > own_middle and x_min[j] - own_front < gap:
+                gap = x_min[j] - own_front
+                leader = j
+        d = driver[b]
+        has_leader = gap < np.inf
+        free, interaction = _idm_terms(
+            speed, max(gap, min_gap), scene[k, leader, _VX], has_leader,
+            d[_V0], d[_T], d[_S0], d[_A], d[_B],
+        )  # fmt: skip
+        accel_idm = d[_A] * (free - interaction)
+        accel = accel_idm
+        slowest, strongest_pull = 0.0, 0.0
+        for t in range(num_trucks[k] if cooperative else 0):
+            truck = trucks[k, t]
+            if truck == me:
+                continue
+            truck_lane = _lane_of(scene[k, truck, _PY], lane_width, num_lanes)
+            from_left = truck_lane == lane + 1.0
+            from_right = truck_lane == lane - 1.0
+            if not (from_left or from_right):
+                continue
+            truck_speed = scene[k, truck, _VX]
+            lateral_speed = truck_speed * math.tan(scene[k, truck, _TH1])
+            if from_left:
+                edge = y_min[truck] - lane_high
+                approach = -lateral_speed
+            else:
+                edge = lane_low - y_max[truck]
+                approach = lateral_speed
+            virtual_gap = max(x_min[truck] - own_front, min_gap)
+            if not graded:  # the previous law: a threshold on the lean alone
+                intention = _clip((reaction_start - edge) / reaction_band, 0.0, 1.0)
+                if x_max[truck] > own_front and intention > 1.0 - d[_C]:
+                    v_free, v_interaction = _idm_terms(
+                        speed, virtual_gap, truck_speed, True,
+                        d[_V0], d[_T], d[_S0], d[_A], d[_B],
+                    )  # fmt: skip
+                    accel = min(accel, d[_A] * (v_free - v_interaction))
+                continue
+            anticipated = edge - anticipation * max(approach, 0.0)
+            intention = _clip((reaction_start - anticipated) / reaction_band, 0.0, 1.0)
+            weight = d[_C] * intention
+            if weight <= 0.0:
+                continue
+            share = _clip(0.5 - (own_front - x_max[truck]) / split_ramp, 0.0, 1.0)
+            if share > 0.0:
+                # alongside, the truck's rear counts as at the jam distance (law docstring)
+                jam_gap = max(x_min[truck] - own_front, d[_S0])
+                v_free, v_interaction = _idm_terms(
+                    speed, jam_gap, truck_speed, True, d[_V0], d[_T], d[_S0], d[_A], d[_B]
+                )
+                virtual = _clip(d[_A] * (v_free - v_interaction), -accel_limit, accel_limit)
+                slowest = min(slowest, weight * share * min(virtual - accel_idm, 0.0))
+            if share < 1.0:
+                needed = max(d[_S0] + max(truck_speed, 0.0) * d[_T], 1e-3)
+                closeness = _clip(1.0 - (own_rear - x_max[truck]) / needed, 0.0, 1.0)
+                accel_free = d[_A] * (1.0 - interaction)
+                pull = weight * (1.0 - share) * closeness * max(accel_free - accel_idm, 0.0)
+                strongest_pull = max(strongest_pull, pull)
+        if graded:
+            accel = accel_idm + slowest + strongest_pull
+        lateral_error = own[_PY] - (lane + 0.5) * lane_width
+        heading_ref = -math.atan(lateral_gain * lateral_error / max(speed, 1.0))
+        controls[b, 0] = heading_gain * (heading_ref - own[_TH1])
+        controls[b, 1] = _clip(accel, -accel_limit, accel_limit)
+    return controls
+
+
+@numba.njit(cache=True)
+def world_idm_kernel(
+    state,
+    front_length,
+    rear_length,
+    width,
+    wheelbase,
+    world_driver,
+    alive,
+    num_trucks,
+    slots,
+    driver,
+    lane_width,
+    num_lanes,
+    reaction_start,
+    reaction_band,
+    anticipation,
+    split_ramp,
+    min_gap,
+    accel_limit,
+    lateral_gain,
+    heading_gain,
+    graded,
+    cooperative,
+):
+    """``CooperativeIDMPolicy.act_world`` in one compiled call: the world's arrays to its
+    observation table (``table_kernel``, the same table as ``observation_table``) and
+    ``idm_kernel`` on it for the vehicles ``slots (B,)`` with ``driver (B, 6)``."""
+    table = table_kernel(
+        state, front_length, rear_length, width, wheelbase, world_driver, alive, num_trucks
+    )
+    return idm_kernel(
+        table.reshape((1, table.shape[0], table.shape[1])), slots, driver, lane_width,
+        num_lanes, reaction_start, reaction_band, anticipation, split_ramp, min_gap,
+        accel_limit, lateral_gain, heading_gain, graded, cooperative,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def rollout_kernel(
+    table,
+    state,
+    alive,
+    slots,
+    driver,
+    pinned_slots,
+    pinned_states,
+    noise,
+    max_steer,
+    max_accel,
+    wheelbase,
+    rear_length,
+    dt,
+    num_trucks,
+    lane_width,
+    num_lanes,
+    reaction_start,
+    reaction_band,
+    anticipation,
+    split_ramp,
+    min_gap,
+    accel_limit,
+    lateral_gain,
+    heading_gain,
+    graded,
+    cooperative,
+):
+    """Cooperative-IDM traffic rolled forward in compiled code along given trajectories: at
+    each of the ``N`` steps the vehicles ``pinned_slots (P,)`` (the ego truck first) are put
+    on ``pinned_states[k] (P, 5)``, the cars ``slots (M,)`` act by ``idm_kernel`` on the
+    world's table, ``noise[k] (M,)`` is added to their accelerations, which are then kept
+    within their ``max_accel``, and every vehicle moves by ``rk4_vehicles`` (controls
+    clipped to its limits; dead vehicles stay).
+
+    ``table (V, F)`` is ``observation_table(world)``, ``state (V, 5)``, ``alive (V,)`` the
+    world's; both are updated in place. Returns the cars' states ``(N + 1, M, 4)`` and
+    controls ``(N, M, 2)``: the same numbers as stepping ``step_world(..., detect=False)``
+    with ``cooperative_idm_controls`` in Python (to rounding).
+    """
+    horizon, count = pinned_states.shape[0], slots.shape[0]
+    num = state.shape[0]
+    states = np.empty((horizon + 1, count, 4))
+    inputs = np.empty((horizon, count, 2))
+    for m in range(count):
+        for c in range(4):
+            states[0, m, c] = state[slots[m], c]
+    scene = table.reshape((1, table.shape[0], table.shape[1]))
+    actions = np.zeros((num, 2))
+    for k in range(horizon):
+        for p in range(pinned_slots.shape[0]):
+            for c in range(5):
+                state[pinned_slots[p], c] = pinned_states[k, p, c]
+        for i in range(num):
+            if alive[i]:
+                for c in range(5):
+                    scene[0, i, _PX + c] = state[i, c]
+        controls = idm_kernel(
+            scene, slots, driver, lane_width, num_lanes, reaction_start, reaction_band,
+            anticipation, split_ramp, min_gap, accel_limit, lateral_gain, heading_gain,
+            graded, cooperative,
+        )  # fmt: skip
+        for m in range(count):
+            i = slots[m]
+            accel = controls[m, 1] + noise[k, m]
+            controls[m, 1] = min(max(accel, -max_accel[i]), max_accel[i])
+            inputs[k, m, 0] = controls[m, 0]
+            inputs[k, m, 1] = controls[m, 1]
+            actions[i, 0] = min(max(controls[m, 0], -max_steer[i]), max_steer[i])
+            actions[i, 1] = controls[m, 1]
+        moved = rk4_vehicles(state, actions, wheelbase, rear_length, dt, num_trucks)
+        for i in range(num):
+            if alive[i]:
+                for c in range(5):
+                    state[i, c] = moved[i, c]
+        for m in range(count):
+            for c in range(4):
+                states[k + 1, m, c] = state[slots[m], c]
+    return states, inputs

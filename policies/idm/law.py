@@ -1,0 +1,193 @@
+"""The cooperative IDM law: what a car does, written once as formulas and numpy functions.
+
+Longitudinal, Treiber's IDM (exponent ``delta = 4``)::
+
+    a_idm = a (1 - (v / v0)^delta - (s* / s)^2),   s* = s0 + max(0, v T + v dv / (2 sqrt(a b)))
+
+with ``s`` the bumper-to-bumper gap to the leader and ``dv = v - v_leader``; without a leader
+the interaction term is dropped. The leader is the nearest vehicle ahead (by footprint
+middle) in this car's lane. A car is in a lane when its footprint overlaps it laterally. A
+truck is in a lane, for the cars of that lane, once its joint (its reference point) is in
+it, or when it overlaps the lane and is entirely ahead of the car (its rear ahead of the
+car's front: plain car following). So a truck that only leans over the marker beside a car
+is not that car's leader; gaps use the true footprints.
+
+Cooperation (``yield_law = "graded"``, the default). For each truck in an adjacent lane, its
+intention to enter this car's lane grows with its lean and with its lateral speed towards
+the lane, read ``anticipation`` seconds ahead::
+
+    e_tau = e - tau max(v_n, 0)
+    iota  = clip((e_start - e_tau) / band, 0, 1)
+
+``e`` is the distance in m from the truck's near edge to the marker (positive while outside,
+negative once over it), ``v_n = v_x tan(theta_1)`` the truck's lateral speed towards the
+marker (m/s), ``e_start = reaction_start``, ``band = reaction_band``, ``tau =
+anticipation``. A truck centred in its lane and driving straight has ``iota = 0``. The car
+answers with the weight ``k = c iota`` (``c`` its cooperativeness), in two directions,
+split continuously at the truck's front over ``split_ramp`` m::
+
+    h      = clip(1/2 - (x_front - X_front) / split_ramp, 0, 1)        share behind the front
+    a_v    = clip(IDM(v, max(X_rear - x_front, s0), V), -a_lim, a_lim)   virtual leader
+    slow   = k h min(a_v - a_idm, 0)                                   make room behind
+    q      = clip(1 - (x_rear - X_front) / (s0 + V T), 0, 1)           how close ahead
+    pull   = k (1 - h) q max(a_free - a_idm, 0)                        make room ahead
+    a      = clip(a_idm + min_trucks(slow) + max_trucks(pull), -a_lim, a_lim)
+
+with the car's ``x_front``, ``x_rear``, the truck's ``X_front``, ``X_rear`` and speed ``V``
+and ``a_free = a (1 - (s*/s)^2)``, the IDM acceleration without its desired-speed term (as
+fast as its own leader allows). A car behind the truck's front blends towards taking the
+truck's rear as its leader; the virtual leader's acceleration is clipped at the physical
+limit first, so that the blend stays graded (unclipped, a car alongside would brake at
+hundreds of m/s^2 and any ``k`` would be a switch). Alongside, where the gap to the truck's
+rear is negative, it counts as the car's jam distance ``s0``: the car brakes hard while it
+is as fast as the truck and less the slower it gets (IDM's approach term), so that it drops
+back behind the trailer instead of braking to a standstill beside it. A car just ahead of
+the truck's front speeds up, the more the closer its rear is
+to the truck's front. ``c = 0`` never answers a lean (only a truck in its lane, by plain
+IDM); ``c = 1`` at full intention takes the truck as its leader. The response is continuous
+and monotone in the lean, the lateral speed and ``c``.
+
+``yield_law = "switch"`` is the previous law, kept for the ablation: ``iota`` from the lean
+alone, and a car behind the truck's front yields, taking the truck's rear as an unclipped
+virtual leader, only when ``iota > 1 - c``.
+
+Lateral: the reference point is steered to its lane centre with a heading set-point
+``theta_ref = -atan(lateral_gain * e_y / max(v, 1))`` and ``delta = heading_gain *
+(theta_ref - theta)``. Cars never change lanes.
+
+Sources of every number: ``docs/parameters.md``. This module holds the law's configuration
+and its numpy functions; ``kernel`` compiles the same law, ``reference`` applies the numpy
+functions to whole scenes, ``policy`` wraps them as policies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from marl_highway.drivers import DRIVER, DriverParams
+from marl_highway.validation import check_choice, check_numbers
+
+YIELD_LAWS = ("graded", "switch")
+"""The allowed ``IDMConfig.yield_law``: the graded answer (default) and the previous
+threshold switch, kept for the ablation."""
+
+
+@dataclass(frozen=True)
+class IDMConfig:
+    """Tuning of the cooperative IDM that is not a per-driver parameter (SI units)."""
+
+    reaction_start: float = 0.5
+    """``e_start`` in m: distance from the truck's near edge to the marker at which the
+    intention starts to grow (just inside the edge of a truck centred in a 3.75 m lane)."""
+    reaction_band: float = 1.5
+    """``band`` in m over which the intention grows from 0 to 1 (it is 1/3 with the edge on
+    the marker)."""
+    anticipation: float = 2.0
+    """``tau`` in s: the lean is read this far ahead at the truck's lateral speed towards
+    the lane."""
+    split_ramp: float = 2.0
+    """m over which a car's answer turns from making room behind the truck's front to
+    making room ahead of it."""
+    min_gap: float = 0.1
+    """Floor in m on a gap to a leader (and, in the switch law, to a virtual leader that is
+    already alongside)."""
+    accel_limit: float = 4.0
+    """The commanded acceleration is clipped to +-accel_limit m/s^2 (the physical limit)."""
+    lateral_gain: float = 0.5
+    """1/s gain from lateral error to heading set-point (times speed)."""
+    heading_gain: float = 1.0
+    """Gain from heading error (rad) to steering angle (rad)."""
+    yield_law: str = "graded"
+    """``"graded"`` or ``"switch"`` (``YIELD_LAWS``; module docstring)."""
+
+    def __post_init__(self) -> None:
+        numbers = tuple(f.name for f in fields(self) if f.name != "yield_law")
+        check_numbers(self, tuple(n for n in numbers if n != "anticipation"))
+        check_numbers(self, ("anticipation",), positive=False)
+        check_choice("IDMConfig", "yield_law", self.yield_law, YIELD_LAWS)
+
+
+def _driver_columns(driver: np.ndarray) -> tuple[np.ndarray, ...]:
+    return tuple(
+        driver[..., DRIVER[name]]
+        for name in ("desired_speed", "time_headway", "jam_distance", "max_accel", "comfort_decel")
+    )
+
+
+def idm_terms(
+    speed: np.ndarray,
+    gap: np.ndarray,
+    leader_speed: np.ndarray,
+    has_leader: np.ndarray,
+    driver: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The IDM's free-road term ``1 - (v / v0)^4`` and interaction term ``(s* / s)^2`` for
+    ``B`` vehicles (``driver (B, 6)`` in ``DRIVER_FIELDS`` order); speeds in m/s, gaps in m."""
+    v0, headway, s0, a_max, b = _driver_columns(driver)
+    free = 1.0 - (speed / np.maximum(v0, 1e-3)) ** DriverParams.EXPONENT
+    desired_gap = s0 + np.maximum(
+        0.0,
+        speed * headway
+        + speed * (speed - leader_speed) / (2.0 * np.sqrt(np.maximum(a_max * b, 1e-9))),
+    )
+    interaction = np.where(has_leader, (desired_gap / np.maximum(gap, 1e-3)) ** 2, 0.0)
+    return free, interaction
+
+
+def idm_acceleration(
+    speed: np.ndarray,
+    gap: np.ndarray,
+    leader_speed: np.ndarray,
+    has_leader: np.ndarray,
+    driver: np.ndarray,
+) -> np.ndarray:
+    """IDM acceleration (m/s^2) for ``B`` vehicles; ``driver (B, 6)`` in ``DRIVER_FIELDS``
+    order."""
+    free, interaction = idm_terms(speed, gap, leader_speed, has_leader, driver)
+    return driver[..., DRIVER["max_accel"]] * (free - interaction)
+
+
+def truck_intention(
+    edge_distance: np.ndarray, config: IDMConfig, approach_speed: np.ndarray | float = 0.0
+) -> np.ndarray:
+    """The truck's intention ``iota`` in [0, 1] to enter a lane whose marker its near edge is
+    ``edge_distance`` m from, moving towards it at ``approach_speed`` m/s (negative: away;
+    only approach counts); shapes broadcast (module docstring)."""
+    anticipated = edge_distance - config.anticipation * np.maximum(approach_speed, 0.0)
+    return np.clip((config.reaction_start - anticipated) / config.reaction_band, 0.0, 1.0)
+
+
+def behind_share(car_front: np.ndarray, truck_front: np.ndarray, config: IDMConfig) -> np.ndarray:
+    """``h`` in [0, 1]: how much of a car's answer makes room behind the truck's front (by
+    slowing) rather than ahead of it (by speeding up); fronts in m."""
+    return np.clip(0.5 - (car_front - truck_front) / config.split_ramp, 0.0, 1.0)
+
+
+def ahead_closeness(
+    car_rear: np.ndarray, truck_front: np.ndarray, truck_speed: np.ndarray, driver: np.ndarray
+) -> np.ndarray:
+    """``q`` in [0, 1]: 1 while the car's rear is at or behind the truck's front, 0 once it is
+    the car's own safe gap ``s0 + V T`` (at the truck's speed ``V``) ahead of it."""
+    _, headway, s0, _, _ = _driver_columns(driver)
+    needed = s0 + np.maximum(truck_speed, 0.0) * headway
+    return np.clip(1.0 - (car_rear - truck_front) / np.maximum(needed, 1e-3), 0.0, 1.0)
+
+
+def graded_answer(
+    weight: np.ndarray,
+    share_behind: np.ndarray,
+    closeness: np.ndarray,
+    accel_idm: np.ndarray,
+    accel_virtual: np.ndarray,
+    accel_free: np.ndarray,
+    accel_limit: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(slow, pull)`` m/s^2 of the graded law for one truck: ``slow <= 0`` blends towards
+    the virtual leader's acceleration clipped at ``accel_limit``, ``pull >= 0`` towards
+    ``accel_free``; ``weight`` is ``k = c iota`` (module docstring)."""
+    clipped = np.clip(accel_virtual, -accel_limit, accel_limit)
+    slow = weight * share_behind * np.minimum(clipped - accel_idm, 0.0)
+    pull = weight * (1.0 - share_behind) * closeness * np.maximum(accel_free - accel_idm, 0.0)
+    return slow, pull
