@@ -28,6 +28,7 @@ from pathlib import Path
 import marl_highway
 from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment import SweepSettings, SweepTask, TableIEpisode, run_summary
+from coupling.experiment.ablation import VARIANTS, run_ablation, variant_settings
 from coupling.experiment.sweep import pending_tasks, run_sweep, settings_episode
 from coupling.overlays import OVERLAY_KINDS
 from coupling.registry import (
@@ -384,11 +385,13 @@ def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
             sigmas=tuple(DEFAULT_SIGMAS if args.sigmas is None else args.sigmas),
             scenarios=args.scenarios,
             first_seed=args.first_seed,
-            predictor=args.predictor or DEFAULT_PREDICTOR,
+            predictor=predictor,
             num_cars=args.cars,
+            num_lanes=args.lanes,
             max_time=args.max_time,
             num_trucks=args.trucks,
             exchanges=tuple(exchanges),
+            settings=tuple(args.settings),
         )
     )
     _checked(lambda: marl_highway.make_config(**settings.episode.env_options))
@@ -449,6 +452,36 @@ def _run_sweep(args: argparse.Namespace, settings: SweepSettings, total: int) ->
         )
         return 1
     return 0
+
+
+def _ablation(args: argparse.Namespace) -> Callable[[], int]:
+    _check_folder("--out", args.out)
+    chosen = [v for v in VARIANTS if v.name in args.variants]
+
+    def run() -> int:
+        total = len(chosen) * len(variant_settings(chosen[0], args.scenarios, args.sigmas).tasks)
+        progress = Progress(total)
+        try:
+            run_ablation(
+                args.out,
+                args.scenarios,
+                args.sigmas,
+                chosen,
+                workers=args.workers,
+                progress=progress,
+                overwrite=args.overwrite,
+            )
+        except SettingsMismatch as error:
+            raise UsageError(
+                f"argument --out: {args.out} holds a run with other settings "
+                f"({'; '.join(error.differences)}); use a new --out, or add --overwrite"
+            ) from None
+        finally:
+            progress.close()
+        print((Path(args.out) / "ablation.md").read_text(), end="")
+        return 0
+
+    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -580,6 +613,35 @@ def build_parser() -> argparse.ArgumentParser:
         help="leave the command line out of summary.json",
     )
     sweep.set_defaults(handler=_evaluate)
+
+    ablation = commands.add_parser(
+        "ablation", help="the paired sweep under one changed choice at a time (resumable)"
+    )
+    ablation.add_argument(
+        "--scenarios", type=_integer(1), default=50, help="scenario seeds (default 50)"
+    )
+    ablation.add_argument(
+        "--sigmas",
+        type=_numbers,
+        default=[0.1, 0.5],
+        help="predictor noise, m/s^2, comma separated (default 0.1,0.5)",
+    )
+    ablation.add_argument(
+        "--variants",
+        type=_name_list([v.name for v in VARIANTS], "variant"),
+        default=[v.name for v in VARIANTS],
+        help="comma separated, some of " + ", ".join(v.name for v in VARIANTS) + " (default all)",
+    )
+    ablation.add_argument(
+        "--workers", type=_integer(1), default=1, help="parallel episodes (default 1)"
+    )
+    ablation.add_argument(
+        "--out", default="results/ablation", help="output folder (default results/ablation/)"
+    )
+    ablation.add_argument(
+        "--overwrite", action="store_true", help="discard what --out holds and start afresh"
+    )
+    ablation.set_defaults(handler=_ablation)
     return parser
 
 

@@ -1,20 +1,33 @@
-"""Where a lane change can end: the speed at which the truck is alongside a gap of the target
-lane by the time a lane change could end, the speed reference of ``lc`` / ``rc``.
+"""Where a lane change can end: the speed reference of ``lc`` / ``rc``, from the cost of
+waiting for a gap of the target lane.
 
 The horizon (6 s) is shorter than a lane change at 1 degree of steering (about 8 s), so a
 plan that drops back or pulls ahead to a gap never sees, within its horizon, the lateral
 progress it buys, and the LQR terminal cost values every terminal state as if the lane were
-free. The speed reference tells the horizon's end where the gap is: among constant speeds
-``v`` from ``(1 - gap_slowdown) v_ref`` to ``v_ref + speed_margin`` (steps of
-``gap_speed_step``), each reached from the current speed at ``gap_ramp_accel``, those that
-put the truck's joint outside the window of every predicted target-lane vehicle at the
-look-ahead time ``T = max(N dt, lane_change_time)`` are clear (the windows are the
-lane-change constraints' ``[x_i - a1, x_i + a2]``, see ``policies.mpc``; beyond the horizon
-each vehicle drives on at its predicted speed at stage ``N``); the reference is the clear
-speed nearest ``v_ref`` (the faster on a tie), or ``v_ref`` when none is clear or ``v_ref``
-itself is. Since the windows move with the
-prediction, a prediction that has a car making room along the plan keeps the reference at
-``v_ref``, and one that has it staying alongside asks the truck to drop back or pull ahead.
+free. The speed reference tells the horizon's end what the rest of the manoeuvre costs.
+
+For constant speeds ``v`` from ``(1 - gap_slowdown) v_ref`` to ``v_ref + speed_margin``
+(steps of ``gap_speed_step``), each reached from the current speed at ``gap_ramp_accel``:
+
+* ``t_v``, the first time at which the joint is outside the window ``[x_i - a1, x_i + a2]``
+  of every predicted target-lane vehicle (the lane-change constraints' windows, see
+  ``policies.mpc``); past the horizon each vehicle drives on at its predicted speed of the
+  last stage;
+* the estimated cost of getting into the lane that way, in stage-cost units::
+
+      J(v) = [q_y e^2 t_v + q_v (v - v_ref)^2 (t_v + T_lc / 2)] / dt
+
+  with ``e`` the lateral error of the deepest lean the constraints allow beside a car (what
+  waiting costs per step), ``T_lc`` the time a lane change takes at the steering limit (the
+  offset speed is held until the truck is across the marker), ``q_y``, ``q_v`` the stage
+  cost's weights;
+* a speed whose lane change would end past the exit (the tractor's front at ``t_v +
+  T_lc``) is not a choice.
+
+The reference is the speed of least ``J`` (the faster on a tie); ``v_ref`` when no speed
+gets into the lane before the exit. A prediction that has a car making room along the plan
+shortens ``t_v`` at ``v_ref`` and keeps the reference there; one that has it staying
+alongside makes dropping back or pulling ahead the cheaper way in.
 """
 
 from __future__ import annotations
@@ -26,14 +39,14 @@ from policies.prediction import Prediction
 
 
 def distance_at_speed(
-    speed: float, targets: np.ndarray, accel: float, duration: float
+    speed: float, targets: np.ndarray, accel: float, times: np.ndarray
 ) -> np.ndarray:
-    """m travelled in ``duration`` s from ``speed`` m/s towards each of ``targets (C,)`` m/s,
-    changing speed at ``accel`` m/s^2 until it is reached, then holding it."""
+    """m travelled after ``times`` s from ``speed`` m/s towards ``targets`` m/s (shapes
+    broadcast), changing speed at ``accel`` m/s^2 until it is reached, then holding it."""
     change = targets - speed
-    ramp = np.minimum(np.abs(change) / accel, duration)
+    ramp = np.minimum(np.abs(change) / accel, times)
     reached = speed + np.sign(change) * accel * ramp
-    return 0.5 * (speed + reached) * ramp + reached * (duration - ramp)
+    return 0.5 * (speed + reached) * ramp + reached * (times - ramp)
 
 
 def lane_change_time(problem: LaneProblem) -> float:
@@ -46,24 +59,33 @@ def lane_change_time(problem: LaneProblem) -> float:
     return float(length / truck.reference_speed)
 
 
+def lean_error(problem: LaneProblem, car_width: float) -> float:
+    """m between the target lane's centre and the joint at the deepest lean the lane-change
+    constraints allow beside a car of ``car_width`` centred in it."""
+    return 0.5 * car_width + problem.config.lateral_margin + problem.span
+
+
 def target_lane_windows(
-    problem: LaneProblem, x0: np.ndarray, lane: int, prediction: Prediction, lookahead: float
+    problem: LaneProblem, x0: np.ndarray, lane: int, prediction: Prediction, times: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` ``(W,)`` in m: the windows of the joint's ``p_x`` at ``lookahead`` s
-    that overlap a predicted target-lane vehicle (with the lane-change constraints' margins);
-    past the horizon a vehicle drives on at its speed of the last stage."""
+    """``(low, high)`` ``(T, W)`` in m: at each of ``times`` s, the windows of the joint's
+    ``p_x`` that overlap a predicted target-lane vehicle (with the lane-change constraints'
+    margins); past the horizon a vehicle drives on at its speed of the last stage."""
     cfg, road, truck = problem.config, problem.road, problem.truck
     target = lane + problem.maneuver.lane_offset
     start = prediction.states[0]
     in_target = prediction.valid[0] & prediction.valid[-1]
     in_target &= road.lane_of(start[:, 1]) == target
     in_target &= np.abs(start[:, 0] - x0[0]) <= cfg.consider_range
-    beyond = max(lookahead - prediction.horizon * problem.dt, 0.0)
-    last = prediction.states[-1, in_target]
-    end = last[:, 0] + beyond * last[:, 2] * np.cos(last[:, 3])
+    states = prediction.states[:, in_target]
+    horizon = prediction.horizon
+    stage = np.minimum(np.round(times / problem.dt).astype(int), horizon)
+    beyond = np.maximum(times - horizon * problem.dt, 0.0)
+    last = states[-1]
+    x = states[stage, :, 0] + beyond[:, None] * (last[:, 2] * np.cos(last[:, 3]))[None, :]
     front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
-    low = end - (truck.l1 + prediction.rear_length[in_target] + front_margin)
-    high = end + (truck.l2 + prediction.front_length[in_target] + cfg.rear_margin)
+    low = x - (truck.l1 + prediction.rear_length[in_target] + front_margin)
+    high = x + (truck.l2 + prediction.front_length[in_target] + cfg.rear_margin)
     return low, high
 
 
@@ -84,20 +106,39 @@ def gap_speed_reference(
         or prediction.horizon < cfg.horizon
     ):
         return speed_reference
-    duration = max(cfg.horizon * problem.dt, lane_change_time(problem))
-    low, high = target_lane_windows(problem, x0, lane, prediction, duration)
-    if low.size == 0:
-        return speed_reference
+    dt = problem.dt
     slowest = (1.0 - cfg.gap_slowdown) * speed_reference
     fastest = speed_reference + cfg.speed_margin
     below = np.arange(speed_reference, slowest - 1e-9, -cfg.gap_speed_step)
     above = np.arange(speed_reference, fastest + 1e-9, cfg.gap_speed_step)[1:]
     candidates = np.concatenate([below, above])
-    end = x0[0] + distance_at_speed(float(x0[2]), candidates, cfg.gap_ramp_accel, duration)
-    blocked = ((end[:, None] > low[None, :]) & (end[:, None] < high[None, :])).any(axis=1)
-    if not blocked[0] or blocked.all():
+    # far enough for the slowest candidate to reach the exit
+    to_exit = problem.road.exit_position - float(x0[0])
+    times = dt * np.arange(int(np.ceil(max(to_exit, 0.0) / max(slowest, 1.0) / dt)) + 1)
+    low, high = target_lane_windows(problem, x0, lane, prediction, times)
+    if low.shape[1] == 0:
         return speed_reference
-    offsets = np.abs(candidates - speed_reference)
-    # nearest clear speed; on a tie the faster one (lexsort: last key first)
-    order = np.lexsort((-candidates, offsets))
-    return float(candidates[order[~blocked[order]][0]])
+    speed = float(x0[2])
+    joint = x0[0] + distance_at_speed(speed, candidates[:, None], cfg.gap_ramp_accel, times)
+    inside = (joint[:, :, None] > low[None]) & (joint[:, :, None] < high[None])
+    clear = ~inside.any(axis=2)  # (C, T)
+    first = np.where(clear.any(axis=1), clear.argmax(axis=1), -1)
+    if first[0] == 0:
+        return speed_reference  # a gap alongside now: nothing to line up with
+    change = lane_change_time(problem)
+    wait = np.where(first >= 0, times[np.maximum(first, 0)], np.inf)
+    finished = np.where(np.isfinite(wait), wait + change, 0.0)
+    done = x0[0] + distance_at_speed(speed, candidates, cfg.gap_ramp_accel, finished)
+    reachable = np.isfinite(wait) & (done + problem.truck.l1 <= problem.road.exit_position)
+    if not reachable.any():
+        return speed_reference
+    weights = problem.cost
+    error = lean_error(problem, problem.env.car.width)
+    waited = np.where(reachable, wait, 0.0)
+    cost = (
+        weights.lateral * error**2 * waited
+        + weights.speed * (candidates - speed_reference) ** 2 * (waited + 0.5 * change)
+    ) / dt
+    cost = np.where(reachable, cost, np.inf)
+    order = np.lexsort((-candidates, cost))
+    return float(candidates[order[0]])
