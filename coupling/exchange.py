@@ -26,7 +26,8 @@ from __future__ import annotations
 import copy
 import time
 import zlib
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -34,7 +35,7 @@ import numpy as np
 from marl_highway.config import EnvConfig
 from marl_highway.validation import check_choice, check_integer, check_number, require
 from marl_highway.world import OBS, agent_name, observe, world_from_observation
-from policies.prediction import constant_velocity_states
+from policies.prediction import Prediction, constant_velocity_states
 
 TRUCK_PREDICTIONS = ("constant-velocity", "broadcast", "policy")
 """How a truck predicts the other trucks (module docstring)."""
@@ -228,3 +229,36 @@ class OtherTrucks:
         if plan is None or plan.states.shape[0] != self.horizon + 1:
             return None
         return np.array(plan.states, dtype=np.float64)
+
+
+def with_trucks(
+    prediction: Prediction, rows: np.ndarray, trajectories: Mapping[int, np.ndarray]
+) -> Prediction:
+    """``prediction`` with the other trucks among ``rows (M, F)`` marked articulated and their
+    trailer headings taken from ``trajectories`` (slot -> ``(N + 1, 5)``)."""
+    articulated = rows[:, OBS["is_truck"]] > 0.5
+    trailer_heading = prediction.states[..., 3].copy()
+    for row in np.flatnonzero(articulated):
+        slot = int(prediction.slots[row])
+        if slot in trajectories:
+            trailer_heading[:, row] = np.asarray(trajectories[slot])[: prediction.horizon + 1, 4]
+    return replace(prediction, articulated=articulated, trailer_heading=trailer_heading)
+
+
+def with_pinned(
+    states: np.ndarray,
+    inputs: np.ndarray,
+    rolled: np.ndarray,
+    slots: np.ndarray,
+    pinned: Mapping[int, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Prediction arrays over all ``slots (M,)``: the ``rolled`` rows from ``states (N + 1,
+    R, 4)`` / ``inputs (N, R, 2)``, the pinned ones from their trajectories (zero inputs)."""
+    horizon = inputs.shape[0]
+    full_states = np.empty((horizon + 1, slots.size, 4))
+    full_inputs = np.zeros((horizon, slots.size, 2))
+    full_states[:, rolled] = states
+    full_inputs[:, rolled] = inputs
+    for row in np.flatnonzero(~rolled):
+        full_states[:, row] = np.asarray(pinned[int(slots[row])])[: horizon + 1, :4]
+    return full_states, full_inputs

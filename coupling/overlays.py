@@ -1,10 +1,13 @@
 """What the truck planned and predicted, as ``marl_highway.render.Overlay`` lines for frames.
 
 Kinds (``OVERLAY_KINDS``): ``plan``, the chosen controller's planned path of the truck's
-joint; ``plans``, the other controllers' plans; ``predictions``, the cars' predicted paths
-that the chosen plan was made against; ``iterates``, the chosen controller's Algorithm 1
-plan iterates (PP-DMPC only; the policy must keep them, ``keep_iterates``). A frame is drawn
-after the step, so every path starts at its plan's second stage, the state the frame shows.
+joint, labelled with the controller ("plan: change right"); ``plans``, the other
+controllers' plans; ``predictions``, each car's predicted path that the chosen plan was
+made against, dotted in that car's own colour and ending, ringed, where the horizon ends;
+``iterates``, the chosen controller's Algorithm 1 plan iterates (PP-DMPC only; the policy
+must keep them, ``keep_iterates``; listed only when a step had more than one). A frame is
+drawn after the step, so every path starts at its plan's second stage, the state the frame
+shows.
 """
 
 from __future__ import annotations
@@ -12,17 +15,21 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from marl_highway.render import Overlay
+import numpy as np
+
+from marl_highway.render import Overlay, cooperativeness_colour
 from marl_highway.validation import check_choice
+from marl_highway.world import OBS
 from policies import Maneuver
 
 OVERLAY_KINDS = ("plan", "plans", "predictions", "iterates")
 PLAN_COLOUR = (0, 230, 255)
 OTHER_PLANS_COLOUR = (185, 185, 185)
-PREDICTION_COLOUR = (240, 90, 240)
 ITERATE_COLOUR = (255, 150, 40)
-TRUCK_PLAN_COLOURS = (PLAN_COLOUR, (255, 225, 0), (120, 255, 120), (255, 120, 200))
-"""The chosen plan's colour of truck 0, 1, ... when several trucks are drawn."""
+TRUCK_PLAN_COLOURS = (PLAN_COLOUR, (235, 140, 255), (90, 255, 210), (255, 190, 90))
+"""The chosen plan's colour of truck 0, 1, ...: a bright version of each truck's colour."""
+MANEUVER_NAMES = {Maneuver.KEEP: "keep lane", Maneuver.LEFT: "change left",
+                  Maneuver.RIGHT: "change right"}  # fmt: skip
 
 
 def check_overlays(kinds: Sequence[str]) -> tuple[str, ...]:
@@ -30,6 +37,23 @@ def check_overlays(kinds: Sequence[str]) -> tuple[str, ...]:
     for kind in kinds:
         check_choice("overlays", "kind", kind, OVERLAY_KINDS)
     return tuple(kinds)
+
+
+def car_colours(truck: Any, slots: np.ndarray) -> np.ndarray:
+    """``(M, 3)`` uint8: the colour the frame gives each car of roster ``slots`` (by its
+    cooperativeness in the truck's newest observation; grey where the truck does not see
+    it)."""
+    colours = np.full((len(slots), 3), 200, dtype=np.uint8)
+    history = getattr(truck, "history", None)
+    if not history:
+        return colours
+    rows = np.asarray(history[-1])
+    present = rows[:, OBS["present"]] > 0.5
+    by_slot = {int(r[OBS["slot"]]): float(r[OBS["cooperativeness"]]) for r in rows[present]}
+    for index, slot in enumerate(np.asarray(slots).tolist()):
+        if slot in by_slot:
+            colours[index] = cooperativeness_colour(by_slot[slot])
+    return colours
 
 
 def truck_overlays(truck: Any, kinds: Sequence[str]) -> list[Overlay]:
@@ -43,32 +67,36 @@ def truck_overlays(truck: Any, kinds: Sequence[str]) -> list[Overlay]:
     overlays: list[Overlay] = []
     if "iterates" in kinds:
         result = getattr(truck, "last_results", {}).get(chosen.value)
-        for iterate in getattr(result, "ego_iterates", [])[:-1]:
-            overlays.append(Overlay(iterate.states[1:, :2], ITERATE_COLOUR, 1, "iterates"))
+        iterates = getattr(result, "ego_iterates", [])[:-1]
+        label = f"Algorithm 1 iterates ({len(iterates)})" if len(iterates) > 1 else None
+        for iterate in iterates if len(iterates) > 1 else []:
+            overlays.append(Overlay(iterate.states[1:, :2], ITERATE_COLOUR, 1, label))
     if "plans" in kinds:
         for maneuver, solution in plans.items():
             if maneuver is not chosen:
-                overlays.append(
-                    Overlay(solution.states[1:, :2], OTHER_PLANS_COLOUR, 1, "other plans")
-                )
+                label = "the other controllers' plans"
+                overlays.append(Overlay(solution.states[1:, :2], OTHER_PLANS_COLOUR, 1, label))
     if "predictions" in kinds:
         prediction = getattr(truck, "predictions", {}).get(chosen)
         if prediction is not None:
+            colours = car_colours(truck, prediction.slots)
             for vehicle in range(prediction.states.shape[1]):
                 if prediction.valid[1:, vehicle].all():
                     points = prediction.states[1:, vehicle, :2]
-                    overlays.append(Overlay(points, PREDICTION_COLOUR, 1, "predicted cars"))
+                    colour = tuple(int(c) for c in colours[vehicle])
+                    label = "predicted cars, to the horizon's end (ring)"
+                    overlays.append(Overlay(points, colour, 1, label, dotted=True, end_marker=True))
     if "plan" in kinds:
-        overlays.append(
-            Overlay(plans[chosen].states[1:, :2], PLAN_COLOUR, 2, f"plan ({chosen.value})")
-        )
+        label = f"plan: {MANEUVER_NAMES[chosen]}"
+        overlays.append(Overlay(plans[chosen].states[1:, :2], PLAN_COLOUR, 2, label))
     return overlays
 
 
 def trucks_overlays(trucks: Sequence[Any], kinds: Sequence[str]) -> list[Overlay]:
     """``truck_overlays`` of every truck policy in ``trucks`` (roster order; None for a truck
-    that is no longer on the road). With several, each label names its truck ("truck 1: plan
-    (rc)") and each chosen plan has its own colour (``TRUCK_PLAN_COLOURS``)."""
+    that is no longer on the road). With several, each label names its truck ("truck 1:
+    plan: change right") and each chosen plan has its truck's colour
+    (``TRUCK_PLAN_COLOURS``)."""
     if len(trucks) == 1:
         return [] if trucks[0] is None else truck_overlays(trucks[0], kinds)
     overlays = []

@@ -24,6 +24,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from coupling.exchange import with_pinned, with_trucks
 from marl_highway.config import EnvConfig
 from marl_highway.validation import check_choice, check_number
 from marl_highway.world import (
@@ -270,39 +271,6 @@ class PolicyPredictor:
             world = step_world(world, actions, self.config.dt, detect=False)
             states[k + 1] = world.state[slots, :4]
         return states, inputs
-
-
-def with_trucks(
-    prediction: Prediction, rows: np.ndarray, trajectories: Mapping[int, np.ndarray]
-) -> Prediction:
-    """``prediction`` with the other trucks among ``rows (M, F)`` marked articulated and their
-    trailer headings taken from ``trajectories`` (slot -> ``(N + 1, 5)``)."""
-    articulated = rows[:, OBS["is_truck"]] > 0.5
-    trailer_heading = prediction.states[..., 3].copy()
-    for row in np.flatnonzero(articulated):
-        slot = int(prediction.slots[row])
-        if slot in trajectories:
-            trailer_heading[:, row] = np.asarray(trajectories[slot])[: prediction.horizon + 1, 4]
-    return replace(prediction, articulated=articulated, trailer_heading=trailer_heading)
-
-
-def with_pinned(
-    states: np.ndarray,
-    inputs: np.ndarray,
-    rolled: np.ndarray,
-    slots: np.ndarray,
-    pinned: Mapping[int, np.ndarray],
-) -> tuple[np.ndarray, np.ndarray]:
-    """Prediction arrays over all ``slots (M,)``: the ``rolled`` rows from ``states (N + 1,
-    R, 4)`` / ``inputs (N, R, 2)``, the pinned ones from their trajectories (zero inputs)."""
-    horizon = inputs.shape[0]
-    full_states = np.empty((horizon + 1, slots.size, 4))
-    full_inputs = np.zeros((horizon, slots.size, 2))
-    full_states[:, rolled] = states
-    full_inputs[:, rolled] = inputs
-    for row in np.flatnonzero(~rolled):
-        full_states[:, row] = np.asarray(pinned[int(slots[row])])[: horizon + 1, :4]
-    return full_states, full_inputs
 
 
 NOISE_DRAWS = ("per-call", "per-step")

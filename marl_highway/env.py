@@ -11,12 +11,21 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from marl_highway.actions import action_array, checked_action
 from marl_highway.config import EnvConfig, make_config
-from marl_highway.rules import StepJudgement, judge_step, step_rewards, step_terminations
+from marl_highway.observations import observation_bounds
+from marl_highway.render import follow_camera, followed_truck, render_frame, show_frame
+from marl_highway.rules import (
+    StepJudgement,
+    agent_infos,
+    episode_summary,
+    judge_step,
+    step_rewards,
+    step_terminations,
+    truck_record,
+)
 from marl_highway.scenario import sample_scenario, scenario_attempt, scenario_generator
 from marl_highway.world import (
-    OBS,
-    OBSERVATION_FIELDS,
     World,
     agent_name,
     observation_table,
@@ -181,6 +190,7 @@ class HighwayEnv(ParallelEnv):
         self._truck_clearance = np.full(self.config.num_trucks, np.inf)
         self._truck_records: list[dict[str, Any] | None] = [None] * self.config.num_trucks
         self._figure: Any = None
+        self._camera_x: float | None = None
 
     # -- spaces -------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -206,6 +216,7 @@ class HighwayEnv(ParallelEnv):
         if seed is not None or self._rng is None:
             self._rng = scenario_generator(seed, attempt)
         self._world = sample_scenario(self.config, self._rng)
+        self._camera_x: float | None = None
         self._steps = 0
         self._truck_costs = np.zeros(self.config.num_trucks)
         self._truck_clearance = np.full(self.config.num_trucks, np.inf)
@@ -280,52 +291,32 @@ class HighwayEnv(ParallelEnv):
         for truck, outcome in enumerate(judgement.truck_outcomes):
             if outcome is None or self._truck_records[truck] is not None:
                 continue
-            self._truck_records[truck] = {
-                "agent": self.truck_agents[truck],
-                "outcome": outcome,
-                "success": outcome == "success",
-                "collision": outcome == "collision",
-                "off_road": outcome == "off_road",
-                "missed_exit": outcome == "missed_exit",
-                "hit_truck": bool(judgement.truck_hit_truck[truck]),
-                "hit_car": bool(judgement.truck_hit_car[truck]),
-                "time_s": float(world.time),
-                "steps": self._steps,
-                "total_cost": float(self._truck_costs[truck]),
-                "min_truck_clearance_m": (
-                    float(self._truck_clearance[truck])
-                    if np.isfinite(self._truck_clearance[truck])
-                    else None
-                ),
-            }
+            self._truck_records[truck] = truck_record(
+                self.truck_agents[truck],
+                outcome,
+                judgement,
+                truck,
+                world.time,
+                self._steps,
+                self._truck_costs[truck],
+                self._truck_clearance[truck],
+            )
+
+    def check_action(self, agent: str, action: Any) -> np.ndarray:
+        """``action`` of ``agent`` as ``(2,)`` float64, or ``ValueError`` naming the agent
+        and the value (``marl_highway.actions.checked_action``); changes nothing."""
+        self._check_agent_name(agent)
+        return checked_action(agent, action, self.agents)
 
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
-        if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict from agent id to action, got {actions!r}")
-        array = np.zeros((self.config.num_vehicles, 2))
-        for agent, action in actions.items():
-            self._check_agent_name(agent)
-            if agent not in self.agents:
-                raise ValueError(f"agent {agent!r} is done and cannot act (action {action!r})")
-            try:
-                value = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError) as error:
-                raise ValueError(
-                    f"action of agent {agent!r} must be numbers [delta (rad), a (m/s^2)], "
-                    f"got {action!r}"
-                ) from error
-            if value.shape != (2,):
-                raise ValueError(
-                    f"action of agent {agent!r} must have shape (2,) [delta, a], got shape "
-                    f"{value.shape}: {action!r}"
-                )
-            if not np.all(np.isfinite(value)):
-                raise ValueError(
-                    f"action of agent {agent!r} must be finite [delta (rad), a (m/s^2)], "
-                    f"got {action!r}"
-                )
-            array[self.agent_slot[agent]] = value
-        return array
+        return action_array(
+            actions,
+            self.agents,
+            self.agent_slot,
+            self.config.num_vehicles,
+            self.check_action,
+            self.config.missing_actions,
+        )
 
     def _observations(self) -> dict[str, np.ndarray]:
         all_observations = observe_all(
@@ -334,49 +325,17 @@ class HighwayEnv(ParallelEnv):
         return {agent: all_observations[self.agent_slot[agent]] for agent in self.agents}
 
     def _infos(self, judgement: StepJudgement | None) -> dict[str, dict]:
-        world = self.world
-        lanes = world.lanes()
-        infos: dict[str, dict] = {}
-        for agent in self.agents:
-            slot = self.agent_slot[agent]
-            infos[agent] = {
-                "lane": int(lanes[slot]),
-                "collision": bool(world.collided[slot]),
-                "off_road": bool(world.off_road[slot]),
-                "time_s": float(world.time),
-            }
-        exit_position = self.config.road.exit_position
-        for truck, agent in enumerate(self.truck_agents):
-            if agent not in infos:
-                continue
-            truck_info = infos[agent]
-            truck_info["success"] = bool(judgement is not None and judgement.truck_success[truck])
-            truck_info["distance_to_exit"] = float(exit_position - world.state[truck, 0])
-            truck_info["stage_cost"] = (
-                0.0 if judgement is None else float(judgement.truck_costs[truck])
-            )
+        infos = agent_infos(
+            self.world, self.agents, self.agent_slot, self.truck_agents, self.config, judgement
+        )
         if judgement is not None and judgement.outcome is not None:
-            summary = self._episode_summary(judgement.outcome)
+            records = [dict(record) for record in self._truck_records if record is not None]
+            summary = episode_summary(
+                judgement.outcome, records, self.world.time, self._steps, self._truck_costs
+            )
             for info in infos.values():
                 info["episode_summary"] = dict(summary)
         return infos
-
-    def _episode_summary(self, outcome: str) -> dict[str, Any]:
-        records = [dict(record) for record in self._truck_records if record is not None]
-        summary: dict[str, Any] = {
-            "outcome": outcome,
-            "success": outcome == "success",
-            "collision": outcome == "collision",
-            "off_road": outcome == "off_road",
-            "missed_exit": outcome == "missed_exit",
-            "time_s": float(self.world.time),
-            "steps": self._steps,
-            "total_cost": float(self._truck_costs.sum()),
-        }
-        if self.config.num_trucks > 1:
-            summary["collision"] = any(record["collision"] for record in records)
-            summary["trucks"] = records
-        return summary
 
     # -- centralised state and rendering ------------------------------------------------------
     def state(self) -> np.ndarray:
@@ -384,10 +343,14 @@ class HighwayEnv(ParallelEnv):
 
     def frame(self, overlays: Sequence[Any] = ()) -> np.ndarray:
         """The current frame as uint8 ``(H, W, 3)``, whatever the ``render_mode``, with
-        ``overlays`` (``marl_highway.render.Overlay``: plans, predictions) drawn on it."""
-        from marl_highway.render import render_frame
-
-        return render_frame(self.world, overlays=overlays)
+        ``overlays`` (``marl_highway.render.Overlay``: plans, predictions) drawn on it. The
+        camera follows the first truck on the road and, when that one leaves, pans to the
+        next at twice the reference speed instead of jumping."""
+        world = self.world
+        target = float(world.state[followed_truck(world), 0])
+        speed = 2.0 * self.config.truck.reference_speed
+        self._camera_x = follow_camera(self._camera_x, target, self.config.dt, speed)
+        return render_frame(world, overlays=overlays, camera_x=self._camera_x)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -396,7 +359,7 @@ class HighwayEnv(ParallelEnv):
         frame = self.frame()
         if self.render_mode == "rgb_array":
             return frame
-        self._figure = _show(frame, self._figure)
+        self._figure = show_frame(frame, self._figure)
         return None
 
     def close(self) -> None:
@@ -410,53 +373,17 @@ class HighwayEnv(ParallelEnv):
             self._figure = None
 
 
-def observation_bounds(num_vehicles: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-column bounds ``(F,)`` float32 of an observation row.
-
-    Physical limits with room to spare: positions within 100 km, speeds below 100 m/s,
-    angles within +-pi, sizes and driver parameters within [0, 100]. Absent rows are zero.
-    """
-    low = np.zeros(len(OBSERVATION_FIELDS), dtype=np.float32)
-    high = np.full(len(OBSERVATION_FIELDS), 100.0, dtype=np.float32)
-    high[[OBS["present"], OBS["is_truck"]]] = 1.0
-    high[OBS["slot"]] = num_vehicles - 1
-    low[[OBS["p_x"], OBS["p_y"]]] = -1e5
-    high[[OBS["p_x"], OBS["p_y"]]] = 1e5
-    low[[OBS["theta_1"], OBS["theta_2"]]] = -np.pi
-    high[[OBS["theta_1"], OBS["theta_2"]]] = np.pi
-    return low, high
-
-
-def _show(frame: np.ndarray, figure: Any) -> Any:
-    """Show ``frame`` in a matplotlib window; a no-op (logged once) without matplotlib."""
-    try:
-        import matplotlib.pyplot as plt
-    except ImportError:
-        if figure is None:
-            logger.warning("render_mode='human' needs matplotlib: pip install 'marl-highway[viz]'")
-        return False
-    if not figure:
-        figure = plt.figure("marl-highway")
-        figure.add_subplot(1, 1, 1).axis("off")
-    axes = figure.axes[0]
-    if axes.images:
-        axes.images[0].set_data(frame)
-    else:
-        axes.imshow(frame)
-    plt.pause(0.001)
-    return figure
-
-
 def parallel_env(**config: Any) -> HighwayEnv:
     """The highway as a PettingZoo ``ParallelEnv``; keywords as in ``HighwayEnv``."""
     return HighwayEnv(**config)
 
 
 def env(**config: Any):
-    """The highway as a PettingZoo AEC env (``parallel_to_aec`` of ``parallel_env``)."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The highway as a PettingZoo AEC env: ``parallel_env`` turned into turns, each
+    agent's action checked on its own turn (``marl_highway.aec``)."""
+    from marl_highway.aec import aec_env
 
-    return parallel_to_aec(parallel_env(**config))
+    return aec_env(parallel_env(**config))
 
 
 raw_env = env

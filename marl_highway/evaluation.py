@@ -1,4 +1,5 @@
-"""A parallel, resumable evaluation harness: many independent tasks, one row each.
+"""A parallel, resumable evaluation harness: many independent tasks, one row each (the
+backends that run them are ``marl_highway.backends``).
 
 The harness knows nothing of what a task means. A task is any picklable value with a
 ``key`` (a string that names it uniquely within a run); ``run(task) -> dict`` (a picklable
@@ -28,22 +29,40 @@ once (after killing the local workers).
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import logging
 import os
-import signal
-import threading
-import time
-import traceback
-from collections.abc import Callable, Iterator, Sequence
-from multiprocessing import get_context
-from multiprocessing.connection import Connection, wait
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
-from marl_highway.validation import check_choice, check_integer
+from marl_highway.backends import (
+    Interrupted,
+    RowFunction,
+    Task,
+    _InProcess,
+    _LocalWorkers,
+    _RayWorkers,
+    _SignalGuard,
+    run_task,
+)
+from marl_highway.validation import check_choice, check_integer, require
+
+__all__ = [
+    "HARNESS_FIELDS",
+    "MANIFEST_FILE",
+    "ROWS_FILE",
+    "Interrupted",
+    "RowFunction",
+    "SettingsMismatch",
+    "Task",
+    "evaluate",
+    "manifest_differences",
+    "manifest_hash",
+    "read_rows",
+    "run_task",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -51,17 +70,6 @@ ROWS_FILE = "rows.jsonl"
 MANIFEST_FILE = "manifest.json"
 HARNESS_FIELDS = ("key", "error", "traceback", "wall_s", "manifest_hash")
 """Fields the harness adds to every row."""
-
-
-class Task(Protocol):
-    """What the harness needs of a task: a unique, stable ``key``."""
-
-    @property
-    def key(self) -> str: ...
-
-
-RowFunction = Callable[[Any], dict]
-"""``run(task) -> row``: a picklable callable returning a JSON-ready dict."""
 
 
 class SettingsMismatch(ValueError):
@@ -76,40 +84,6 @@ class SettingsMismatch(ValueError):
         )
 
 
-class Interrupted(BaseException):
-    """The run was stopped by ``signal_number``; ``recorded`` rows of this run's tasks are
-    on disk. A ``BaseException``, like ``KeyboardInterrupt``, so that no task turns it into
-    an error row."""
-
-    def __init__(self, signal_number: int, recorded: int = 0, total: int = 0) -> None:
-        self.signal_number = signal_number
-        self.recorded = recorded
-        self.total = total
-        super().__init__(f"interrupted by {signal.Signals(signal_number).name}")
-
-    @property
-    def exit_code(self) -> int:
-        """The shell's convention: 128 + the signal number (130 SIGINT, 143 SIGTERM)."""
-        return 128 + self.signal_number
-
-
-def run_task(task: Task, run: RowFunction) -> dict:
-    """Run one task; never raises (``Exception``). An exception becomes an error row
-    (``error`` holds ``"Type: message"``, ``traceback`` the formatted traceback); ``wall_s``
-    is the task's wall time in s."""
-    start = time.perf_counter()
-    try:
-        row = dict(run(task))
-        row["error"] = None
-    except Exception as error:  # a task that raises becomes an error row
-        logger.warning("task %s failed: %s", task.key, error)
-        row = {"error": f"{type(error).__name__}: {error}", "traceback": traceback.format_exc()}
-    row["key"] = task.key
-    row["wall_s"] = time.perf_counter() - start
-    return row
-
-
-# -- results on disk ------------------------------------------------------------------------------
 def manifest_hash(manifest: dict) -> str:
     """A short, stable hash of a JSON-ready dict (keys sorted)."""
     text = json.dumps(manifest, sort_keys=True, separators=(",", ":"))
@@ -194,16 +168,20 @@ class _RowFile:
 
 
 def _prepare(
-    out_dir: Path, manifest: dict | None, overwrite: bool
+    out_dir: Path, manifest: dict | None, overwrite: bool, write: bool = True
 ) -> tuple[dict[str, dict], str | None]:
     """Check ``out_dir`` against ``manifest`` (before anything runs) and return the rows
-    recorded under it (by key) and the manifest's hash."""
+    recorded under it (by key) and the manifest's hash; with ``write``, also discard what
+    ``overwrite`` discards, drop a half-written last row and write the manifest, else
+    only check."""
     manifest_path = out_dir / MANIFEST_FILE
+    wanted_hash = manifest_hash(manifest) if manifest is not None else None
     if overwrite:
+        if not write:
+            return {}, wanted_hash
         for name in (ROWS_FILE, MANIFEST_FILE):
             (out_dir / name).unlink(missing_ok=True)
-    rows = read_rows(out_dir, repair=True)
-    wanted_hash = manifest_hash(manifest) if manifest is not None else None
+    rows = read_rows(out_dir, repair=write)
     if manifest is not None:
         if manifest_path.exists():
             differences = manifest_differences(json.loads(manifest_path.read_text()), manifest)
@@ -216,204 +194,10 @@ def _prepare(
         raise SettingsMismatch(
             out_dir, [f"{len(stray)} rows recorded under other settings (first: {stray[0]})"]
         )
-    if manifest is not None and not manifest_path.exists():
+    if write and manifest is not None and not manifest_path.exists():
         out_dir.mkdir(parents=True, exist_ok=True)
         _write_json(manifest_path, manifest)
     return {row["key"]: row for row in rows}, wanted_hash
-
-
-# -- backends -------------------------------------------------------------------------------------
-def _worker(connection: Connection, run: RowFunction) -> None:
-    # The terminal's Ctrl-C goes to the whole process group; the parent decides what stops.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    while True:
-        try:
-            task = connection.recv()
-        except EOFError:  # the parent is gone
-            return
-        if task is None:
-            return
-        connection.send(run_task(task, run))
-
-
-class _LocalWorkers:
-    """``count`` spawned worker processes, one pipe each, fed one task at a time in task
-    order. A worker that dies (e.g. a crash inside a native solver) turns its task into an
-    error row and is replaced."""
-
-    def __init__(self, count: int, run: RowFunction) -> None:
-        self.context = get_context("spawn")  # fresh interpreters: nothing of ours leaks in
-        self.run = run
-        self.workers: list[tuple[Any, Connection]] = [self._start() for _ in range(count)]
-
-    def _start(self) -> tuple[Any, Connection]:
-        parent, child = self.context.Pipe()
-        process = self.context.Process(target=_worker, args=(child, self.run), daemon=True)
-        process.start()
-        child.close()
-        return process, parent
-
-    def results(self, tasks: Sequence[Task], check: Callable[[], None]) -> Iterator[dict]:
-        queue = list(reversed(tasks))
-        busy: dict[Connection, tuple[int, Task]] = {}
-        for index, (_, connection) in enumerate(self.workers):
-            if queue:
-                task = queue.pop()
-                connection.send(task)
-                busy[connection] = (index, task)
-        while busy:
-            check()
-            for connection in wait(list(busy), timeout=0.5):
-                index, task = busy.pop(connection)
-                try:
-                    row = connection.recv()
-                except EOFError:
-                    code = self.workers[index][0].exitcode
-                    row = {
-                        "key": task.key,
-                        "error": f"WorkerDied: the worker process exited with code {code}",
-                        "wall_s": None,
-                    }
-                    self.workers[index][0].join()
-                    self.workers[index] = self._start()
-                    connection = self.workers[index][1]
-                yield row
-                if queue:
-                    task = queue.pop()
-                    connection.send(task)
-                    busy[connection] = (index, task)
-
-    def kill(self) -> None:
-        for process, connection in self.workers:
-            if process.is_alive():
-                process.kill()
-            connection.close()
-        for process, _ in self.workers:
-            process.join(timeout=5)
-
-    def close(self) -> None:
-        for _, connection in self.workers:
-            with contextlib.suppress(OSError):
-                connection.send(None)
-        for process, connection in self.workers:
-            process.join(timeout=5)
-            if process.is_alive():
-                process.kill()
-                process.join()
-            connection.close()
-
-
-def _ray_task(task: Task, run: RowFunction) -> dict:
-    # As in the local workers: the terminal's Ctrl-C is for the driver, which decides.
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return run_task(task, run)
-
-
-class _RayWorkers:
-    """Ray tasks, one per harness task; a Ray instance started here is shut down at the end."""
-
-    def __init__(self, count: int, run: RowFunction, address: str | None) -> None:
-        try:
-            import ray
-        except ImportError as error:
-            raise ValueError("backend 'ray' needs Ray: pip install 'marl-highway[ray]'") from error
-        self.ray = ray
-        self.started_here = not ray.is_initialized()
-        if self.started_here:
-            options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-            if address is None:
-                options["num_cpus"] = count
-            ray.init(address=address, **options)
-        self.run = run
-        self.pending: list[Any] = []
-
-    def results(self, tasks: Sequence[Task], check: Callable[[], None]) -> Iterator[dict]:
-        ray = self.ray
-        remote_task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
-        shared = ray.put(self.run)
-        self.pending = [remote_task.remote(task, shared) for task in tasks]
-        while self.pending:
-            check()
-            done, self.pending = ray.wait(self.pending, num_returns=1, timeout=0.5)
-            check()  # a row that finished after a signal may have been interrupted by it
-            for reference in done:
-                yield ray.get(reference)
-
-    def kill(self) -> None:
-        for reference in self.pending:
-            with contextlib.suppress(Exception):
-                self.ray.cancel(reference, force=True)
-        self.close()
-
-    def close(self) -> None:
-        if self.started_here and self.ray.is_initialized():
-            self.ray.shutdown()
-
-
-class _InProcess:
-    def __init__(self, run: RowFunction) -> None:
-        self.run = run
-
-    def results(self, tasks: Sequence[Task], check: Callable[[], None]) -> Iterator[dict]:
-        for task in tasks:
-            check()
-            row = run_task(task, self.run)
-            # a signal during the task interrupted it somewhere inside: never record its row
-            check()
-            yield row
-
-    def kill(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-class _SignalGuard:
-    """While active, SIGINT and SIGTERM stop the run; a second one calls ``on_second`` and
-    exits the process at once. Outside the main thread (where Python cannot install
-    handlers) nothing changes.
-
-    With ``raise_at_once`` (tasks run in this process) the handler raises ``Interrupted``
-    where the main thread is; otherwise it only records the signal, and the scheduling loop
-    raises at its next ``check``: raising inside a library's native wait (Ray's) would
-    corrupt its state. ``install`` again after a library that sets its own handlers (Ray's
-    ``init``)."""
-
-    def __init__(self, on_second: Callable[[], None]) -> None:
-        self.on_second = on_second
-        self.raise_at_once = False
-        self.received: list[int] = []
-        self.previous: dict[int, Any] = {}
-
-    def _handler(self, number: int, frame: Any) -> None:
-        if self.received:
-            self.on_second()
-            os._exit(128 + number)
-        self.received.append(number)
-        if self.raise_at_once:
-            raise Interrupted(number)
-
-    def check(self) -> None:
-        """Raise ``Interrupted`` if a signal has arrived."""
-        if self.received:
-            raise Interrupted(self.received[0])
-
-    def install(self) -> None:
-        if threading.current_thread() is not threading.main_thread():
-            return
-        for number in (signal.SIGINT, signal.SIGTERM):
-            previous = signal.signal(number, self._handler)
-            self.previous.setdefault(number, previous)
-
-    def __enter__(self) -> _SignalGuard:
-        self.install()
-        return self
-
-    def __exit__(self, *exc_info: Any) -> None:
-        for number, old in self.previous.items():
-            signal.signal(number, old)
 
 
 def evaluate(
@@ -449,9 +233,20 @@ def evaluate(
     if len(set(keys)) != len(keys):
         duplicates = sorted({k for k in keys if keys.count(k) > 1})
         raise ValueError(f"evaluate: task keys must be unique, got duplicates {duplicates}")
+    require(
+        address is None or backend == "ray",
+        "evaluate",
+        "address",
+        address,
+        "expected None unless backend = 'ray' (the address of a Ray cluster)",
+    )
     out = Path(out_dir) if out_dir is not None else None
     recorded: dict[str, dict] = {}
     run_hash = manifest_hash(manifest) if manifest is not None else None
+    if out is not None:
+        _prepare(out, manifest, overwrite, write=False)
+    # Ray first: a cluster that cannot be reached fails here, before anything is written
+    ray_pool = _RayWorkers(workers, run, address) if backend == "ray" else None
     if out is not None:
         recorded, run_hash = _prepare(out, manifest, overwrite)
     if retry_errors:
@@ -471,8 +266,8 @@ def evaluate(
     try:
         with _SignalGuard(kill_local_workers) as guard:
             try:
-                if backend == "ray":
-                    pool = _RayWorkers(workers, run, address)
+                if ray_pool is not None:
+                    pool = ray_pool
                     guard.install()
                 elif workers > 1 and len(todo) > 1:
                     pool = _LocalWorkers(min(workers, len(todo)), run)

@@ -1,16 +1,20 @@
 """Top-down rendering of a ``World`` with Pillow's ``ImageDraw``, and GIF writing.
 
-A frame is the road around the truck (lane markings, the exit, distance posts every 50 m,
-the vehicles as their footprints, optional overlays such as plans and predictions) above a
-panel with the time, the truck's speed and lane, the distance to the exit and a legend of
-the cars' cooperativeness colours (and of the overlays drawn).
+A frame is the road around the followed truck (lane markings, the lanes' names, the exit,
+distance posts every 50 m, the vehicles as their footprints, each truck labelled, optional
+overlays such as plans and predictions) above a panel with the time, each truck's speed,
+lane and distance to the exit, and a legend that wraps inside the frame: the cars'
+cooperativeness scale (red 0, through orange and yellow, to green 1) and the overlays drawn.
 """
 
 from __future__ import annotations
 
+import colorsys
+import functools
+import logging
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -19,45 +23,87 @@ from marl_highway.drivers import DRIVER
 from marl_highway.geometry import part_rectangles, rectangle_corners
 from marl_highway.world import TRUCK, World
 
+logger = logging.getLogger(__name__)
+
 ASPHALT = (70, 70, 76)
 VERGE = (96, 140, 84)
 MARKING = (235, 235, 235)
 EXIT = (230, 190, 40)
-TRACTOR = (30, 90, 200)
-TRAILER = (110, 150, 230)
 PANEL = (28, 28, 32)
 TEXT = (250, 250, 250)
 POST = (200, 200, 190)
-UNCOOPERATIVE = np.array([215, 50, 45])
-COOPERATIVE = np.array([50, 175, 75])
-PANEL_HEIGHT = 34
-"""Pixel rows of the label and legend panel under the road."""
+TRUCK_COLOURS = ((30, 90, 200), (150, 60, 200), (0, 150, 150), (200, 110, 20))
+"""Each truck's tractor colour (truck 0, 1, ...); its trailer is the same, lighter."""
+TRACTOR = TRUCK_COLOURS[0]
+TRAILER = tuple(int(c + 0.45 * (255 - c)) for c in TRACTOR)
+FONT_SIZE = 15
+"""px of the panel's and labels' text."""
+GUTTER = 130
+"""px of the column left of the road that names the lanes."""
+LINE_HEIGHT = FONT_SIZE + 6
 POST_SPACING = 50.0
 """m between the distance posts on the verge."""
 
 
 class Overlay(NamedTuple):
     """A polyline drawn over the road: ``points (K, 2)`` in m (world ``x``, ``y``), an RGB
-    ``colour``, a ``width`` in pixels and a ``label`` for the legend (None: not listed)."""
+    ``colour``, a ``width`` in pixels, a ``label`` for the legend (None: not listed),
+    ``dotted`` to draw it as dots (a prediction) rather than a line (a plan), and
+    ``end_marker`` to mark its last point (where the horizon ends)."""
 
     points: np.ndarray
     colour: tuple[int, int, int]
     width: int = 2
     label: str | None = None
+    dotted: bool = False
+    end_marker: bool = False
+
+
+@functools.cache
+def font(size: int = FONT_SIZE) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    """Pillow's bundled scalable font at ``size`` px (its bitmap font where FreeType is
+    missing)."""
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, OSError):  # Pillow < 10.1 or no FreeType: the small bitmap font
+        return ImageFont.load_default()
+
+
+def cooperativeness_colour(cooperativeness: np.ndarray | float) -> np.ndarray:
+    """``(..., 3)`` uint8 colours of cooperativeness in [0, 1]: the hue runs from red (0)
+    through orange and yellow to green (1) at full saturation, so that the middle reads as
+    the middle of a scale (a blend of red and green in RGB would be brown)."""
+    values = np.clip(np.asarray(cooperativeness, dtype=np.float64), 0.0, 1.0)
+    flat = values.reshape(-1)
+    rgb = [colorsys.hsv_to_rgb(v / 3.0, 0.85, 0.9) for v in flat]
+    return (np.array(rgb).reshape((*values.shape, 3)) * 255).round().astype(np.uint8)
+
+
+def truck_colours(index: int) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+    """Truck ``index``'s tractor and trailer colours."""
+    tractor = TRUCK_COLOURS[index % len(TRUCK_COLOURS)]
+    trailer = tuple(int(c + 0.45 * (255 - c)) for c in tractor)
+    return tractor, trailer
 
 
 def vehicle_colours(world: World) -> np.ndarray:
-    """``(2V, 3)`` uint8 colour of each footprint rectangle (front, rear per vehicle).
-
-    The truck is blue (tractor darker than trailer); cars blend from red (cooperativeness 0)
-    to green (cooperativeness 1).
-    """
-    cooperativeness = np.clip(world.driver[:, DRIVER["cooperativeness"]], 0.0, 1.0)[:, None]
-    cars = (1.0 - cooperativeness) * UNCOOPERATIVE + cooperativeness * COOPERATIVE
-    colours = np.repeat(cars, 2, axis=0)
-    colours[0 : 2 * world.num_trucks : 2] = TRACTOR
-    colours[1 : 2 * world.num_trucks : 2] = TRAILER
+    """``(2V, 3)`` uint8 colour of each footprint rectangle (front, rear per vehicle):
+    trucks by ``truck_colours``, cars by ``cooperativeness_colour``."""
+    colours = np.repeat(cooperativeness_colour(world.driver[:, DRIVER["cooperativeness"]]), 2, 0)
+    for truck in range(world.num_trucks):
+        colours[2 * truck], colours[2 * truck + 1] = truck_colours(truck)
     return colours.astype(np.uint8)
+
+
+def lane_name(lane: int, num_lanes: int) -> str:
+    """A lane as a driver names it (lane 0 is the rightmost, the exit lane)."""
+    if lane == 0:
+        return "right lane (exit)"
+    if lane == num_lanes - 1:
+        return "left lane"
+    if num_lanes == 3:
+        return "middle lane"
+    return f"lane {lane + 1} from the right"
 
 
 def followed_truck(world: World) -> int:
@@ -69,9 +115,11 @@ def followed_truck(world: World) -> int:
 class _View:
     """World metres to pixel coordinates of the road part of a frame."""
 
-    def __init__(self, world: World, scale: float, behind: float, ahead: float, verge: float):
+    def __init__(
+        self, world: World, scale: float, behind: float, ahead: float, verge: float, centre: float
+    ):
         self.scale = scale
-        self.x_start = float(world.state[followed_truck(world), 0]) - behind
+        self.x_start = centre - behind
         self.top_y = world.road.width + verge
         self.width = round((behind + ahead) * scale)
         self.height = round((world.road.width + 2 * verge) * scale)
@@ -130,12 +178,12 @@ def _draw_road(draw: ImageDraw.ImageDraw, world: World, view: _View, verge: floa
             span = view.columns(start, start + dash)
             if span is not None:
                 draw.rectangle((span[0], top, span[1], bottom), fill=MARKING)
-    font = ImageFont.load_default()
+    small = font(FONT_SIZE - 3)
     first_post = np.ceil(view.x_start / POST_SPACING) * POST_SPACING
     for post in np.arange(first_post, view.x_start + view.width / view.scale, POST_SPACING):
         column = view.column(post)
         draw.rectangle((column - 1, 1, column + 1, max(verge * view.scale * 0.6, 3)), fill=POST)
-        draw.text((column + 4, 1), f"{post + 0.0:.0f} m", fill=POST, font=font)
+        draw.text((column + 4, 0), f"{post + 0.0:.0f} m", fill=POST, font=small)
 
 
 def _draw_vehicles(draw: ImageDraw.ImageDraw, world: World, view: _View) -> None:
@@ -150,6 +198,94 @@ def _draw_vehicles(draw: ImageDraw.ImageDraw, world: World, view: _View) -> None
             continue
         colour = tuple(int(c) for c in colours[rectangle])
         draw.polygon(view.points(corners[rectangle]), fill=colour)
+    if world.num_trucks > 1:  # name each truck on its trailer
+        for truck in np.flatnonzero(world.alive[: world.num_trucks]):
+            x, y = world.state[truck, 0] - 0.5 * world.rear_length[truck], world.state[truck, 1]
+            draw.text(
+                (view.column(x), view.row(y)),
+                f"truck {truck}",
+                fill=TEXT,
+                font=font(FONT_SIZE - 2),
+                anchor="mm",
+            )
+
+
+def _draw_overlay(draw: ImageDraw.ImageDraw, view: _View, overlay: Overlay) -> None:
+    points = np.asarray(overlay.points, dtype=np.float64)
+    if points.ndim != 2 or len(points) < 2 or not np.all(np.isfinite(points)):
+        return
+    pixels = view.points(points)
+    if overlay.dotted:
+        radius = max(overlay.width, 1)
+        for x, y in pixels[::2]:
+            draw.ellipse((x - radius, y - radius, x + radius, y + radius), fill=overlay.colour)
+    else:
+        draw.line(pixels, fill=overlay.colour, width=overlay.width)
+    if overlay.end_marker:
+        x, y = pixels[-1]
+        size = 2 * max(overlay.width, 2)
+        draw.ellipse((x - size, y - size, x + size, y + size), outline=overlay.colour, width=2)
+
+
+class _Legend:
+    """Legend entries laid out left to right, wrapping to a new line inside ``width``."""
+
+    def __init__(self, draw: ImageDraw.ImageDraw, top: int, width: int) -> None:
+        self.draw, self.x, self.y, self.width = draw, 6, top, width
+        self.lines = 1
+
+    def place(self, entry_width: int) -> tuple[int, int]:
+        if self.x > 6 and self.x + entry_width > self.width - 6:
+            self.x, self.y, self.lines = 6, self.y + LINE_HEIGHT, self.lines + 1
+        position = (self.x, self.y)
+        self.x += entry_width + 14
+        return position
+
+
+def legend_entries(overlays: Sequence[Overlay]) -> list[Overlay]:
+    """The overlays the legend lists: labelled, each label once, in drawing order."""
+    shown: dict[str, Overlay] = {}
+    for overlay in overlays:
+        if overlay.label is not None and overlay.label not in shown:
+            shown[overlay.label] = overlay
+    return list(shown.values())
+
+
+def _panel_lines(world: World) -> list[str]:
+    """The panel's text: the time, then each truck's speed, lane and distance to the exit."""
+    road = world.road
+    lines = [f"t = {world.time:4.1f} s"]
+    for truck in range(world.num_trucks):
+        state = world.state[truck]
+        name = "truck" if world.num_trucks == 1 else f"truck {truck}"
+        if not world.alive[truck]:
+            lines.append(f"{name}: off the road (finished)")
+            continue
+        to_exit = road.exit_position - float(state[0])
+        place = f"exit in {to_exit:.0f} m" if to_exit > 0 else "past the exit"
+        lane = lane_name(int(road.lane_of(state[1])), road.num_lanes)
+        lines.append(f"{name}: {3.6 * state[2]:4.1f} km/h, {lane}, {place}")
+    return lines
+
+
+def panel_height(world: World, width: int, overlays: Sequence[Overlay]) -> int:
+    """Pixel rows the panel needs at frame ``width``: its text lines and the legend's."""
+    probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    legend = _Legend(probe, 0, width)
+    list(_legend_layout(probe, legend, overlays))
+    text_lines = 1 + (world.num_trucks > 1) * world.num_trucks
+    return (text_lines + legend.lines) * LINE_HEIGHT + 8
+
+
+def _legend_layout(draw: ImageDraw.ImageDraw, legend: _Legend, overlays: Sequence[Overlay]):
+    """Place (and, with a real ``draw``, draw) the cooperativeness scale and the overlays."""
+    text_font = font()
+    title = "car cooperativeness: 0"
+    scale_width = round(draw.textlength(title, font=text_font)) + 4 + 60 + 4 + 10
+    yield ("scale", legend.place(scale_width), title)
+    for overlay in legend_entries(overlays):
+        entry = 24 + round(draw.textlength(overlay.label, font=text_font))
+        yield ("overlay", legend.place(entry), overlay)
 
 
 def _draw_panel(
@@ -157,46 +293,43 @@ def _draw_panel(
     world: World,
     view: _View,
     overlays: Sequence[Overlay],
+    height: int,
+    width: int,
 ) -> None:
     road, top = world.road, view.height
-    font = ImageFont.load_default()
-    draw.rectangle((0, top, view.width - 1, top + PANEL_HEIGHT - 1), fill=PANEL)
-    followed = followed_truck(world)
-    state = world.state[followed]
-    lane = int(road.lane_of(state[1]))
-    to_exit = road.exit_position - float(state[0])
-    name = "truck" if world.num_trucks == 1 else f"truck {followed}"
-    label = f"t = {world.time:4.1f} s   {name} {3.6 * state[2]:4.1f} km/h, lane {lane}   " + (
-        f"exit in {to_exit:.0f} m" if to_exit > 0 else "past the exit"
-    )
-    others = [t for t in range(world.num_trucks) if t != followed and world.alive[t]]
-    for truck in others:
-        label += f"   truck {truck} lane {int(road.lane_of(world.state[truck, 1]))}"
-    draw.text((4, top + 3), label, fill=TEXT, font=font)
+    text_font = font()
+    draw.rectangle((0, top, width - 1, top + height - 1), fill=PANEL)
+    lines = _panel_lines(world)
+    if world.num_trucks == 1:
+        lines = ["   ".join(lines)]
+    for index, line in enumerate(lines):
+        draw.text((6, top + 4 + index * LINE_HEIGHT), line, fill=TEXT, font=text_font)
     exit_column = view.column(road.exit_position)
     if exit_column >= view.width:  # out of view ahead: an arrow at the exit lane's edge
         y = (round(view.row(0.0)) + view.height) / 2
-        tip = view.width - 2
+        tip = width - 2
         draw.polygon([(tip, y), (tip - 10, y - 5), (tip - 10, y + 5)], fill=EXIT)
-    # legend: the cars' cooperativeness ramp, then the overlays
-    x, y = 4, top + 19
-    draw.text((x, y), "car cooperativeness 0", fill=TEXT, font=font)
-    x += round(draw.textlength("car cooperativeness 0", font=font)) + 4
-    for step in range(40):
-        blend = step / 39
-        colour = (1 - blend) * UNCOOPERATIVE + blend * COOPERATIVE
-        draw.rectangle((x + step, y + 2, x + step, y + 9), fill=tuple(int(c) for c in colour))
-    x += 44
-    draw.text((x, y), "1", fill=TEXT, font=font)
-    x += 16
-    shown: set[str] = set()
-    for overlay in overlays:
-        if overlay.label is None or overlay.label in shown:
+    legend = _Legend(draw, top + 4 + len(lines) * LINE_HEIGHT, width)
+    for kind, (x, y), item in list(_legend_layout(draw, legend, overlays)):
+        if kind == "scale":
+            draw.text((x, y), item, fill=TEXT, font=text_font)
+            x += round(draw.textlength(item, font=text_font)) + 4
+            ramp = cooperativeness_colour(np.linspace(0.0, 1.0, 60))
+            for step, colour in enumerate(ramp):
+                draw.rectangle(
+                    (x + step, y + 3, x + step, y + FONT_SIZE - 1),
+                    fill=tuple(int(c) for c in colour),
+                )
+            draw.text((x + 64, y), "1", fill=TEXT, font=text_font)
             continue
-        shown.add(overlay.label)
-        draw.line([(x, y + 6), (x + 14, y + 6)], fill=overlay.colour, width=overlay.width)
-        draw.text((x + 18, y), overlay.label, fill=TEXT, font=font)
-        x += 26 + round(draw.textlength(overlay.label, font=font))
+        middle = y + FONT_SIZE // 2 + 1
+        if item.dotted:
+            for dot in range(3):
+                cx = x + 2 + 6 * dot
+                draw.ellipse((cx - 2, middle - 2, cx + 2, middle + 2), fill=item.colour)
+        else:
+            draw.line([(x, middle), (x + 16, middle)], fill=item.colour, width=max(item.width, 2))
+        draw.text((x + 22, y), item.label, fill=TEXT, font=text_font)
 
 
 def render_frame(
@@ -207,36 +340,65 @@ def render_frame(
     verge: float = 2.5,
     overlays: Sequence[Overlay] = (),
     panel: bool = True,
+    camera_x: float | None = None,
 ) -> np.ndarray:
-    """A ``(H, W, 3)`` uint8 image of the road around the truck.
+    """A ``(H, W, 3)`` uint8 image of the road around the followed truck.
 
-    The view spans ``behind`` m behind to ``ahead`` m ahead of the truck's joint and the road
-    plus a ``verge`` m either side; up in the image is left on the road (larger ``y``).
-    Lane markings are dashed, road edges solid, the exit is the yellow strip beyond lane 0
-    from ``exit_position`` on (an arrow at the right edge while it is out of view). With
-    ``panel``, ``PANEL_HEIGHT`` rows under the road hold the labels and the legend.
-    ``overlays`` are drawn over the vehicles.
+    The view spans ``behind`` m behind to ``ahead`` m ahead of ``camera_x`` (default: the
+    followed truck's joint, ``followed_truck``) and the road plus a ``verge`` m either side;
+    up in the image is left on the road (larger ``y``). Lane markings are dashed, road
+    edges solid, each lane named at the left edge, the exit is the yellow strip beyond the
+    right lane from ``exit_position`` on (an arrow at the right edge while it is out of
+    view). A ``GUTTER`` px column left of the road names the lanes. With ``panel``, the rows
+    under the road hold the labels and the legend, which wraps to as many lines as the
+    frame's width needs. ``overlays`` are drawn over the vehicles.
     """
-    view = _View(world, pixels_per_metre, behind, ahead, verge)
-    height = view.height + (PANEL_HEIGHT if panel else 0)
-    image = Image.new("RGB", (view.width, height), VERGE)
-    draw = ImageDraw.Draw(image)
+    centre = float(world.state[followed_truck(world), 0]) if camera_x is None else camera_x
+    view = _View(world, pixels_per_metre, behind, ahead, verge, centre)
+    road_image = Image.new("RGB", (view.width, view.height), VERGE)
+    draw = ImageDraw.Draw(road_image)
     _draw_road(draw, world, view, verge)
     _draw_vehicles(draw, world, view)
     for overlay in overlays:
-        points = np.asarray(overlay.points, dtype=np.float64)
-        if points.ndim == 2 and len(points) >= 2 and np.all(np.isfinite(points)):
-            draw.line(view.points(points), fill=overlay.colour, width=overlay.width)
+        _draw_overlay(draw, view, overlay)
+    width = GUTTER + view.width
+    extra = panel_height(world, width, overlays) if panel else 0
+    image = Image.new("RGB", (width, view.height + extra), PANEL)
+    image.paste(road_image, (GUTTER, 0))
+    draw = ImageDraw.Draw(image)
+    for lane in range(world.road.num_lanes):  # the lanes' names, level with each lane
+        middle = view.row((lane + 0.5) * world.road.lane_width)
+        name = lane_name(lane, world.road.num_lanes)
+        draw.text((GUTTER - 6, middle), name, fill=TEXT, font=font(FONT_SIZE - 2), anchor="rm")
     if panel:
-        _draw_panel(draw, world, view, overlays)
+        _draw_panel(draw, world, view, overlays, extra, width)
     return np.asarray(image, dtype=np.uint8)
 
 
+def follow_camera(previous: float | None, target: float, dt: float, speed: float) -> float:
+    """The camera's ``x`` in m one step of ``dt`` s on: at ``target`` (the followed truck's
+    joint) unless that jumped (a truck left the road and the camera moves to the next one);
+    then it pans towards it at no more than ``speed`` m/s."""
+    if previous is None:
+        return target
+    step = speed * dt
+    return float(previous + np.clip(target - previous, -step, step))
+
+
 def save_gif(frames: Iterable[np.ndarray], path: str | Path, fps: float = 5.0) -> Path:
-    """Write ``(H, W, 3)`` uint8 frames to an animated GIF at ``fps`` frames per second."""
-    images = [Image.fromarray(np.asarray(frame, dtype=np.uint8)) for frame in frames]
-    if not images:
+    """Write ``(H, W, 3)`` uint8 frames to an animated GIF at ``fps`` frames per second;
+    frames of different heights (a legend that gained a line) are padded at the bottom."""
+    arrays = [np.asarray(frame, dtype=np.uint8) for frame in frames]
+    if not arrays:
         raise ValueError("save_gif needs at least one frame, got none")
+    height = max(a.shape[0] for a in arrays)
+    padded = [
+        np.pad(a, ((0, height - a.shape[0]), (0, 0), (0, 0)), constant_values=PANEL[0])
+        if a.shape[0] < height
+        else a
+        for a in arrays
+    ]
+    images = [Image.fromarray(a) for a in padded]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(
@@ -247,3 +409,23 @@ def save_gif(frames: Iterable[np.ndarray], path: str | Path, fps: float = 5.0) -
         loop=0,
     )
     return path
+
+
+def show_frame(frame: np.ndarray, figure: Any) -> Any:
+    """Show ``frame`` in a matplotlib window; a no-op (logged once) without matplotlib."""
+    try:
+        import matplotlib.pyplot as plt
+    except ImportError:
+        if figure is None:
+            logger.warning("render_mode='human' needs matplotlib: pip install 'marl-highway[viz]'")
+        return False
+    if not figure:
+        figure = plt.figure("marl-highway")
+        figure.add_subplot(1, 1, 1).axis("off")
+    axes = figure.axes[0]
+    if axes.images:
+        axes.images[0].set_data(frame)
+    else:
+        axes.imshow(frame)
+    plt.pause(0.001)
+    return figure

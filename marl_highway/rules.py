@@ -4,8 +4,9 @@ termination, truncation, rewards and the outcome. ``HighwayEnv.step`` calls them
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -232,3 +233,85 @@ def step_terminations(judgement: StepJudgement) -> np.ndarray:
     num_trucks = judgement.truck_success.shape[0]
     terminated[:num_trucks] |= judgement.truck_success | judgement.truck_missed_exit
     return terminated
+
+
+def truck_record(
+    agent: str,
+    outcome: str,
+    judgement: StepJudgement,
+    truck: int,
+    time_s: float,
+    steps: int,
+    total_cost: float,
+    clearance: float,
+) -> dict[str, Any]:
+    """One truck's result on the step it finished (``HighwayEnv``'s ``trucks`` list):
+    ``clearance`` is its closest approach to another truck in m (inf: none shared its road,
+    reported as None)."""
+    return {
+        "agent": agent,
+        "outcome": outcome,
+        "success": outcome == "success",
+        "collision": outcome == "collision",
+        "off_road": outcome == "off_road",
+        "missed_exit": outcome == "missed_exit",
+        "hit_truck": bool(judgement.truck_hit_truck[truck]),
+        "hit_car": bool(judgement.truck_hit_car[truck]),
+        "time_s": float(time_s),
+        "steps": int(steps),
+        "total_cost": float(total_cost),
+        "min_truck_clearance_m": float(clearance) if np.isfinite(clearance) else None,
+    }
+
+
+def agent_infos(
+    world: World,
+    agents: Sequence[str],
+    slots: Mapping[str, int],
+    trucks: Sequence[str],
+    config: EnvConfig,
+    judgement: StepJudgement | None,
+) -> dict[str, dict]:
+    """Each live agent's step info (``HighwayEnv``'s docstring): lane, collision, off road,
+    time; a truck's also success, distance to the exit and stage cost."""
+    lanes = world.lanes()
+    infos: dict[str, dict] = {}
+    for agent in agents:
+        slot = slots[agent]
+        infos[agent] = {
+            "lane": int(lanes[slot]),
+            "collision": bool(world.collided[slot]),
+            "off_road": bool(world.off_road[slot]),
+            "time_s": float(world.time),
+        }
+    for truck, agent in enumerate(trucks):
+        if agent not in infos:
+            continue
+        infos[agent]["success"] = bool(judgement is not None and judgement.truck_success[truck])
+        infos[agent]["distance_to_exit"] = float(config.road.exit_position - world.state[truck, 0])
+        infos[agent]["stage_cost"] = (
+            0.0 if judgement is None else float(judgement.truck_costs[truck])
+        )
+    return infos
+
+
+def episode_summary(
+    outcome: str, records: list[dict], time_s: float, steps: int, truck_costs: np.ndarray
+) -> dict[str, Any]:
+    """The episode's summary from its ``outcome`` and the trucks' ``records``
+    (``truck_record``); with several trucks ``collision`` is any truck's and ``trucks``
+    lists them."""
+    summary: dict[str, Any] = {
+        "outcome": outcome,
+        "success": outcome == "success",
+        "collision": outcome == "collision",
+        "off_road": outcome == "off_road",
+        "missed_exit": outcome == "missed_exit",
+        "time_s": float(time_s),
+        "steps": int(steps),
+        "total_cost": float(np.sum(truck_costs)),
+    }
+    if len(truck_costs) > 1:
+        summary["collision"] = any(record["collision"] for record in records)
+        summary["trucks"] = records
+    return summary

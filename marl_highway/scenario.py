@@ -31,10 +31,19 @@ def scenario_attempt(options: dict | None) -> int:
     return attempt
 
 
+def check_seed(seed: object) -> None:
+    """``seed`` is None or an integer >= 0 (numpy's own message would not name it)."""
+    ok = seed is None or (
+        isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0
+    )
+    require(ok, "reset", "seed", seed, "expected None or an integer >= 0")
+
+
 def scenario_generator(seed: int | None, attempt: int = 0) -> np.random.Generator:
     """The generator of one episode: ``default_rng(seed)`` for attempt 0 (the seed's own
     sample), ``default_rng([seed, attempt])`` for a resample; everything random in the
-    episode comes from it."""
+    episode comes from it. ``seed`` is checked first."""
+    check_seed(seed)
     if attempt == 0 or seed is None:
         return np.random.default_rng(seed)
     return np.random.default_rng([seed, attempt])

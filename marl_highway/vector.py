@@ -17,12 +17,17 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
 from marl_highway.env import HighwayEnv
+from marl_highway.observations import ego_bounds, ego_frame
 from marl_highway.policy import Policy
 from marl_highway.validation import check_choice, check_integer
+
+FRAMES = ("world", "ego")
+"""The observation frames of ``FixedRosterEnv`` / ``vector_env``."""
 
 
 class HoldPolicy:
@@ -47,11 +52,19 @@ class FixedRosterEnv(ParallelEnv):
     ends for the highway; then every agent's termination (or truncation, at ``max_time``)
     is True and ``agents`` is empty. Rewards, observations and infos of live agents are the
     highway's. ``truck_policy.reset(seed)`` is called on every ``reset``.
+
+    ``frame="ego"`` gives observations in the acting agent's frame (``ego_frame``: others'
+    positions relative to it within +-200 m, its own ``p_x`` relative to the exit),
+    what a learned policy shares best across agents; ``"world"`` the env's own.
     """
 
-    def __init__(self, env: HighwayEnv, truck_policy: Policy | None = None) -> None:
+    def __init__(
+        self, env: HighwayEnv, truck_policy: Policy | None = None, frame: str = "world"
+    ) -> None:
+        check_choice("FixedRosterEnv", "frame", frame, FRAMES)
         self.env = env
         self.truck_policy = truck_policy
+        self.frame = frame
         self.metadata = env.metadata
         self.render_mode = env.render_mode
         driven = set(env.truck_agents) if truck_policy is not None else set()
@@ -60,7 +73,21 @@ class FixedRosterEnv(ParallelEnv):
         self._truck_observations: dict[str, np.ndarray] = {}
 
     def observation_space(self, agent: str):
-        return self.env.observation_space(agent)
+        space = self.env.observation_space(agent)
+        if self.frame == "world":
+            return space
+        low, high = ego_bounds(self.env.config.num_vehicles, self.env.config.road.width)
+        rows = space.shape[0]
+        return gymnasium.spaces.Box(
+            low=np.vstack([low[:1], np.tile(low[1:], (rows - 1, 1))]),
+            high=np.vstack([high[:1], np.tile(high[1:], (rows - 1, 1))]),
+            dtype=np.float32,
+        )
+
+    def _seen(self, observation: np.ndarray) -> np.ndarray:
+        if self.frame == "world":
+            return observation
+        return ego_frame(observation, self.env.config.road.exit_position)
 
     def action_space(self, agent: str):
         return self.env.action_space(agent)
@@ -75,7 +102,7 @@ class FixedRosterEnv(ParallelEnv):
             self._truck_observations = {a: observations[a] for a in self.env.truck_agents}
         self.agents = list(self.possible_agents)
         return (
-            {a: observations[a] for a in self.agents},
+            {a: self._seen(observations[a]) for a in self.agents},
             {a: infos[a] for a in self.agents},
         )
 
@@ -96,7 +123,9 @@ class FixedRosterEnv(ParallelEnv):
         # the highway truncates every agent alike at max_time; any other end terminates
         truncated = over and bool(truncations) and all(truncations.values())
         blank = self._blank()
-        result_observations = {a: observations.get(a, blank) for a in self.agents}
+        result_observations = {
+            a: self._seen(observations[a]) if a in observations else blank for a in self.agents
+        }
         result_rewards = {a: rewards.get(a, 0.0) for a in self.agents}
         result_infos = {a: infos.get(a, {}) for a in self.agents}
         result_terminations = dict.fromkeys(self.agents, over and not truncated)
@@ -128,6 +157,7 @@ def vector_env(
     truck_policy: Policy | None = None,
     num_cpus: int = 0,
     base_class: str = "gymnasium",
+    frame: str = "ego",
     **env_keywords: Any,
 ):
     """``num_envs`` highways as one SuperSuit vector env (``base_class="gymnasium"``) whose
@@ -140,9 +170,19 @@ def vector_env(
         truck_policy: the truck's policy with ``agents="cars"``; each highway gets its own
             copy (SuperSuit deep-copies the env), reset with the highway's seed.
         num_cpus: SuperSuit's worker processes (0 steps every highway in this process).
-        base_class: SuperSuit's ``"gymnasium"`` vector env, or ``"stable_baselines3"``
-            (a ``VecEnv`` for Stable-Baselines3, which must then be installed).
+        base_class: SuperSuit's ``"gymnasium"`` vector env, or ``"stable_baselines3"``: a
+            complete Stable-Baselines3 ``VecEnv`` (``sb3_vec_env``; SB3 must be installed),
+            so that ``PPO(..., seed=S)`` seeds it and two runs with one seed collect the
+            same rollouts.
+        frame: ``"ego"`` (default): observations in the acting agent's frame, relative and
+            bounded (``FixedRosterEnv``); ``"world"``: the env's absolute ones.
         env_keywords: ``HighwayEnv``'s keywords (``num_cars``, ``max_cycles``, ...).
+
+    Reward scales differ by agent type: a car's step reward is ``-((v - v0) / v0)^2``, of
+    the order of -0.001 to -0.01; the truck's is minus its stage cost (paper eq. 13), about
+    -1,700 per step one lane from the exit lane at the reference speed (``q_y = 120``). With
+    ``agents="all"`` one shared policy sees both: normalise per agent type, or train the
+    truck apart (``agents="cars"`` with a fixed truck is the usual split).
 
     Returns a vector env of ``num_envs * agents_per_env`` entries: ``reset(seed)`` gives
     ``(observations, infos)`` with observations ``(E, R, 18)`` float32, ``step(actions)``
@@ -153,6 +193,7 @@ def vector_env(
     check_integer("vector_env", "num_cpus", num_cpus, 0)
     check_choice("vector_env", "agents", agents, ("cars", "all"))
     check_choice("vector_env", "base_class", base_class, ("gymnasium", "stable_baselines3"))
+    check_choice("vector_env", "frame", frame, FRAMES)
     if agents == "all" and truck_policy is not None:
         raise ValueError(
             "vector_env: truck_policy is not allowed with agents='all' (the truck is trained); "
@@ -165,8 +206,91 @@ def vector_env(
     driver = None
     if agents == "cars":
         driver = HoldPolicy() if truck_policy is None else truck_policy
-    highway = FixedRosterEnv(HighwayEnv(**env_keywords), driver)
+    highway = FixedRosterEnv(HighwayEnv(**env_keywords), driver, frame)
     vectorised = supersuit.pettingzoo_env_to_vec_env_v1(highway)
-    return supersuit.concat_vec_envs_v1(
-        vectorised, num_envs, num_cpus=num_cpus, base_class=base_class
+    stacked = supersuit.concat_vec_envs_v1(
+        vectorised, num_envs, num_cpus=num_cpus, base_class="gymnasium"
     )
+    return stacked if base_class == "gymnasium" else sb3_vec_env(stacked)
+
+
+def sb3_vec_env(stacked: Any):
+    """Stable-Baselines3's whole ``VecEnv`` interface over a SuperSuit gymnasium vector env
+    of highways (``vector_env``): ``reset`` returns observations (infos in
+    ``reset_infos``), ``step_wait`` gives ``dones`` with ``terminal_observation`` and
+    ``TimeLimit.truncated`` in the infos, ``seed(s)`` seeds highway ``h`` with ``s + h`` at
+    the next reset, and ``get_attr`` / ``set_attr`` / ``env_method`` / ``env_is_wrapped``
+    reach the highway (``FixedRosterEnv``) behind each entry. SuperSuit's own SB3 wrapper
+    (3.11.0) lacks ``seed`` and ``get_attr``, so ``PPO(..., seed=S)`` cannot use it."""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    highways = [vec.par_env for vec in getattr(stacked, "vec_envs", [])]
+    if not highways:
+        raise ValueError(
+            "vector_env: base_class='stable_baselines3' needs num_cpus=0 (the highways "
+            "must live in this process for get_attr and env_method); got worker processes"
+        )
+    per_highway = stacked.num_envs // len(highways)
+
+    class HighwayVecEnv(VecEnv):
+        """``vector_env(..., base_class="stable_baselines3")``; see ``sb3_vec_env``."""
+
+        def __init__(self) -> None:
+            self.stacked = stacked
+            self.render_mode = highways[0].render_mode
+            super().__init__(stacked.num_envs, stacked.observation_space, stacked.action_space)
+            self._actions = None
+
+        def _highways(self, indices) -> list[Any]:
+            return [highways[i // per_highway] for i in self._get_indices(indices)]
+
+        def reset(self):
+            seeds = getattr(self, "_seeds", [])
+            seed = None if not seeds or seeds[0] is None else int(seeds[0])
+            observations, infos = self.stacked.reset(seed=seed)
+            self._reset_seeds()
+            self.reset_infos = list(infos)
+            return observations
+
+        def seed(self, seed: int | None = None):
+            self._seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
+            return [None if seed is None else seed + h for h in range(len(highways))]
+
+        def step_async(self, actions) -> None:
+            self._actions = actions
+
+        def step_wait(self):
+            observations, rewards, terminations, truncations, infos = self.stacked.step(
+                self._actions
+            )
+            dones = np.logical_or(terminations, truncations)
+            infos = [dict(info) for info in infos]
+            for index in np.flatnonzero(dones):
+                infos[index]["TimeLimit.truncated"] = bool(
+                    truncations[index] and not terminations[index]
+                )
+            return observations, np.asarray(rewards, dtype=np.float32), dones, infos
+
+        def close(self) -> None:
+            self.stacked.close()
+
+        def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+            return [getattr(highway, attr_name) for highway in self._highways(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+            for highway in self._highways(indices):
+                setattr(highway, attr_name, value)
+
+        def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
+            return [
+                getattr(highway, method_name)(*args, **kwargs)
+                for highway in self._highways(indices)
+            ]
+
+        def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+            return [isinstance(highway, wrapper_class) for highway in self._highways(indices)]
+
+        def get_images(self):
+            return [highway.render() for highway in highways]
+
+    return HighwayVecEnv()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -14,7 +15,10 @@ from marl_highway.config import EnvConfig
 from marl_highway.validation import check_integer, check_integers, check_number, check_numbers
 from marl_highway.world import OBS
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
+from policies.mpc.controller import NON_FINITE_PREDICTION
 from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
+
+logger = logging.getLogger(__name__)
 
 PredictFunction = Callable[[np.ndarray, EgoPlan], Prediction]
 """``predict(history (H, K + 1, F), ego_plan) -> Prediction``: the planner's view of a
@@ -149,7 +153,9 @@ class MPCTruckPolicy:
     velocity), with ``history`` the last ``history_length`` observations, newest last.
 
     A failed solve never raises: the controller falls back to its shifted previous plan; the
-    failure is counted in ``solver_failures`` and reported in ``diagnostics`` (a
+    failure is counted in ``solver_failures`` (a prediction with NaN or infinite states, on
+    which no solve is tried, in ``prediction_failures``, logged once) and reported in
+    ``diagnostics`` (a
     ``StepDiagnostics`` of the last step). If every controller fails the first input of the
     shifted plan of the last decision is applied (zero steering, gentle braking without
     one). Picklable: the solvers are rebuilt in the process that unpickles it.
@@ -199,6 +205,7 @@ class MPCTruckPolicy:
         self.last_decision: Maneuver | None = None
         self.lane: int | None = None
         self.solver_failures = 0
+        self.prediction_failures = 0
         self.diagnostics: StepDiagnostics | None = None
 
     # -- the pieces a coupled planner overrides -----------------------------------------------
@@ -261,7 +268,7 @@ class MPCTruckPolicy:
         solutions: dict[Maneuver, Solution] = {}
         predictions: dict[Maneuver, Prediction | None] = {}
         extras: dict[str, Any] = {}
-        failures = 0
+        failures = bad_predictions = 0
         solve_time = 0.0
         for maneuver in maneuvers:
             controller = self.controllers[maneuver]
@@ -277,13 +284,24 @@ class MPCTruckPolicy:
             solve_time += extra.get("solve_time", solution.solve_time)
             if extra:
                 extras[maneuver.value] = extra
-            if not solution.success:
+            if not solution.success and solution.status == NON_FINITE_PREDICTION:
+                bad_predictions += 1
+                if not self.prediction_failures and bad_predictions == 1:
+                    logger.warning(
+                        "the predictor returned non-finite states for controller %s; the "
+                        "controller falls back on its shifted plan (counted in "
+                        "prediction_failures; logged once per episode)",
+                        maneuver.value,
+                    )
+            elif not solution.success:
                 failures += 1
+            if not solution.success:
                 # keep the shifted previous plan as this controller's plan and warm start
                 if guess is not None:
                     solution = guess
             solutions[maneuver] = solution
         self.solver_failures += failures
+        self.prediction_failures += bad_predictions
 
         costs = {
             m: (s.cost if s.status != "shifted" and np.isfinite(s.cost) else np.inf)

@@ -92,7 +92,7 @@ def test_an_internal_error_is_exit_1_with_one_line_and_a_traceback_under_debug(
         raise ValueError("x1 must be greater than or equal to x0")
 
     monkeypatch.setattr(episodes, "run_summary", broken)
-    monkeypatch.setattr("coupling.cli.run_summary", broken)
+    monkeypatch.setattr("coupling.cli.run.run_summary", broken)
     argv = ["run", "--cars", "2", "--max-time", "0.4", "--gif", str(tmp_path / "x.gif")]
     assert main(argv) == 1
     error = capsys.readouterr().err

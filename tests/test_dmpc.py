@@ -108,7 +108,7 @@ def test_rising_loss_returns_the_plan_of_iterate_p():
     assert result.termination == LOSS_INCREASED
     assert result.losses[-1] > result.losses[-2]
     assert result.solution is result.plans[-2]  # the planning step before the rise
-    assert np.all(np.diff(result.losses[:-1]) < 0)
+    assert len(result.losses) == 2  # it runs away at once; later rises: the scripted tests
 
 
 def test_solver_failure_returns_the_last_good_plan():
@@ -158,3 +158,57 @@ def test_bad_config_names_the_field():
         DMPCConfig(ego_weight=0.0)
     with pytest.raises(ValueError, match="max_iterations"):
         DMPCConfig(max_iterations=-1)
+
+
+def scripted_losses(monkeypatch, values):
+    """Make Algorithm 1's losses ``values`` in turn (each as one component of four)."""
+    import coupling.dmpc as dmpc
+
+    sequence = iter(values)
+    monkeypatch.setattr(dmpc, "loss_components", lambda *args: (next(sequence), 0.0, 0.0, 0.0))
+
+
+def counting_planner():
+    """A planner whose k-th solution has every state at level k (k = 1, 2, ...)."""
+    count = {"plan": 0}
+
+    def plan_for(prediction, warm):
+        count["plan"] += 1
+        return toy_solution(float(count["plan"]))
+
+    return plan_for, count
+
+
+def test_a_rise_after_several_falls_returns_the_plan_before_it(monkeypatch):
+    scripted_losses(monkeypatch, [9.0, 8.0, 7.0, 7.5])
+    plan_for, _ = counting_planner()
+    result = predict_and_plan(plan_for, lambda plan: toy_prediction(0.0), start(), None,
+                              DMPCConfig(tolerance=1.0), keep_iterates=True)  # fmt: skip
+    assert result.termination == LOSS_INCREASED and result.iterations == 4
+    assert result.losses == [9.0, 8.0, 7.0, 7.5]
+    assert result.solution.states[0, 0] == 3.0  # the third plan: before the rise, not the first
+    assert result.solution is result.plans[2]
+
+
+def test_an_equal_loss_is_not_a_rise(monkeypatch):
+    # "if L^p < L^{p+1}": strictly; an equal loss goes on to the next iterate
+    scripted_losses(monkeypatch, [9.0, 8.0, 8.0, 0.5])
+    plan_for, _ = counting_planner()
+    result = predict_and_plan(plan_for, lambda plan: toy_prediction(0.0), start(), None,
+                              DMPCConfig(tolerance=1.0))  # fmt: skip
+    assert result.termination == CONVERGED and result.iterations == 4
+    assert result.solution.states[0, 0] == 4.0
+
+
+def test_a_late_solver_failure_returns_the_last_good_plan_not_the_first(monkeypatch):
+    scripted_losses(monkeypatch, [9.0, 8.0, 7.0])
+    plan_for, count = counting_planner()
+
+    def failing_fourth_time(prediction, warm):
+        solution = plan_for(prediction, warm)
+        return solution if count["plan"] < 4 else toy_solution(0.0, success=False)
+
+    result = predict_and_plan(failing_fourth_time, lambda plan: toy_prediction(0.0), start(),
+                              None, DMPCConfig(tolerance=1.0))  # fmt: skip
+    assert result.termination == SOLVER_FAILURE and result.iterations == 4
+    assert result.solution.success and result.solution.states[0, 0] == 3.0

@@ -141,3 +141,46 @@ def test_max_cycles_and_the_state_space_follow_pettingzoo(road):
         assert env.state_space.contains(env.state())
         env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
     assert marl_highway.raw_env is marl_highway.env
+
+
+def test_aec_refuses_a_bad_action_on_the_turn_it_is_given_and_stays_usable():
+    aec = marl_highway.env(num_cars=2)
+    aec.reset(seed=0)
+    assert aec.agent_selection == "truck"
+    with pytest.raises(ValueError, match="agent 'truck' must be finite"):
+        aec.step(np.array([np.nan, 0.0], dtype=np.float32))
+    assert aec.agent_selection == "truck"  # nothing recorded: the same turn again
+    for _ in range(3):  # the truck, car_0, car_1: a whole cycle of good actions
+        aec.step(np.zeros(2, dtype=np.float32))
+    assert aec.agent_selection == "truck" and aec.unwrapped.world.time == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="shape"):
+        aec.step(np.zeros(3))
+
+
+def test_a_parallel_step_without_some_agents_names_them_unless_zero_is_opted_into():
+    env = marl_highway.parallel_env(num_cars=3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"missing 2 live agent\(s\): 'car_1', 'car_2'"):
+        env.step({"truck": np.zeros(2), "car_0": np.zeros(2)})
+    assert env.world.time == 0.0  # unchanged
+    lenient = marl_highway.parallel_env(num_cars=3, missing_actions="zero")
+    lenient.reset(seed=0)
+    lenient.step({"truck": np.array([0.0, 1.0])})
+    assert lenient.world.time == pytest.approx(0.2)
+    np.testing.assert_array_equal(lenient.world.controls[1:], 0.0)
+    with pytest.raises(ValueError, match="missing_actions = 'skip'"):
+        marl_highway.parallel_env(missing_actions="skip")
+
+
+@pytest.mark.parametrize("seed", [-1, "a", 1.5, True])
+def test_a_bad_seed_is_named(seed):
+    env = marl_highway.parallel_env(num_cars=2)
+    with pytest.raises(ValueError, match=r"reset.seed = .* is not allowed; expected None or an"):
+        env.reset(seed=seed)
+    env.reset(seed=1)  # still usable
+
+
+def test_a_start_lane_that_makes_the_task_trivial_is_refused():
+    with pytest.raises(ValueError, match="truck_lane = 0 is not allowed; expected a lane from 1"):
+        marl_highway.parallel_env(truck_lane=0)
+    assert marl_highway.parallel_env(truck_lane=2).config.truck_lane == 2

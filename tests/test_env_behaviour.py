@@ -328,3 +328,52 @@ def test_the_observation_table_holds_each_live_vehicle_and_zero_rows_for_the_res
     assert env.world.alive[1]  # evolve copied, the env's world is untouched
     with pytest.raises(TypeError, match="no field"):
         evolve(world, speed=3.0)
+
+
+def test_the_rewards_equal_eq_13_and_the_speed_tracking_written_out_by_hand():
+    env = marl_highway.parallel_env(num_cars=1)
+    env.reset(seed=0)
+    first = {"truck": np.array([0.01, 0.5]), "car_0": np.array([0.0, -1.0])}
+    env.step(first)
+    _, rewards, _, _, _ = env.step({"truck": np.array([-0.005, 0.2]), "car_0": np.zeros(2)})
+    x = env.world.state[0]  # p_x, p_y, v_x, theta_1, theta_2 after the step
+    y_ref, v_ref = 0.5 * 3.75, 30 / 3.6  # the exit lane's centre, 30 km/h
+    by_hand = (
+        120.0 * (x[1] - y_ref) ** 2  # q_y
+        + 300.0 * (x[2] - v_ref) ** 2  # q_v
+        + 5.0 * (x[3] ** 2 + x[4] ** 2)  # heading weights
+        + 5.0 * 0.2**2  # q_a a^2
+        + 5.0 * 0.005**2  # q_delta delta^2
+        + 2.0 * (0.2 - 0.5) ** 2  # q_da (a - a_prev)^2
+        + 200.0 * (-0.005 - 0.01) ** 2  # q_ddelta (delta - delta_prev)^2
+    )
+    assert rewards["truck"] == pytest.approx(-by_hand, rel=1e-12)
+    v, v0 = env.world.state[1, 2], env.world.driver[1, 0]  # the car's speed and desired speed
+    assert rewards["car_0"] == pytest.approx(-(((v - v0) / v0) ** 2), rel=1e-12)
+    assert rewards["car_0"] < -1e-4  # it braked away from its desired speed
+
+
+def test_passing_the_exit_without_changing_lane_is_a_missed_exit():
+    env = marl_highway.parallel_env(num_cars=0)
+    env.reset(seed=0)
+    state = env.world.state.copy()
+    state[0, 0] = 250.0 - env.config.truck.l1 - 0.5  # the front 0.5 m before the exit
+    env._world = replace(env.world, state=state)
+    _, rewards, terminations, truncations, infos = env.step({"truck": np.zeros(2)})
+    summary = infos["truck"]["episode_summary"]
+    assert summary["outcome"] == "missed_exit" and summary["missed_exit"]
+    assert terminations["truck"] and not truncations["truck"] and env.agents == []
+    assert rewards["truck"] < 0 and not summary["success"]
+
+
+def test_steering_off_the_carriageway_is_off_road():
+    env = marl_highway.parallel_env(num_cars=0)
+    env.reset(seed=0)
+    state = env.world.state.copy()
+    state[0, 1] = env.config.road.width - 1.25  # the left edge 0.02 m inside the road
+    state[0, 3] = state[0, 4] = 0.02  # heading left
+    env._world = replace(env.world, state=state)
+    _, rewards, terminations, _, infos = env.step({"truck": np.zeros(2)})
+    summary = infos["truck"]["episode_summary"]
+    assert summary["outcome"] == "off_road" and summary["off_road"]
+    assert terminations["truck"] and rewards["truck"] < -50  # the collision penalty

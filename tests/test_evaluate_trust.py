@@ -286,8 +286,13 @@ def test_progress_off_a_terminal_is_one_line_per_tenth(tmp_path):
         progress.close()
     lines = log.read_text().splitlines()
     assert len(lines) == 10
-    assert lines[0].startswith("marl-highway: 2/20 episodes (10 %), 0 error(s), about")
-    assert lines[-1].startswith("marl-highway: 20/20 episodes (100 %), 1 error(s)")
+    assert lines[0].startswith("marl-highway: 2/20 episodes (10 %), 0 errors, about")
+    assert lines[-1].startswith("marl-highway: 20/20 episodes (100 %), 1 error,")
+    with log.open("w") as stream:  # 2 of 12 is 17 %, not 16 %
+        progress = Progress(12, stream=stream)
+        for index in range(2):
+            progress({"key": f"task/{index}", "error": None})
+    assert log.read_text().splitlines()[0].startswith("marl-highway: 2/12 episodes (17 %)")
 
 
 @pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a pseudo-terminal")

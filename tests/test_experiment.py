@@ -189,7 +189,7 @@ def test_an_errored_episode_is_listed_and_makes_evaluate_fail(tmp_path, monkeypa
         {"key": "dc-mpc/0.5/1", "error": "RuntimeError: scenario generator exploded"}
     ]
     assert "dc-mpc/0.5/1: RuntimeError" in (out / "table.md").read_text()
-    assert "1 episode(s) raised" in capsys.readouterr().err
+    assert "1 episode raised" in capsys.readouterr().err
     error_row = next(r for r in read_rows(out) if r["error"] is not None)
     assert "Traceback" in error_row["traceback"] and "exploded" in error_row["traceback"]
 
@@ -212,6 +212,8 @@ def test_the_figures_rerun_episodes_chosen_by_their_stated_rules():
         hand_row("pp-dmpc", 1.0, 1, True, 90.0, 15.0, iterations=2.5),
         hand_row("dc-mpc", 0.1, 3, True, 50.0, time_s=25.0),
     ]
+    for row, first_loss in zip(rows, (2.0, 7.5, 3.0, 40.0, 90.0, 99.0), strict=True):
+        row["first_loss_max"] = first_loss  # at sigma 1 or of DC-MPC: not the figure's
     iterated, shown = figure_tasks(rows)
-    assert iterated == SweepTask("pp-dmpc", 1.0, 1)  # most iterations at the largest sigma
+    assert iterated == SweepTask("pp-dmpc", 0.1, 1)  # the largest first loss at sigma 0.1
     assert shown == SweepTask("pp-dmpc", 0.1, 2)  # the longest successful merge at 0.1

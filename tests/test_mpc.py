@@ -217,7 +217,7 @@ def test_nan_prediction_falls_back_without_raising_and_is_counted():
     observations, *_ = env.step({a: np.zeros(2) for a in env.agents} | {"truck": first})
     action = truck.act(observations["truck"])
     assert np.all(np.isfinite(action))
-    assert truck.solver_failures == 3
+    assert truck.prediction_failures == 3 and truck.solver_failures == 0  # its own kind
     assert truck.diagnostics.fallback
     assert set(truck.diagnostics.statuses.values()) == {"shifted"}
 

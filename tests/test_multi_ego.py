@@ -17,7 +17,7 @@ from pettingzoo.test import parallel_api_test
 import marl_highway
 from coupling import PPDMPCPolicy
 from coupling.exchange import OtherTrucks, PlanExchange, shifted_trajectory
-from coupling.experiment.episodes import multi_truck_fields
+from coupling.experiment.metrics import multi_truck_fields
 from coupling.experiment.multi_ego import format_multi_ego_table, summarize_multi_ego
 from coupling.predictors import ModelPredictor, TruckAwarePredictor
 from coupling.registry import make_policies
@@ -91,9 +91,12 @@ def test_several_trucks_pass_the_pettingzoo_parallel_api_test(trucks):
 
 
 def test_a_truck_that_finishes_leaves_the_road_and_the_others_drive_on():
-    # two lanes, the first truck starts in the exit lane: it succeeds on the first step
-    env = marl_highway.parallel_env(num_trucks=2, num_lanes=2, truck_lane=0, num_cars=0)
+    # the first truck is put on the exit lane's centre: it succeeds on the first step
+    env = marl_highway.parallel_env(num_trucks=2, num_cars=0)
     env.reset(seed=0)
+    state = env.world.state.copy()
+    state[0, 1] = env.config.road.lane_centre(0)
+    env._world = replace(env.world, state=state)
     _, rewards, terminations, truncations, infos = env.step(hold(env))
     assert terminations == {"truck_0": True, "truck_1": False}
     assert infos["truck_0"]["success"] and not infos["truck_1"]["success"]

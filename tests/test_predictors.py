@@ -164,3 +164,51 @@ def test_the_compiled_rollout_equals_the_step_by_step_reference(sigma):
         slow = reference(observations["truck"][None], plan)
         np.testing.assert_allclose(fast.states, slow.states, rtol=0, atol=1e-9)
         np.testing.assert_allclose(fast.inputs, slow.inputs, rtol=0, atol=1e-9)
+
+
+def test_the_registry_names_give_the_predictors_they_name():
+    from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor
+    from coupling.registry import PREDICTORS, make_predictor
+    from coupling.tuning import Tuning
+
+    config = marl_highway.make_config(num_cars=3)
+    made = {name: make_predictor(name, config, 0.4) for name in PREDICTORS}
+    assert type(made["model"]) is ModelPredictor and made["model"].sigma == 0.4
+    assert type(made["policy"]) is PolicyPredictor  # exact: the cars' own policies, no noise
+    assert type(made["constant-velocity"]) is ConstantVelocityPredictor
+    per_step = make_predictor("model", config, 0.4, tuning=Tuning().with_settings(
+        {"predictor.noise_draws": "per-step"}))  # fmt: skip
+    assert per_step.noise_draws == "per-step"
+    with pytest.raises(ValueError, match="predictor = 'oracle'"):
+        make_predictor("oracle", config)
+
+
+def test_run_with_the_cars_own_policies_as_predictor_records_no_sigma(capsys):
+    import json
+
+    from coupling.cli import main
+
+    argv = ["run", "--predictor", "policy", "--sigma", "0.9", "--cars", "3", "--max-time", "1"]
+    assert main([*argv, "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["predictor"] == "policy" and summary["sigma"] is None
+    assert "--sigma ignored" in captured.err
+
+
+def test_per_step_noise_is_the_same_within_a_step_and_new_with_a_new_observation():
+    from coupling import ModelPredictor
+
+    env = marl_highway.parallel_env(num_cars=4)
+    observations, _ = env.reset(seed=0)
+    predictor = ModelPredictor(env.config, sigma=0.5, noise_draws="per-step")
+    history = observations["truck"][None]
+    plan = keep_lane_plan(env.world.state[0], 30, env.config.dt)
+    first, again = predictor(history, plan), predictor(history, plan)
+    np.testing.assert_array_equal(first.states, again.states)
+    observations, *_ = env.step({a: np.zeros(2) for a in env.agents})
+    later = predictor(observations["truck"][None], plan)
+    fresh = ModelPredictor(env.config, sigma=0.5)  # per call: two calls differ
+    a, b = fresh(history, plan), fresh(history, plan)
+    assert not np.array_equal(a.states, b.states)
+    assert not np.array_equal(first.inputs, later.inputs)

@@ -10,12 +10,15 @@ import pytest
 import marl_highway
 from marl_highway.render import (
     EXIT,
+    GUTTER,
     MARKING,
     PANEL,
     TRACTOR,
     TRAILER,
     Overlay,
+    panel_height,
     render_frame,
+    truck_colours,
 )
 
 README_GIF = Path(__file__).resolve().parent.parent / "docs" / "results" / "figures" / "episode.gif"
@@ -32,34 +35,74 @@ def line_groups(mask: np.ndarray) -> int:
     return len(np.split(rows, np.flatnonzero(np.diff(rows) > 1) + 1)) if rows.size else 0
 
 
+def road_rows(env) -> int:
+    """Pixel rows of the road part of a frame (the panel is below)."""
+    return round((env.config.road.width + 2 * 2.5) * 8.0)
+
+
 def test_the_exit_is_drawn_in_view_and_pointed_at_out_of_view():
     env = marl_highway.parallel_env(num_cars=0)
     env.reset(seed=0)
     far = render_frame(env.world)
-    road_rows = far.shape[0] - 34
-    assert near(far[:road_rows, -12:], EXIT, 0).any()  # the arrow at the right edge
-    assert not near(far[:road_rows, :-12], EXIT, 0).any()
+    rows = road_rows(env)
+    assert near(far[:rows, -12:], EXIT, 0).any()  # the arrow at the right edge
+    assert not near(far[:rows, GUTTER:-12], EXIT, 0).any()
     close = render_frame(env.world, ahead=300.0)  # the exit at 250 m is in view
-    exit_column = round((250.0 + 45.0) * 8.0)
-    assert near(close[:road_rows, exit_column:], EXIT, 0).sum() > 1000
-    assert not near(close[:road_rows, : exit_column - 2], EXIT, 0).any()
+    exit_column = GUTTER + round((250.0 + 45.0) * 8.0)
+    assert near(close[:rows, exit_column:], EXIT, 0).sum() > 1000
+    assert not near(close[:rows, : exit_column - 2], EXIT, 0).any()
 
 
-def test_the_panel_has_labels_a_legend_and_the_overlays():
+def test_the_panel_has_labels_a_scale_and_the_overlays_and_wraps_inside_the_frame():
     env = marl_highway.parallel_env(num_cars=4)
     env.reset(seed=0)
     plain = render_frame(env.world)
-    panel = plain[-34:]
+    rows = road_rows(env)
+    panel = plain[rows:]
     assert near(panel, PANEL, 0).mean() > 0.5
     assert (panel.min(axis=2) > 180).sum() > 100  # the text (anti-aliased)
-    ramp = [tuple(c) for c in panel.reshape(-1, 3)]
-    assert any(c[0] > 200 and c[1] < 80 for c in ramp) and any(c[1] > 160 for c in ramp)
+    colours = [tuple(c) for c in panel.reshape(-1, 3)]
+    red = any(c[0] > 200 and c[1] < 80 and c[2] < 80 for c in colours)
+    orange = any(c[0] > 200 and 90 < c[1] < 180 and c[2] < 80 for c in colours)
+    green = any(c[1] > 160 and c[0] < 120 for c in colours)
+    assert red and orange and green  # the scale runs red, orange, (yellow), green
     x = env.world.state[0, 0]
-    line = Overlay(np.array([[x, 1.0], [x + 40.0, 1.0]]), (0, 230, 255), 2, "plan")
+    line = Overlay(np.array([[x, 1.0], [x + 40.0, 1.0]]), (0, 230, 255), 2, "plan: change right")
     drawn = render_frame(env.world, overlays=[line])
-    assert near(drawn[:-34], (0, 230, 255), 0).sum() >= 2 * 40 * 8  # 40 m at 8 px/m, 2 px
-    assert near(drawn[-34:], (0, 230, 255), 0).any()  # listed in the legend
+    assert near(drawn[:rows], (0, 230, 255), 0).sum() >= 2 * 40 * 8  # 40 m at 8 px/m, 2 px
+    assert near(drawn[rows:], (0, 230, 255), 0).any()  # listed in the legend
     assert not near(plain, (0, 230, 255), 0).any()
+    # many labelled overlays on a narrow frame: the legend wraps to more lines, none cut off
+    many = [line._replace(label=f"overlay number {k}", colour=(0, 40 * k, 200)) for k in range(6)]
+    narrow = render_frame(env.world, overlays=many, behind=20.0, ahead=40.0)
+    assert narrow.shape[1] == GUTTER + 480
+    assert panel_height(env.world, narrow.shape[1], many) > panel_height(env.world, 2000, many)
+    assert narrow.shape[0] == rows + panel_height(env.world, narrow.shape[1], many)
+    for k in range(6):
+        assert near(narrow[rows:], (0, 40 * k, 200), 0).any(), k  # every entry is drawn
+
+
+def test_two_trucks_have_their_own_colours_and_the_camera_pans_when_one_leaves():
+    env = marl_highway.parallel_env(num_trucks=2, num_cars=4, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    (first, _), (second, _) = truck_colours(0), truck_colours(1)
+    assert first != second
+    assert near(frame, first, 0).sum() > 100 and near(frame, second, 0).sum() > 100
+    state = env.world.state.copy()
+    state[0, 1] = env.config.road.lane_centre(0)  # truck 0 succeeds on the next step
+    from dataclasses import replace
+
+    env._world = replace(env.world, state=state)
+    env.step({a: np.zeros(2) for a in env.agents})
+    camera = [env._camera_x]
+    for _ in range(10):
+        env.render()
+        camera.append(env._camera_x)
+        env.step({a: np.zeros(2) for a in env.agents})
+    steps = np.abs(np.diff(camera))
+    assert steps.max() <= 2 * env.config.truck.reference_speed * env.config.dt + 1e-9
+    assert camera[-1] < camera[0]  # it panned back to the truck behind
 
 
 def test_run_draws_the_truck_plan_on_the_gif(tmp_path):
@@ -67,14 +110,24 @@ def test_run_draws_the_truck_plan_on_the_gif(tmp_path):
 
     from coupling.cli import main
 
-    gif = tmp_path / "overlay.gif"
-    argv = ["run", "--cars", "4", "--max-time", "1", "--gif", str(gif),
-            "--overlay", "plan,predictions"]  # fmt: skip
-    assert main(argv) == 0
-    with Image.open(gif) as image:
-        image.seek(3)
-        frame = np.asarray(image.convert("RGB"))
-    assert near(frame, (0, 230, 255)).sum() > 50 and near(frame, (240, 90, 240)).sum() > 50
+    def frame_of(kinds: str) -> np.ndarray:
+        gif = tmp_path / f"{kinds}.gif"
+        argv = ["run", "--cars", "4", "--max-time", "1", "--gif", str(gif), "--overlay", kinds]
+        assert main(argv) == 0
+        with Image.open(gif) as image:
+            image.seek(3)
+            return np.asarray(image.convert("RGB")).astype(int)
+
+    plan, both = frame_of("plan"), frame_of("plan,predictions")
+    assert near(plan, (0, 230, 255)).sum() > 50 and near(both, (0, 230, 255)).sum() > 50
+    road = round((3 * 3.75 + 5.0) * 8.0)  # the legend below differs too: compare the road
+    changed = np.abs(both[:road] - plan[:road]).sum(axis=2) > 60
+    assert changed.sum() > 100  # the predicted cars' dotted traces and their end rings
+    added = both[:road][changed]
+    # in the cars' own colours: red through yellow to green, never blue
+    warm_or_green = (np.maximum(added[:, 0], added[:, 1]) > 150) & (added[:, 2] < 120)
+    assert warm_or_green.mean() > 0.8
+    gif = tmp_path / "plan.gif"
     assert main(["run", "--overlay", "plan"]) == 2  # without --gif there is nothing to draw on
     with pytest.raises(SystemExit):
         main(["run", "--gif", str(gif), "--overlay", "plan,halo"])
@@ -90,7 +143,7 @@ def test_the_readme_gif_shows_markings_the_truck_and_the_exit():
             image.seek(index)
             frames.append(np.asarray(image.convert("RGB")))
     for index, frame in enumerate(frames):
-        road = frame[:-34]
+        road = frame[: round((3 * 3.75 + 5.0) * 8.0), GUTTER:]
         assert line_groups(near(road, MARKING, 6)) == 4  # three lanes: four lines
         assert near(road, TRACTOR).sum() > 100 and near(road, TRAILER).sum() > 300
         assert near(road, EXIT).sum() > 20  # the strip, or the arrow while out of view
@@ -143,7 +196,8 @@ def test_every_frame_renders_wherever_the_truck_is_and_at_any_scale(num_lanes):
         state[:, 0] += np.floor(x * scale) / scale + fraction / scale - state[0, 0]
         moved = replace(world, state=state)
         frame = render_frame(moved, pixels_per_metre=scale, behind=behind, ahead=ahead)
-        assert frame.shape[1] == round((behind + ahead) * scale) and frame.dtype == np.uint8
+        width = GUTTER + round((behind + ahead) * scale)
+        assert frame.shape[1] == width and frame.dtype == np.uint8
 
     renders()
 

@@ -11,7 +11,7 @@ import pytest
 import marl_highway
 from coupling import DCMPCPolicy, ModelPredictor, PPDMPCPolicy, make_policies
 from marl_highway.runner import act_all
-from policies import keep_lane_plan
+from policies import CooperativeIDMPolicy, keep_lane_plan
 from tests.helpers import idm_policies
 
 
@@ -194,3 +194,26 @@ def test_a_truck_built_without_a_seed_gives_the_same_episode_every_time():
         return total_cost, truck.predictor.rng.bit_generator.state
 
     assert cost() == cost()
+
+
+def test_a_non_finite_prediction_is_its_own_counted_failure_logged_once(caplog):
+    import logging
+
+    from policies import constant_velocity_prediction
+
+    env = marl_highway.parallel_env(num_cars=4, max_time=1.0)
+
+    def broken(history, plan):
+        prediction = constant_velocity_prediction(history, plan, env.config.dt)
+        prediction.states[5, 0, 0] = np.nan
+        return prediction
+
+    truck = DCMPCPolicy(broken, env.config)
+    policies = {a: truck if a == "truck" else CooperativeIDMPolicy(road=env.config.road)
+                for a in env.possible_agents}  # fmt: skip
+    with caplog.at_level(logging.WARNING, logger="policies.truck"):
+        result = marl_highway.run_episode(env, policies, seed=0)
+    assert result.steps == 5
+    assert truck.prediction_failures == 5 * 3  # every step, nc, lc and rc
+    assert truck.solver_failures == 0
+    assert sum("non-finite states" in r.message for r in caplog.records) == 1

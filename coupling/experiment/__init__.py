@@ -1,17 +1,15 @@
 """The paper's Table I experiment, in one place: its tasks and episodes (``episodes``), the
 aggregates and the table (``summary``), the whole sweep on disk (``sweep``) and the figures
-(``figures``, needs matplotlib). Metric definitions: ``docs/metrics.md``.
+(``figures``, needs matplotlib), the row's metrics (``metrics``), the scenarios' verification
+(``feasibility``) and the ablation (``ablation``). Metric definitions: ``docs/metrics.md``.
 """
 
-from coupling.experiment.episodes import (
+from coupling.experiment.episodes import SweepTask, TableIEpisode, run_summary, sweep_tasks
+from coupling.experiment.metrics import (
     MEASURED_FIELDS,
     ROW_FIELDS,
     TIMING_FIELDS,
-    SweepTask,
-    TableIEpisode,
     planner_metrics,
-    run_summary,
-    sweep_tasks,
 )
 from coupling.experiment.summary import (
     format_table,

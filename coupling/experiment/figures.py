@@ -14,6 +14,7 @@ import numpy as np
 
 import marl_highway
 from coupling.experiment.episodes import SweepTask, TableIEpisode
+from marl_highway.render import lane_name
 from marl_highway.runner import act_all, reset_policies
 
 
@@ -38,8 +39,9 @@ def loss_figure(rows: Sequence[dict], path: str | Path) -> Path:
     one colour per sigma (paper Fig. 4).
 
     The changes shown are those between accepted iterates, which Algorithm 1 makes negative;
-    a run stops at the first rise, so the positive changes are exactly the rejected final
-    iterates, counted in the legend.
+    a run stops at the first rise (the iterate after it is not taken), so the positive
+    changes are exactly the runs stopped that way, counted in the legend. A panel without
+    data says so.
     """
     by_sigma: dict[float, dict[str, list]] = {}
     for row in rows:
@@ -55,23 +57,29 @@ def loss_figure(rows: Sequence[dict], path: str | Path) -> Path:
         changes = np.asarray(group["loss_changes"])
         accepted = changes[changes <= 0]
         if losses.size:
-            bottom.hist(losses, bins=60, alpha=0.5, label=f"sigma_a = {sigma:g}", density=True)
+            bottom.hist(losses, bins=60, alpha=0.5, label=rf"$\sigma_a$ = {sigma:g}", density=True)
         if accepted.size:
-            label = f"sigma_a = {sigma:g} ({changes.size - accepted.size} rises rejected)"
+            stopped = changes.size - accepted.size
+            label = rf"$\sigma_a$ = {sigma:g} ({stopped} runs stopped by a rise)"
             top.hist(accepted, bins=60, alpha=0.5, label=label, density=True)
-    top.set_xlabel("L^{p+1} - L^p between accepted iterates")
-    bottom.set_xlabel("L")
+    top.set_xlabel(r"$L^{p+1} - L^{p}$ between accepted iterates")
+    bottom.set_xlabel(r"loss $L$ of every iterate")
     for axes in (top, bottom):
         axes.set_ylabel("density")
-        axes.legend()
+        if axes.get_legend_handles_labels()[0]:
+            axes.legend(fontsize=8)
+        else:
+            axes.text(0.5, 0.5, "no iterates with a second step in these rows",
+                      ha="center", va="center", transform=axes.transAxes)  # fmt: skip
     return _save(figure, path)
 
 
 def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -> Path:
-    """The ego plan and an adjacent car's prediction at p = 0, p = 5 and the final iterate of
-    Algorithm 1 for the right-lane-change controller, at the step of the sweep's episode
-    ``task`` (a PP-DMPC one) with the most iterations, the first such step on a tie (paper
-    Fig. 2)."""
+    """Paper Fig. 2: the ego plan and the prediction of the target-lane car nearest the
+    truck at Algorithm 1's first, middle and last iterates, at the step of the sweep's
+    episode ``task`` (a PP-DMPC one) whose right-lane-change run had the largest first loss
+    (the first such step on a tie). Lanes are named, the car is named by its lane and
+    cooperativeness, the title names the controller, the step and the loss."""
     env = episode.make_env()
     policies = episode.policies(env, task)
     truck = policies[marl_highway.TRUCK_AGENT]
@@ -80,38 +88,54 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
     verification = episode.verification(env, task.seed)
     options = None if verification is None else {"scenario_attempt": verification.attempt}
     observations, _ = env.reset(seed=task.seed, options=options)
-    best = None
+    best, best_time, cooperativeness = None, 0.0, env.world.driver[:, -1].copy()
     while env.agents:
         actions = act_all(policies, {agent: observations[agent] for agent in env.agents})
         result = truck.last_results.get("rc")
-        if result is not None and (best is None or result.iterations > best.iterations):
-            best = result
+        if (
+            result is not None
+            and result.losses
+            and (best is None or result.losses[0] > best.losses[0])
+        ):
+            best, best_time = result, env.world.time
         observations, *_ = env.step(actions)
     if best is None:
         raise ValueError(f"seed {task.seed}: the truck never planned a right lane change")
-    lane_width = env.config.road.lane_width
+    road = env.config.road
     first = best.predictions[0]
     truck_x = best.ego_iterates[0].states[0, 0]
-    in_target = np.flatnonzero(first.states[0, :, 1] < lane_width)
+    in_target = np.flatnonzero(road.lane_of(first.states[0, :, 1]) == 0)
     if in_target.size == 0:
         in_target = np.arange(first.num_vehicles)
     car = in_target[np.argmin(np.abs(first.states[0, in_target, 0] - truck_x))]
+    car_lane = lane_name(int(road.lane_of(first.states[0, car, 1])), road.num_lanes)
+    car_label = f"car in the {car_lane}, c = {cooperativeness[int(first.slots[car])]:.2f}"
     last = len(best.ego_iterates) - 1
-    shown = sorted({0, min(5, last), last})
-    figure = _figure(figsize=(6.4, 2.0 * len(shown)))
+    shown = sorted({0, last // 2, last})
+    figure = _figure(figsize=(7.2, 1.9 * len(shown) + 0.6))
     axes = np.atleast_1d(figure.subplots(len(shown), 1, sharex=True))
     for axis, p in zip(axes, shown, strict=True):
         ego = best.ego_iterates[p].states
         predicted = best.predictions[p].states[:, car]
-        axis.plot(ego[:, 0], ego[:, 1], "o-", color="tab:blue", markersize=2, label="ego plan")
+        axis.plot(ego[:, 0], ego[:, 1], "o-", color="tab:blue", markersize=2,
+                  label="truck's plan (joint)")  # fmt: skip
         axis.plot(predicted[:, 0], predicted[:, 1], "o-", color="tab:purple", markersize=2,
-                  label=f"car slot {int(first.slots[car])}")  # fmt: skip
-        for lane in range(env.config.road.num_lanes + 1):
-            axis.axhline(lane * lane_width, color="grey", linewidth=0.6, linestyle="--")
-        axis.set_ylabel("p_y (m)")
-        axis.set_title(f"p = {p}" + (" (final)" if p == last else ""), fontsize=9)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("p_x (m)")
+                  label=f"predicted {car_label}")  # fmt: skip
+        for marker in range(road.num_lanes + 1):
+            axis.axhline(marker * road.lane_width, color="grey", linewidth=0.6, linestyle="--")
+        axis.set_yticks([road.lane_centre(k) for k in range(road.num_lanes)])
+        axis.set_yticklabels([lane_name(k, road.num_lanes) for k in range(road.num_lanes)],
+                             fontsize=7)  # fmt: skip
+        loss = "" if p == 0 else f", $L^{{{p}}}$ = {best.losses[p - 1]:.2f}"
+        axis.set_title(f"p = {p}" + (" (last iterate)" if p == last else "") + loss, fontsize=9)
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel(r"$p_x$ (m)")
+    figure.suptitle(
+        f"PP-DMPC, change-right controller, sigma_a = {task.sigma:g}, seed {task.seed}, "
+        f"t = {best_time:.1f} s: the step with the largest first loss ({best.iterations} "
+        "iterates)",
+        fontsize=9,
+    )
     return _save(figure, path)
 
 

@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from coupling.experiment.episodes import MULTI_TRUCK_FIELDS, SweepTask
+from coupling.experiment.episodes import SweepTask
+from coupling.experiment.metrics import MULTI_TRUCK_FIELDS
 from coupling.experiment.summary import CONTROLLER_NAMES, csv_cell
 
 MULTI_EGO_COLUMNS = (

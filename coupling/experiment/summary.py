@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from coupling.dmpc import LOSS_COMPONENTS
-from coupling.experiment.episodes import ROW_FIELDS, SweepTask
+from coupling.experiment.episodes import SweepTask
+from coupling.experiment.metrics import ROW_FIELDS
 
 EPISODES_FILE = "episodes.csv"
 
@@ -63,7 +64,8 @@ def _parse(name: str, text: str) -> Any:
     if name in ("success", "collision"):
         return text == "true"
     if name in (
-        "seed", "steps", "solver_failures", "objective_missing_steps", "scenario_attempt",
+        "seed", "steps", "solver_failures", "prediction_failures", "objective_missing_steps",
+        "scenario_attempt",
         "scenario_rejected",
     ):  # fmt: skip
         return int(text)

@@ -324,24 +324,24 @@ def run_sweep(
 
 def figure_tasks(rows: Sequence[dict]) -> tuple[SweepTask, SweepTask]:
     """The sweep's episodes that the figures rerun, chosen by rules on the rows (stated in
-    the README's captions): for Fig. 2 the PP-DMPC episode at the largest sigma with the
-    most Algorithm 1 iterations per run; for the GIF the successful PP-DMPC episode at the
-    smallest sigma that took longest (the truck gauged longest before it merged), or the
-    first PP-DMPC episode at that sigma when none succeeded. Ties go to the smaller seed."""
+    the README's captions): for Fig. 2 the PP-DMPC episode at the smallest sigma whose
+    largest first loss ``L^1`` (``first_loss_max``) is the largest of all (its step with
+    that loss is the one shown); for the GIF the successful PP-DMPC episode at the smallest
+    sigma that took longest (the truck gauged longest before it took a gap), or the first
+    PP-DMPC episode at that sigma when none succeeded. Ties go to the smaller seed."""
     pp = [r for r in rows if r["controller"] == "pp-dmpc" and r["outcome"] != "error"]
     if not pp:
         raise ValueError("the figures need PP-DMPC episodes in the sweep")
-    largest, smallest = max(r["sigma"] for r in pp), min(r["sigma"] for r in pp)
-    noisy = [r for r in pp if r["sigma"] == largest]
-    iterated = max(noisy, key=lambda r: (r["mean_iterations"] or 0.0, -r["seed"]))
+    smallest = min(r["sigma"] for r in pp)
     calm = [r for r in pp if r["sigma"] == smallest]
+    largest_loss = max(calm, key=lambda r: (r.get("first_loss_max") or 0.0, -r["seed"]))
     merged = [r for r in calm if r["success"]]
     if merged:
         shown = max(merged, key=lambda r: (r["completion_time_s"], -r["seed"]))
     else:
         shown = min(calm, key=lambda r: r["seed"])
     return (
-        SweepTask("pp-dmpc", largest, iterated["seed"]),
+        SweepTask("pp-dmpc", smallest, largest_loss["seed"]),
         SweepTask("pp-dmpc", smallest, shown["seed"]),
     )
 

@@ -22,6 +22,8 @@ from policies.prediction import Prediction
 logger = logging.getLogger(__name__)
 
 SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
+NON_FINITE_PREDICTION = "non-finite prediction"
+"""The status of a solve not tried because the prediction held NaN or infinite states."""
 
 
 def terminal_matrix(problem: LaneProblem) -> np.ndarray:
@@ -111,7 +113,7 @@ class LaneController:
         x0 = np.asarray(x0, dtype=np.float64)
         if not np.all(np.isfinite(prediction.states[prediction.valid])):
             guess_primal = guess.primal if guess is not None else self.initial_guess(x0)
-            return self._failure(guess_primal, "non-finite prediction", 0, 0.0)
+            return self._failure(guess_primal, NON_FINITE_PREDICTION, 0, 0.0)
         speed_reference = gap_speed_reference(
             self.problem, x0, lane, prediction, float(speed_reference)
         )

@@ -1,0 +1,7 @@
+"""``python -m coupling.cli``."""
+
+import sys
+
+from coupling.cli import main
+
+sys.exit(main())

@@ -1,0 +1,80 @@
+"""``marl-highway ablation``: the paired sweep under one changed choice at a time."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+
+from coupling.cli.arguments import (
+    UsageError,
+    check_folder,
+    integer,
+    name_list,
+    numbers,
+)
+from coupling.cli.evaluate import Progress
+from coupling.experiment.ablation import VARIANTS, run_ablation, variant_settings
+from marl_highway.evaluation import SettingsMismatch
+
+
+def _ablation(args: argparse.Namespace) -> Callable[[], int]:
+    check_folder("--out", args.out)
+    chosen = [v for v in VARIANTS if v.name in args.variants]
+
+    def run() -> int:
+        total = len(chosen) * len(variant_settings(chosen[0], args.scenarios, args.sigmas).tasks)
+        progress = Progress(total)
+        try:
+            run_ablation(
+                args.out,
+                args.scenarios,
+                args.sigmas,
+                chosen,
+                workers=args.workers,
+                progress=progress,
+                overwrite=args.overwrite,
+            )
+        except SettingsMismatch as error:
+            raise UsageError(
+                f"argument --out: {args.out} holds a run with other settings "
+                f"({'; '.join(error.differences)}); use a new --out, or add --overwrite"
+            ) from None
+        finally:
+            progress.close()
+        print((Path(args.out) / "ablation.md").read_text(), end="")
+        return 0
+
+    return run
+
+
+def add_ablation_command(commands: argparse._SubParsersAction) -> None:
+    """The ``ablation`` subcommand's arguments."""
+    ablation = commands.add_parser(
+        "ablation", help="the paired sweep under one changed choice at a time (resumable)"
+    )
+    ablation.add_argument(
+        "--scenarios", type=integer(1), default=50, help="scenario seeds (default 50)"
+    )
+    ablation.add_argument(
+        "--sigmas",
+        type=numbers,
+        default=[0.1, 0.5],
+        help="predictor noise, m/s^2, comma separated (default 0.1,0.5)",
+    )
+    ablation.add_argument(
+        "--variants",
+        type=name_list([v.name for v in VARIANTS], "variant"),
+        default=[v.name for v in VARIANTS],
+        help="comma separated, some of " + ", ".join(v.name for v in VARIANTS) + " (default all)",
+    )
+    ablation.add_argument(
+        "--workers", type=integer(1), default=1, help="parallel episodes (default 1)"
+    )
+    ablation.add_argument(
+        "--out", default="results/ablation", help="output folder (default results/ablation/)"
+    )
+    ablation.add_argument(
+        "--overwrite", action="store_true", help="discard what --out holds and start afresh"
+    )
+    ablation.set_defaults(handler=_ablation)

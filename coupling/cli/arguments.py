@@ -1,0 +1,242 @@
+"""What the commands share: defaults, argument types (their errors become argparse's
+``argument --flag: ...`` and exit code 2), output-path checks, and messages."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from coupling.exchange import TRUCK_PREDICTIONS
+from coupling.overlays import OVERLAY_KINDS
+from coupling.registry import (
+    CONTROLLERS,
+    PREDICTORS,
+    split_controller,
+)
+from coupling.tuning import SECTIONS
+
+DEFAULT_PREDICTOR = "model"
+DEFAULT_SIGMA = 0.1
+DEFAULT_SIGMAS = (0.1, 0.5, 1.0)
+DEFAULT_EXCHANGE = "broadcast"
+DEFAULT_EXCHANGES = ("constant-velocity", "broadcast")
+DEFAULT_CONTROLLERS = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
+PROGRESS_WIDTH = 100
+"""Columns of the progress bar when the terminal reports no width."""
+
+
+class UsageError(Exception):
+    """A bad argument found after parsing (e.g. an output path that cannot be written)."""
+
+
+def checked(build: Callable[[], object]) -> object:
+    """``build()``, with a configuration's ``ValueError`` turned into a ``UsageError`` that
+    names the flag behind the field: argument checks happen before anything runs."""
+    try:
+        return build()
+    except ValueError as error:
+        raise UsageError(with_flag(str(error))) from None
+
+
+# -- argument types: argparse turns their errors into "argument --flag: ..." and exit code 2 ------
+def integer(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    rule = (
+        f"an integer >= {minimum}" if maximum is None else f"an integer from {minimum} to {maximum}"
+    )
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected {rule}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(f"{value} is not allowed; expected {rule}")
+        return value
+
+    parse.__name__ = rule
+    return parse
+
+
+def number(text: str, positive: bool) -> float:
+    rule = "> 0" if positive else ">= 0"
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected a number {rule}")
+    return value
+
+
+def positive_number(text: str) -> float:
+    return number(text, positive=True)
+
+
+def non_negative_number(text: str) -> float:
+    return number(text, positive=False)
+
+
+def numbers(text: str) -> list[float]:
+    parts = [part.strip() for part in text.split(",") if part.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; expected numbers >= 0 separated by commas"
+        )
+    values = [non_negative_number(part) for part in parts]
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each value once")
+    return values
+
+
+def name_list(allowed: Sequence[str], what: str) -> Callable[[str], list[str]]:
+    """A parser of comma separated names, each one of ``allowed`` and each once."""
+
+    def parse(text: str) -> list[str]:
+        names = [part.strip() for part in text.split(",") if part.strip()]
+        unknown = [n for n in names if n not in allowed]
+        if not names or unknown:
+            raise argparse.ArgumentTypeError(
+                f"unknown {what}(s) {unknown or text!r}; allowed: {', '.join(allowed)}"
+            )
+        if len(set(names)) != len(names):
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each name once")
+        return names
+
+    parse.__name__ = f"{what} names"
+    return parse
+
+
+exchanges = name_list(TRUCK_PREDICTIONS, "exchange")
+
+
+def controller_specs(text: str) -> list[str]:
+    """Comma separated controller specs ``controller[@predictor]``, each once."""
+    specs = [part.strip() for part in text.split(",") if part.strip()]
+    if not specs:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected {CONTROLLER_HELP}")
+    for spec in specs:
+        try:
+            split_controller(spec, DEFAULT_PREDICTOR)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"unknown controller {spec!r}; allowed: {CONTROLLER_HELP}"
+            ) from None
+    if len(set(specs)) != len(specs):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected each name once")
+    return specs
+
+
+controller_specs.__name__ = "controller names"
+CONTROLLER_HELP = (
+    f"{', '.join(CONTROLLERS)}, each optionally with @PREDICTOR ({', '.join(PREDICTORS)})"
+)
+
+
+def setting(text: str) -> tuple[str, str]:
+    """``KEY=VALUE`` of ``--set``; the key is checked by the settings themselves."""
+    key, equals, value = text.partition("=")
+    if not equals or not key.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; expected SECTION.FIELD=VALUE, e.g. "
+            "mpc.lateral_margin=0.8 (sections: " + ", ".join((*SECTIONS, "cost")) + ")"
+        )
+    return key.strip(), value.strip()
+
+
+def overlays(text: str) -> tuple[str, ...]:
+    kinds = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [k for k in kinds if k not in OVERLAY_KINDS]
+    if not kinds or unknown:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; expected some of {', '.join(OVERLAY_KINDS)}"
+        )
+    return kinds
+
+
+# -- output paths: checked before anything runs, and nothing is left behind by the check ----------
+def check_folder(flag: str, folder: str) -> None:
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"argument {flag}: {folder!r} is not allowed; it is not a folder")
+    created = []
+    try:
+        missing = [p for p in (path, *path.parents) if not p.exists()]
+        for parent in reversed(missing):
+            parent.mkdir()
+            created.append(parent)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as error:
+        raise UsageError(
+            f"argument {flag}: {folder!r} is not allowed; cannot write there ({error.strerror})"
+        ) from None
+    finally:
+        for made in reversed(created):
+            made.rmdir()
+
+
+def check_file(flag: str, file: str) -> None:
+    path = Path(file)
+    if path.is_dir():
+        raise UsageError(f"argument {flag}: {file!r} is not allowed; it is a folder")
+    existed = path.exists()
+    try:
+        with path.open("ab"):
+            pass
+    except OSError as error:
+        raise UsageError(
+            f"argument {flag}: {file!r} is not allowed; cannot write it ({error.strerror})"
+        ) from None
+    if not existed:
+        path.unlink()
+
+
+FLAGS = {
+    "num_lanes": "--lanes",
+    "num_cars": "--cars",
+    "max_time": "--max-time",
+    "sigma": "--sigma",
+    "sigmas": "--sigmas",
+    "scenarios": "--scenarios",
+    "first_seed": "--first-seed",
+    "workers": "--workers",
+}
+"""The flag behind each configuration field that a command-line value sets."""
+
+
+def with_flag(message: str) -> str:
+    """A configuration error (``"Owner.field = value is not allowed; ..."``) prefixed with
+    the flag that set the field, when one did."""
+    match = re.match(r"\w+\.(\w+) = ", message)
+    if match and match.group(1) in FLAGS:
+        return f"argument {FLAGS[match.group(1)]}: {message}"
+    return message
+
+
+def counted(count: int, noun: str) -> str:
+    """``"1 episode"``, ``"2 episodes"``."""
+    return f"{count} {noun}{'' if count == 1 else 's'}"
+
+
+def warn(message: str) -> None:
+    print(f"marl-highway: warning: {message}", file=sys.stderr)
+
+
+def add_settings_argument(parser: argparse.ArgumentParser) -> None:
+    """``--set SECTION.FIELD=VALUE``, repeatable, into ``args.settings``."""
+    parser.add_argument(
+        "--set",
+        dest="settings",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="a tuning setting, repeatable (sections: "
+        + ", ".join((*SECTIONS, "cost"))
+        + "; e.g. mpc.lateral_margin=0.8, idm.yield_law=switch, cost.speed=30)",
+    )

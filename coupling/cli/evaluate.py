@@ -1,0 +1,290 @@
+"""``marl-highway evaluate``: a paired sweep on disk (resumable), with its progress line."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import time
+from collections.abc import Callable, Sequence
+
+import marl_highway
+from coupling.cli.arguments import (
+    CONTROLLER_HELP,
+    DEFAULT_CONTROLLERS,
+    DEFAULT_EXCHANGES,
+    DEFAULT_PREDICTOR,
+    DEFAULT_SIGMAS,
+    PROGRESS_WIDTH,
+    UsageError,
+    add_settings_argument,
+    check_folder,
+    checked,
+    controller_specs,
+    counted,
+    exchanges,
+    integer,
+    numbers,
+    positive_number,
+    warn,
+)
+from coupling.exchange import TRUCK_PREDICTIONS
+from coupling.experiment import SweepSettings
+from coupling.experiment.sweep import pending_tasks, run_sweep
+from coupling.registry import (
+    PREDICTORS,
+    USES_PREDICTOR,
+    uses_sigma,
+)
+from marl_highway.backends import check_ray_address
+from marl_highway.config import MAX_TRUCKS
+from marl_highway.evaluation import Interrupted, SettingsMismatch
+
+
+class Progress:
+    """A tqdm bar on a terminal; elsewhere one line on stderr per 10 % of the episodes, with
+    the rows done, the errors and the estimated time left."""
+
+    def __init__(self, total: int, stream=None) -> None:
+        self.total, self.done, self.errors = total, 0, 0
+        self.stream = sys.stderr if stream is None else stream
+        self.start = time.perf_counter()
+        self.reported_tenths = 0
+        self.bar = None
+        if total and self.stream.isatty():
+            from tqdm import tqdm
+
+            try:
+                width = os.get_terminal_size(self.stream.fileno()).columns
+            except (OSError, ValueError):
+                width = 0
+            self.bar = tqdm(
+                total=total,
+                unit="episode",
+                file=self.stream,
+                ncols=width if width > 0 else PROGRESS_WIDTH,
+                mininterval=0,  # one update per episode: draw each
+                miniters=1,
+            )
+
+    def __call__(self, row: dict) -> None:
+        self.done += 1
+        self.errors += row.get("error") is not None
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{row['key']}, errors {self.errors}")
+            self.bar.update(1)
+            return
+        tenths = (10 * self.done) // self.total
+        if tenths > self.reported_tenths:
+            self.reported_tenths = tenths
+            elapsed = time.perf_counter() - self.start
+            left = elapsed / self.done * (self.total - self.done)
+            print(
+                f"marl-highway: {self.done}/{counted(self.total, 'episode')} "
+                f"({round(100 * self.done / self.total)} %), {counted(self.errors, 'error')}, "
+                f"about {left / 60:.1f} min left",
+                file=self.stream,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _resume_command(argv: Sequence[str]) -> str:
+    kept = [a for a in argv if a != "--overwrite"]
+    return shlex.join(["marl-highway", *kept])
+
+
+def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
+    predictor = args.predictor or DEFAULT_PREDICTOR
+    predictor_controllers = [c for c in args.controllers if c.partition("@")[0] in USES_PREDICTOR]
+    if not predictor_controllers and (args.predictor is not None or args.sigmas is not None):
+        warn(
+            f"controller(s) {', '.join(args.controllers)} use no predictor; "
+            "--predictor/--sigmas ignored"
+        )
+    elif args.sigmas is not None and not any(
+        uses_sigma(c, predictor) for c in predictor_controllers
+    ):
+        warn(
+            "no controller's predictor adds noise; each episode runs once per seed and is "
+            "reported under every --sigmas value"
+        )
+    exchanges: list[str] = []
+    if args.trucks > 1:
+        exchanges = args.exchange or list(DEFAULT_EXCHANGES)
+    elif args.exchange is not None:
+        warn("one truck has no other truck to predict; --exchange ignored")
+    settings = checked(
+        lambda: SweepSettings(
+            controllers=tuple(args.controllers),
+            sigmas=tuple(DEFAULT_SIGMAS if args.sigmas is None else args.sigmas),
+            scenarios=args.scenarios,
+            first_seed=args.first_seed,
+            predictor=predictor,
+            num_cars=args.cars,
+            num_lanes=args.lanes,
+            max_time=args.max_time,
+            num_trucks=args.trucks,
+            exchanges=tuple(exchanges),
+            settings=tuple(args.settings),
+        )
+    )
+    checked(lambda: marl_highway.make_config(**settings.episode.env_options))
+    if args.address is not None:
+        if args.backend != "ray":
+            raise UsageError(
+                f"argument --address: {args.address!r} is not allowed with --backend "
+                f"{args.backend}; it is a Ray cluster's address, for --backend ray"
+            )
+        try:
+            check_ray_address(args.address)
+        except ValueError as error:
+            raise UsageError(f"argument --address: {error}") from None
+    check_folder("--out", args.out)
+    if args.overwrite:
+        total = len(settings.tasks)
+    else:
+        total = checked(lambda: pending_tasks(settings, args.out, retry_errors=args.retry_errors))
+    return lambda: _run_sweep(args, settings, total)
+
+
+def _run_sweep(args: argparse.Namespace, settings: SweepSettings, total: int) -> int:
+    argv = args.argv
+    progress = Progress(total)
+    command = shlex.join(["marl-highway", *argv]) if args.record_command else None
+    try:
+        summary = run_sweep(
+            settings,
+            args.out,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            figures=args.figures,
+            command=command,
+            progress=progress,
+            overwrite=args.overwrite,
+            retry_errors=args.retry_errors,
+        )
+    except SettingsMismatch as error:
+        raise UsageError(
+            f"argument --out: {args.out} holds a run with other settings "
+            f"({'; '.join(error.differences)}); use a new --out, or add --overwrite to "
+            "discard it"
+        ) from None
+    except Interrupted as stop:
+        progress.close()
+        name = "SIGINT" if stop.exit_code == 130 else "SIGTERM"
+        print(
+            f"marl-highway: interrupted by {name}: {stop.recorded} of {stop.total} episodes "
+            f"recorded in {args.out}; resume with: {_resume_command(argv)}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return stop.exit_code
+    finally:
+        progress.close()
+    run = summary["run"]
+    print(summary["table"], end="")
+    print(
+        f"{counted(run['episodes'], 'episode')} in {args.out}; this run: "
+        f"{run['episodes_run_now']} in "
+        f"{run['wall_time_s']:.1f} s"
+    )
+    if summary["errors"]:
+        print(
+            f"marl-highway: error: {counted(summary['errors'], 'episode')} raised (listed "
+            f"above and in {args.out}/summary.json; rerun them with --retry-errors)",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def add_evaluate_command(commands: argparse._SubParsersAction) -> None:
+    """The ``evaluate`` subcommand's arguments."""
+    sweep = commands.add_parser(
+        "evaluate", help="run a paired sweep of episodes and write Table I (resumable)"
+    )
+    sweep.add_argument(
+        "--scenarios", type=integer(1), default=100, help="scenario seeds (default 100)"
+    )
+    sweep.add_argument(
+        "--first-seed", type=integer(0), default=0, help="first scenario seed (default 0)"
+    )
+    sweep.add_argument(
+        "--sigmas",
+        type=numbers,
+        default=None,
+        help="predictor noise, m/s^2, comma separated (default 0.1,0.5,1.0)",
+    )
+    sweep.add_argument(
+        "--controllers",
+        type=controller_specs,
+        default=list(DEFAULT_CONTROLLERS),
+        help=f"comma separated, each one of {CONTROLLER_HELP} "
+        f"(default {','.join(DEFAULT_CONTROLLERS)})",
+    )
+    sweep.add_argument(
+        "--predictor",
+        default=None,
+        choices=PREDICTORS,
+        help=f"what the trucks predict with (default {DEFAULT_PREDICTOR})",
+    )
+    sweep.add_argument("--cars", type=integer(0), default=10, help="number of cars (default 10)")
+    sweep.add_argument("--lanes", type=integer(1), default=3, help="number of lanes (default 3)")
+    sweep.add_argument(
+        "--max-time", type=positive_number, default=30.0, help="episode length in s (default 30)"
+    )
+    sweep.add_argument(
+        "--trucks",
+        type=integer(1, MAX_TRUCKS),
+        default=1,
+        help=f"planning trucks per episode, 1 to {MAX_TRUCKS}; more than one is the "
+        "multi-ego experiment (default 1: Table I)",
+    )
+    sweep.add_argument(
+        "--exchange",
+        type=exchanges,
+        default=None,
+        help="with --trucks > 1, how each truck predicts the others, comma separated, each "
+        f"swept: {', '.join(TRUCK_PREDICTIONS)} (default {','.join(DEFAULT_EXCHANGES)})",
+    )
+    sweep.add_argument(
+        "--workers", type=integer(1), default=1, help="parallel episodes (default 1)"
+    )
+    sweep.add_argument(
+        "--backend",
+        default="local",
+        choices=("local", "ray"),
+        help="local worker processes, or Ray (default local)",
+    )
+    sweep.add_argument(
+        "--address",
+        default=None,
+        help="HOST:PORT of an existing Ray cluster, with --backend ray (default: a local "
+        "Ray instance of its own)",
+    )
+    sweep.add_argument("--out", default="results", help="output folder (default results/)")
+    sweep.add_argument(
+        "--overwrite", action="store_true", help="discard what --out holds and start afresh"
+    )
+    sweep.add_argument(
+        "--retry-errors", action="store_true", help="rerun the episodes recorded as errors"
+    )
+    sweep.add_argument(
+        "--figures",
+        action="store_true",
+        help="also write the figures (needs matplotlib: pip install 'marl-highway[viz]')",
+    )
+    sweep.add_argument(
+        "--no-record-command",
+        dest="record_command",
+        action="store_false",
+        help="leave the command line out of summary.json",
+    )
+    sweep.set_defaults(handler=_evaluate)
+    add_settings_argument(sweep)

@@ -1,0 +1,68 @@
+"""Observation spaces: the world-frame bounds of an observation row, and the acting agent's
+frame for learning (relative positions, bounded), as ``vector_env(frame="ego")`` gives it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from marl_highway.world import OBS, OBSERVATION_FIELDS
+
+EGO_RANGE = 200.0
+"""m: the ego frame's positions of other vehicles are clipped to +-this (further ones read
+as at it)."""
+
+EXIT_RANGE = 1000.0
+"""m: the ego frame's own distance to the exit is clipped to +-this."""
+
+
+def observation_bounds(num_vehicles: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column bounds ``(F,)`` float32 of an observation row.
+
+    Physical limits with room to spare: positions within 100 km, speeds below 100 m/s,
+    angles within +-pi, sizes and driver parameters within [0, 100]. Absent rows are zero.
+    """
+    low = np.zeros(len(OBSERVATION_FIELDS), dtype=np.float32)
+    high = np.full(len(OBSERVATION_FIELDS), 100.0, dtype=np.float32)
+    high[[OBS["present"], OBS["is_truck"]]] = 1.0
+    high[OBS["slot"]] = num_vehicles - 1
+    low[[OBS["p_x"], OBS["p_y"]]] = -1e5
+    high[[OBS["p_x"], OBS["p_y"]]] = 1e5
+    low[[OBS["theta_1"], OBS["theta_2"]]] = -np.pi
+    high[[OBS["theta_1"], OBS["theta_2"]]] = np.pi
+    return low, high
+
+
+def ego_frame(
+    observations: np.ndarray, exit_position: float, reach: float = EGO_RANGE
+) -> np.ndarray:
+    """Observations ``(..., R, F)`` float32 in the acting agent's frame: every other present
+    row's ``p_x``, ``p_y`` relative to row 0's, the agent's own ``p_x`` as its position
+    relative to the exit (negative before it) and its own ``p_y`` absolute (its place across
+    the road); positions clipped to ``+-reach`` m (the distance to the exit to
+    ``+-EXIT_RANGE``). Absent rows stay zero. Everything else
+    (speeds, angles, sizes, drivers) is as observed."""
+    frame = np.array(observations, dtype=np.float32, copy=True)
+    own = frame[..., :1, :]
+    present = frame[..., 1:, OBS["present"]] > 0.5
+    for name in ("p_x", "p_y"):
+        column = OBS[name]
+        relative = frame[..., 1:, column] - own[..., column]
+        frame[..., 1:, column] = np.where(present, np.clip(relative, -reach, reach), 0.0)
+    to_exit = own[..., 0, OBS["p_x"]] - exit_position
+    frame[..., 0, OBS["p_x"]] = np.clip(to_exit, -EXIT_RANGE, EXIT_RANGE)
+    return frame
+
+
+def ego_bounds(
+    num_vehicles: int, road_width: float, reach: float = EGO_RANGE
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` ``(2, F)`` float32 of ``ego_frame`` rows: row 0 (the agent) and the
+    others. Positions within ``+-reach`` m, the agent's distance to the exit within
+    ``+-EXIT_RANGE``, its own ``p_y`` within the road."""
+    low, high = observation_bounds(num_vehicles)
+    low, high = np.tile(low, (2, 1)), np.tile(high, (2, 1))
+    low[1, OBS["p_x"]], high[1, OBS["p_x"]] = -reach, reach
+    low[0, OBS["p_x"]], high[0, OBS["p_x"]] = -EXIT_RANGE, EXIT_RANGE
+    low[1, OBS["p_y"]], high[1, OBS["p_y"]] = -reach, reach
+    low[0, OBS["p_y"]], high[0, OBS["p_y"]] = 0.0, road_width
+    return low, high
