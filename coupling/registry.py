@@ -30,10 +30,10 @@ lane)."""
 USES_PREDICTOR = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan")
 """The controllers that take ``predictor`` and ``sigma``."""
 
-PREDICTORS = ("model", "policy", "constant-velocity")
+PREDICTORS = ("model", "policy", "constant-velocity", "learned")
 """``model``: the cars' true cooperative IDM plus ``N(0, sigma)`` acceleration noise;
 ``policy``: the cars' own policy objects rolled forward (exact: no noise);
-``constant-velocity``."""
+``constant-velocity``; ``learned``: the shipped network (``coupling.learned``)."""
 
 USES_SIGMA = ("model",)
 """The predictors whose predictions depend on ``sigma``."""
@@ -82,6 +82,10 @@ def make_predictor(
         )
     if name == "policy":
         return PolicyPredictor(config, car_policies)
+    if name == "learned":
+        from coupling.learned import LearnedPredictor
+
+        return LearnedPredictor(config)
     return ConstantVelocityPredictor(config.dt)
 
 

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from coupling.cli.ablation import add_ablation_command
 from coupling.cli.arguments import PROGRESS_WIDTH, UsageError
 from coupling.cli.evaluate import Progress, add_evaluate_command
+from coupling.cli.learned import add_learned_commands
 from coupling.cli.run import add_run_command
 
 __all__ = ["PROGRESS_WIDTH", "Progress", "UsageError", "build_parser", "main"]
@@ -37,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_command(commands)
     add_evaluate_command(commands)
     add_ablation_command(commands)
+    add_learned_commands(commands)
     return parser
 
 

@@ -1,0 +1,152 @@
+"""``marl-highway dataset``, ``train`` and ``judge``: the learned predictor's data from the
+world, its training (needs PyTorch: ``pip install 'marl-highway[learn]'``) and its open-loop
+judgement."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+from collections.abc import Callable
+from pathlib import Path
+
+import marl_highway
+from coupling.cli.arguments import UsageError, check_file, check_folder, integer
+from coupling.cli.evaluate import Progress
+from marl_highway.evaluation import SettingsMismatch
+
+
+def _dataset(args: argparse.Namespace) -> Callable[[], int]:
+    from coupling.learned.dataset import build_dataset
+
+    check_folder("--out", args.out)
+
+    def run() -> int:
+        progress = Progress(args.scenarios)
+        try:
+            rows = build_dataset(
+                args.out,
+                args.scenarios,
+                args.first_seed,
+                args.workers,
+                args.stride,
+                progress,
+                args.overwrite,
+            )
+        except SettingsMismatch as error:
+            raise UsageError(
+                f"argument --out: {args.out} holds a dataset with other settings "
+                f"({'; '.join(error.differences)}); use a new --out, or add --overwrite"
+            ) from None
+        finally:
+            progress.close()
+        errors = [row for row in rows if row.get("error")]
+        samples = sum(row.get("samples") or 0 for row in rows)
+        print(f"{samples} samples from {len(rows) - len(errors)} scenarios in {args.out}")
+        for row in errors:
+            print(f"marl-highway: error: {row['key']}: {row['error']}")
+        return 1 if errors else 0
+
+    return run
+
+
+def _train(args: argparse.Namespace) -> Callable[[], int]:
+    from coupling.learned.train import TrainConfig
+
+    if not (Path(args.dataset) / "shards").is_dir():
+        raise UsageError(
+            f"argument --dataset: {args.dataset!r} holds no shards/ (make one "
+            "with marl-highway dataset)"
+        )
+    check_file("--out", args.out)
+    try:
+        settings = TrainConfig(epochs=args.epochs, hidden=args.hidden, seed=args.seed)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+    def run() -> int:
+        from coupling.learned.dataset import load_dataset
+        from coupling.learned.train import train
+
+        data = load_dataset(args.dataset)
+        manifest = json.loads((Path(args.dataset) / "manifest.json").read_text())
+        meta = {"command": shlex.join(["marl-highway", *args.argv]), "dataset": manifest}
+        network, history = train(data, marl_highway.make_config(), settings, meta, print)
+        network.save(args.out)
+        print(
+            f"weights written to {args.out} (epoch {history['epoch'] + 1}, validation loss "
+            f"{history['validation_loss'][history['epoch']]:.4f})"
+        )
+        return 0
+
+    return run
+
+
+def _judge(args: argparse.Namespace) -> Callable[[], int]:
+    if not (Path(args.dataset) / "shards").is_dir():
+        raise UsageError(f"argument --dataset: {args.dataset!r} holds no shards/")
+    check_file("--out", args.out)
+
+    def run() -> int:
+        from coupling.learned import LearnedPredictor
+        from coupling.learned.dataset import load_dataset
+        from coupling.learned.judge import judge
+
+        config = marl_highway.make_config()
+        weights = args.weights
+        predictor = (
+            LearnedPredictor(config) if weights is None else LearnedPredictor(config, weights)
+        )
+        figures = judge(load_dataset(args.dataset), config, predictor)
+        figures["command"] = shlex.join(["marl-highway", *args.argv])
+        Path(args.out).write_text(json.dumps(figures, indent=2) + "\n")
+        for name, error in figures["errors"].items():
+            print(f"{name:24s} ADE {error['ade_m']:.3f} m, FDE {error['fde_m']:.3f} m")
+        return 0
+
+    return run
+
+
+def add_learned_commands(commands: argparse._SubParsersAction) -> None:
+    """The ``dataset``, ``train`` and ``judge`` subcommands' arguments."""
+    dataset = commands.add_parser(
+        "dataset", help="record the learned predictor's data from the world (resumable)"
+    )
+    dataset.add_argument(
+        "--scenarios", type=integer(1), default=100, help="scenarios (default 100)"
+    )
+    dataset.add_argument(
+        "--first-seed",
+        type=integer(0),
+        default=10_000,
+        help="first scenario seed (default 10000, away from Table I's)",
+    )
+    dataset.add_argument(
+        "--stride", type=integer(1), default=5, help="record every this many steps (default 5)"
+    )
+    dataset.add_argument(
+        "--workers", type=integer(1), default=1, help="parallel scenarios (default 1)"
+    )
+    dataset.add_argument("--out", required=True, help="output folder")
+    dataset.add_argument(
+        "--overwrite", action="store_true", help="discard what --out holds and start afresh"
+    )
+    dataset.set_defaults(handler=_dataset)
+
+    train = commands.add_parser("train", help="train the learned predictor (needs PyTorch)")
+    train.add_argument("--dataset", required=True, help="a folder made by marl-highway dataset")
+    train.add_argument("--out", required=True, help="the weights file to write (.npz)")
+    train.add_argument("--epochs", type=integer(1), default=40, help="epochs (default 40)")
+    train.add_argument(
+        "--hidden", type=integer(1), default=128, help="units per hidden layer (default 128)"
+    )
+    train.add_argument("--seed", type=integer(0), default=0, help="seed (default 0)")
+    train.set_defaults(handler=_train)
+
+    judge = commands.add_parser("judge", help="the learned predictor's open-loop errors")
+    judge.add_argument("--dataset", required=True, help="held-out scenarios (marl-highway dataset)")
+    judge.add_argument(
+        "--weights", default=None, help="weights file (default: the shipped weights)"
+    )
+    judge.add_argument("--out", required=True, help="the JSON file to write")
+    judge.set_defaults(handler=_judge)

@@ -1,0 +1,104 @@
+"""The learned predictor judged open loop on held-out scenarios: displacement errors over
+the horizon against the cars' true answer (their own policies with the truck pinned to the
+plan), beside the model predictor at several noise levels and constant velocity, and the
+plan-sensitivity: how far the predicted cars move when the plan changes from the keep-lane
+extrapolation to the MPC's lean or merge, beside how far the true cars do."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from coupling.learned.dataset import PLAN_KINDS
+from coupling.learned.predictor import LearnedPredictor
+from coupling.predictors import ConstantVelocityPredictor, ModelPredictor
+from marl_highway.config import EnvConfig
+from policies.prediction import EgoPlan
+
+SIGMAS = (0.0, 0.1, 0.5, 1.0)
+"""The model predictor's noise levels judged beside the learned predictor (m/s^2)."""
+
+
+def _laid_out(prediction, num_cars: int, horizon: int) -> np.ndarray:
+    """``(N + 1, M, 2)`` predicted positions by roster slot (NaN where absent)."""
+    positions = np.full((horizon + 1, num_cars, 2), np.nan)
+    positions[:, prediction.slots - 1] = prediction.states[..., :2]
+    return positions
+
+
+def judge(data: dict[str, np.ndarray], config: EnvConfig, learned: LearnedPredictor,
+          noise_seed: int = 0) -> dict[str, Any]:  # fmt: skip
+    """Open-loop figures on ``data`` (``dataset.load_dataset`` of held-out scenarios)."""
+    samples, horizon = data["kind"].shape[0], data["plan_inputs"].shape[1]
+    num_cars = data["valid"].shape[1]
+    predictors: dict[str, Any] = {
+        "learned": learned,
+        "constant velocity": ConstantVelocityPredictor(config.dt),
+    }
+    for sigma in SIGMAS:
+        model = ModelPredictor(config, sigma=sigma)
+        model.reset(seed=noise_seed)
+        predictors[f"model, sigma {sigma:g}"] = model
+    truth = data["future_states"][..., :2]  # (S, N + 1, M, 2)
+    valid = data["valid"]
+    errors: dict[str, list] = {name: [] for name in predictors}
+    finals: dict[str, list] = {name: [] for name in predictors}
+    ends: dict[str, np.ndarray] = {}
+    for name, predictor in predictors.items():
+        end_x = np.full((samples, num_cars), np.nan)
+        for s in range(samples):
+            plan = EgoPlan(data["plan_states"][s], data["plan_inputs"][s])
+            positions = _laid_out(predictor(data["observation"][s][None], plan), num_cars,
+                                  horizon)  # fmt: skip
+            distance = np.linalg.norm(positions[1:] - truth[s, 1:], axis=-1)[:, valid[s]]
+            errors[name].append(distance.mean(axis=0))
+            finals[name].append(distance[-1])
+            end_x[s] = positions[-1, :, 0]
+        ends[name] = end_x
+    figures: dict[str, Any] = {"samples": int(samples), "cars": int(valid.sum()), "errors": {}}
+    for name in predictors:
+        ade = np.concatenate(errors[name])
+        fde = np.concatenate(finals[name])
+        figures["errors"][name] = {"ade_m": float(np.mean(ade)), "fde_m": float(np.mean(fde)),
+                                   "fde_p90_m": float(np.percentile(fde, 90))}  # fmt: skip
+    figures["sensitivity"] = sensitivity(data, ends["learned"])
+    return figures
+
+
+def sensitivity(data: dict[str, np.ndarray], learned_end_x: np.ndarray) -> dict[str, Any]:
+    """How far the cars' horizon-end positions move between the keep-lane plan and each
+    other plan of the same step, true against learned: mean absolute move of the cars in
+    the target lane (m), its correlation and the mean absolute difference."""
+    kinds = data["kind"]
+    keep = PLAN_KINDS.index("keep-lane")
+    true_x = data["future_states"][:, -1, :, 0]
+    target = data["future_states"][:, 0, :, 1] < 3.75  # the exit lane (lane 0)
+    out: dict[str, Any] = {}
+    starts = np.flatnonzero(kinds == 0)  # each step's samples start with "chosen"
+    for kind in ("chosen", "deeper", "earlier"):
+        index = PLAN_KINDS.index(kind)
+        true_moves, learned_moves = [], []
+        for start in starts:
+            step = slice(start, start + len(PLAN_KINDS))
+            if len(kinds[step]) < len(PLAN_KINDS):
+                continue
+            a, b = start + index, start + keep
+            cars = data["valid"][a] & target[a]
+            true_moves.append(true_x[a, cars] - true_x[b, cars])
+            learned_moves.append(learned_end_x[a, cars] - learned_end_x[b, cars])
+        true_move, learned_move = np.concatenate(true_moves), np.concatenate(learned_moves)
+        moved = np.abs(true_move) > 0.5
+        out[kind] = {
+            "cars": int(true_move.size),
+            "true_mean_abs_m": float(np.mean(np.abs(true_move))),
+            "learned_mean_abs_m": float(np.mean(np.abs(learned_move))),
+            "correlation": float(np.corrcoef(true_move, learned_move)[0, 1])
+            if true_move.size > 1 and np.std(true_move) > 0 and np.std(learned_move) > 0
+            else None,
+            "mean_abs_difference_m": float(np.mean(np.abs(true_move - learned_move))),
+            "same_direction_pct": float(100 * np.mean(np.sign(true_move[moved])
+                                                      == np.sign(learned_move[moved])))
+            if moved.any() else None,
+        }  # fmt: skip
+    return out
