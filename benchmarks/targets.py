@@ -34,6 +34,7 @@ PP_DMPC_MEDIAN = Target("PP-DMPC control step, median", 40.0, "ms", at_most=True
 PP_DMPC_P90 = Target("PP-DMPC control step, p90", 80.0, "ms", at_most=True)
 DC_MPC_MEDIAN = Target("DC-MPC control step, median", 25.0, "ms", at_most=True)
 PREDICTION = Target("one model prediction (10 cars, N = 30)", 0.5, "ms", at_most=True)
+LEARNED_PREDICTION = Target("one learned prediction (10 cars, N = 30)", 1.0, "ms", at_most=True)
 WORLD_RATE_50 = Target("world + IDM at 50 vehicles", 20_000.0, "steps/s", at_most=False)
 HIGHWAY_ENV_RATIO_50 = Target("world + IDM / highway-env at 50 vehicles", 200.0, "x", at_most=False)
 GROWTH_50_400 = Target("largest growth per doubling, 50 -> 400", 1.5, "x", at_most=True)

@@ -1,9 +1,10 @@
-"""One scenario, four predictors behind the same PP-DMPC truck.
+"""One scenario, five predictors behind the same PP-DMPC truck.
 
     python examples/swap_predictors.py
 
 A predictor is any callable ``(history, ego_plan) -> prediction``: the paper's model-based
-predictor, the cars' own policy objects, constant velocity, or a black-box lambda that
+predictor, the cars' own policy objects, the learned predictor (a network trained on the
+world's own traffic, conditioned on the plan), constant velocity, or a black-box lambda that
 returns positions only.
 """
 
@@ -11,6 +12,7 @@ import numpy as np
 
 import marl_highway
 from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor, PPDMPCPolicy
+from coupling.learned import LearnedPredictor
 from policies import CooperativeIDMPolicy
 
 SEED = 3
@@ -32,6 +34,7 @@ def drifting_positions(history, ego_plan):
 predictors = {
     "model (sigma 0.1)": ModelPredictor(config, sigma=0.1),
     "cars' own policies": PolicyPredictor(config, car_policies),
+    "learned": LearnedPredictor(config),
     "constant velocity": ConstantVelocityPredictor(config.dt),
     "black-box lambda": drifting_positions,
 }

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from coupling.experiment import (
@@ -217,3 +218,28 @@ def test_the_figures_rerun_episodes_chosen_by_their_stated_rules():
     iterated, shown = figure_tasks(rows)
     assert iterated == SweepTask("pp-dmpc", 0.1, 1)  # the largest first loss at sigma 0.1
     assert shown == SweepTask("pp-dmpc", 0.1, 2)  # the longest successful merge at 0.1
+
+
+def test_the_figures_are_drawn_from_rows_and_reruns(tmp_path):
+    pytest.importorskip("matplotlib")
+    from PIL import Image
+
+    from coupling.experiment.figures import iterates_figure, loss_figure
+
+    rows = [
+        {"controller": "pp-dmpc", "sigma": 0.1, "losses": [3.0, 2.0, 1.0],
+         "loss_changes": [-1.0, -1.0]},
+        {"controller": "pp-dmpc", "sigma": 1.0, "losses": [9.0, 8.0, 8.5],
+         "loss_changes": [-1.0, 0.5]},
+        {"controller": "dc-mpc", "sigma": 0.1, "losses": [], "loss_changes": []},
+    ]  # fmt: skip
+    figure = loss_figure(rows, tmp_path / "loss.png")
+    with Image.open(figure) as image:
+        assert image.size[0] > 500 and image.size[1] > 500
+    empty = loss_figure([], tmp_path / "empty.png")  # a small sweep: panels that say so
+    assert empty.exists()
+    episode = TableIEpisode({"num_cars": 4, "max_time": 2.0})
+    path = iterates_figure(tmp_path / "iterates.png", episode, SweepTask("pp-dmpc", 0.5, 0))
+    with Image.open(path) as image:
+        pixels = np.asarray(image.convert("RGB"))
+    assert pixels.shape[1] > 600 and (pixels.std(axis=2) > 30).sum() > 1000  # coloured lines

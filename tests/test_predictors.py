@@ -168,11 +168,16 @@ def test_the_compiled_rollout_equals_the_step_by_step_reference(sigma):
 
 def test_the_registry_names_give_the_predictors_they_name():
     from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor
+    from coupling.learned import LearnedPredictor
+    from coupling.learned.model import WEIGHTS
     from coupling.registry import PREDICTORS, make_predictor
     from coupling.tuning import Tuning
 
     config = marl_highway.make_config(num_cars=3)
-    made = {name: make_predictor(name, config, 0.4) for name in PREDICTORS}
+    names = [n for n in PREDICTORS if n != "learned" or WEIGHTS.exists()]
+    made = {name: make_predictor(name, config, 0.4) for name in names}
+    if "learned" in made:
+        assert type(made["learned"]) is LearnedPredictor
     assert type(made["model"]) is ModelPredictor and made["model"].sigma == 0.4
     assert type(made["policy"]) is PolicyPredictor  # exact: the cars' own policies, no noise
     assert type(made["constant-velocity"]) is ConstantVelocityPredictor

@@ -18,13 +18,16 @@ def needed_module(block: str) -> str | None:
     return match.group(1) if match else None
 
 
-def installed(module: str) -> bool:
-    """Whether ``module`` imports (``ray.rllib`` ships with Ray but needs its own extras)."""
+def missing(module: str) -> str | None:
+    """Why ``module`` cannot be imported (a package that is not installed, or a dependency
+    of it that is not, as ``ray.rllib`` without ``ray[rllib]``), or None when it imports. An
+    installed package that fails to import for any other reason is a broken install: the
+    error propagates and the test fails."""
     try:
         importlib.import_module(module)
-    except ImportError:
-        return False
-    return True
+    except ModuleNotFoundError as error:
+        return f"No module named {error.name!r}"
+    return None
 
 
 def test_the_readme_has_its_python_blocks():
@@ -34,6 +37,7 @@ def test_the_readme_has_its_python_blocks():
 @pytest.mark.parametrize("block", BLOCKS, ids=[f"block {i}" for i in range(len(BLOCKS))])
 def test_a_readme_block_runs(block):
     module = needed_module(block)
-    if module is not None and not installed(module):
-        pytest.skip(f"needs {module}")
+    reason = None if module is None else missing(module)
+    if reason is not None:
+        pytest.skip(f"needs {module}: {reason}")
     exec(compile(block, str(README), "exec"), {"__name__": "readme"})

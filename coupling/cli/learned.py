@@ -68,8 +68,11 @@ def _train(args: argparse.Namespace) -> Callable[[], int]:
         from coupling.learned.dataset import load_dataset
         from coupling.learned.train import train
 
-        data = load_dataset(args.dataset)
         manifest = json.loads((Path(args.dataset) / "manifest.json").read_text())
+        seeds = None
+        if args.scenarios is not None:
+            seeds = range(manifest["first_seed"], manifest["first_seed"] + args.scenarios)
+        data = load_dataset(args.dataset, seeds)
         meta = {"command": shlex.join(["marl-highway", *args.argv]), "dataset": manifest}
         network, history = train(data, marl_highway.make_config(), settings, meta, print)
         network.save(args.out)
@@ -137,6 +140,12 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--dataset", required=True, help="a folder made by marl-highway dataset")
     train.add_argument("--out", required=True, help="the weights file to write (.npz)")
     train.add_argument("--epochs", type=integer(1), default=40, help="epochs (default 40)")
+    train.add_argument(
+        "--scenarios",
+        type=integer(1),
+        default=None,
+        help="train on the dataset's first this many scenarios (default: all)",
+    )
     train.add_argument(
         "--hidden", type=integer(1), default=128, help="units per hidden layer (default 128)"
     )

@@ -131,9 +131,9 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
     axes[0].legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel(r"$p_x$ (m)")
     figure.suptitle(
-        f"PP-DMPC, change-right controller, sigma_a = {task.sigma:g}, seed {task.seed}, "
-        f"t = {best_time:.1f} s: the step with the largest first loss ({best.iterations} "
-        "iterates)",
+        f"PP-DMPC, change-right controller, $\\sigma_a$ = {task.sigma:g}, seed {task.seed}\n"
+        f"the step with the episode's largest first loss, t = {best_time:.1f} s "
+        f"({best.iterations} iterates)",
         fontsize=9,
     )
     return _save(figure, path)

@@ -57,6 +57,12 @@ def judge(data: dict[str, np.ndarray], config: EnvConfig, learned: LearnedPredic
             end_x[s] = positions[-1, :, 0]
         ends[name] = end_x
     figures: dict[str, Any] = {"samples": int(samples), "cars": int(valid.sum()), "errors": {}}
+    seeds = data["seed"]
+    figures["learned_ade_per_seed"] = {
+        str(int(seed)): float(np.mean(np.concatenate(
+            [e for e, s in zip(errors["learned"], seeds, strict=True) if s == seed])))
+        for seed in np.unique(seeds)
+    }  # fmt: skip
     for name in predictors:
         ade = np.concatenate(errors[name])
         fde = np.concatenate(finals[name])
