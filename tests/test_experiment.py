@@ -147,7 +147,7 @@ def test_the_committed_table_one_run_is_reproduced_by_this_code():
         (r["controller"], r["sigma"], r["seed"]): r
         for r in read_episodes_csv(results / "episodes.csv")
     }
-    assert len(recorded) == summary["run"]["episodes"] and summary["errors"] == 0
+    assert len(read_rows(results)) == summary["run"]["episodes"] and summary["errors"] == 0
     task = SweepTask("pp-dmpc", 1.0, 1)
     row = task_rows([task], [run_task(task, TableIEpisode())])[0]
     old = recorded[task.controller, task.sigma, task.seed]
