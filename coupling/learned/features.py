@@ -141,8 +141,15 @@ def integrate(
     states[:, :, 1] = rows[:, OBS["p_y"]]
     states[0, :, 0], states[0, :, 2] = x, v
     accel = np.clip(accelerations, -limit, limit)
-    for k in range(horizon):
-        a = np.maximum(accel[k], -v / dt)  # a car stops, it does not reverse
+    speeds = v + dt * np.cumsum(accel, axis=0)  # (N, M) after each step
+    if np.all(speeds >= 0.0):  # the usual case: nobody stops within the horizon
+        before = np.vstack([v[None, :], speeds[:-1]])
+        states[1:, :, 0] = x + np.cumsum(before * dt + 0.5 * accel * dt * dt, axis=0)
+        states[1:, :, 2] = speeds
+        inputs[:, :, 1] = accel
+        return states, inputs
+    for k in range(horizon):  # a car that stops: step by step, it does not reverse
+        a = np.maximum(accel[k], -v / dt)
         x = x + v * dt + 0.5 * a * dt * dt
         v = v + a * dt
         states[k + 1, :, 0], states[k + 1, :, 2] = x, v
