@@ -13,8 +13,9 @@ from pettingzoo import ParallelEnv
 
 from marl_highway.actions import action_array, checked_action
 from marl_highway.config import EnvConfig, make_config
+from marl_highway.frames import show_frame
 from marl_highway.observations import observation_bounds
-from marl_highway.render import follow_camera, followed_truck, render_frame, show_frame
+from marl_highway.render import follow_camera, followed_truck, render_frame
 from marl_highway.rules import (
     StepJudgement,
     agent_infos,

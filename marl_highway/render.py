@@ -9,40 +9,31 @@ cooperativeness scale (red 0, through orange and yellow, to green 1) and the ove
 
 from __future__ import annotations
 
-import colorsys
-import functools
-import logging
-from collections.abc import Iterable, Sequence
-from pathlib import Path
-from typing import Any, NamedTuple
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
-from marl_highway.drivers import DRIVER
 from marl_highway.geometry import part_rectangles, rectangle_corners
+from marl_highway.palette import (
+    ASPHALT,
+    EXIT,
+    FONT_SIZE,
+    GUTTER,
+    LINE_HEIGHT,
+    MARKING,
+    PANEL,
+    POST,
+    POST_SPACING,
+    TEXT,
+    VERGE,
+    cooperativeness_colour,
+    font,
+    lane_name,
+    vehicle_colours,
+)
 from marl_highway.world import TRUCK, World
-
-logger = logging.getLogger(__name__)
-
-ASPHALT = (70, 70, 76)
-VERGE = (96, 140, 84)
-MARKING = (235, 235, 235)
-EXIT = (230, 190, 40)
-PANEL = (28, 28, 32)
-TEXT = (250, 250, 250)
-POST = (200, 200, 190)
-TRUCK_COLOURS = ((30, 90, 200), (150, 60, 200), (0, 150, 150), (200, 110, 20))
-"""Each truck's tractor colour (truck 0, 1, ...); its trailer is the same, lighter."""
-TRACTOR = TRUCK_COLOURS[0]
-TRAILER = tuple(int(c + 0.45 * (255 - c)) for c in TRACTOR)
-FONT_SIZE = 15
-"""px of the panel's and labels' text."""
-GUTTER = 130
-"""px of the column left of the road that names the lanes."""
-LINE_HEIGHT = FONT_SIZE + 6
-POST_SPACING = 50.0
-"""m between the distance posts on the verge."""
 
 
 class Overlay(NamedTuple):
@@ -57,53 +48,6 @@ class Overlay(NamedTuple):
     label: str | None = None
     dotted: bool = False
     end_marker: bool = False
-
-
-@functools.cache
-def font(size: int = FONT_SIZE) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
-    """Pillow's bundled scalable font at ``size`` px (its bitmap font where FreeType is
-    missing)."""
-    try:
-        return ImageFont.load_default(size=size)
-    except (TypeError, OSError):  # Pillow < 10.1 or no FreeType: the small bitmap font
-        return ImageFont.load_default()
-
-
-def cooperativeness_colour(cooperativeness: np.ndarray | float) -> np.ndarray:
-    """``(..., 3)`` uint8 colours of cooperativeness in [0, 1]: the hue runs from red (0)
-    through orange and yellow to green (1) at full saturation, so that the middle reads as
-    the middle of a scale (a blend of red and green in RGB would be brown)."""
-    values = np.clip(np.asarray(cooperativeness, dtype=np.float64), 0.0, 1.0)
-    flat = values.reshape(-1)
-    rgb = [colorsys.hsv_to_rgb(v / 3.0, 0.85, 0.9) for v in flat]
-    return (np.array(rgb).reshape((*values.shape, 3)) * 255).round().astype(np.uint8)
-
-
-def truck_colours(index: int) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
-    """Truck ``index``'s tractor and trailer colours."""
-    tractor = TRUCK_COLOURS[index % len(TRUCK_COLOURS)]
-    trailer = tuple(int(c + 0.45 * (255 - c)) for c in tractor)
-    return tractor, trailer
-
-
-def vehicle_colours(world: World) -> np.ndarray:
-    """``(2V, 3)`` uint8 colour of each footprint rectangle (front, rear per vehicle):
-    trucks by ``truck_colours``, cars by ``cooperativeness_colour``."""
-    colours = np.repeat(cooperativeness_colour(world.driver[:, DRIVER["cooperativeness"]]), 2, 0)
-    for truck in range(world.num_trucks):
-        colours[2 * truck], colours[2 * truck + 1] = truck_colours(truck)
-    return colours.astype(np.uint8)
-
-
-def lane_name(lane: int, num_lanes: int) -> str:
-    """A lane as a driver names it (lane 0 is the rightmost, the exit lane)."""
-    if lane == 0:
-        return "right lane (exit)"
-    if lane == num_lanes - 1:
-        return "left lane"
-    if num_lanes == 3:
-        return "middle lane"
-    return f"lane {lane + 1} from the right"
 
 
 def followed_truck(world: World) -> int:
@@ -383,49 +327,3 @@ def follow_camera(previous: float | None, target: float, dt: float, speed: float
         return target
     step = speed * dt
     return float(previous + np.clip(target - previous, -step, step))
-
-
-def save_gif(frames: Iterable[np.ndarray], path: str | Path, fps: float = 5.0) -> Path:
-    """Write ``(H, W, 3)`` uint8 frames to an animated GIF at ``fps`` frames per second;
-    frames of different heights (a legend that gained a line) are padded at the bottom."""
-    arrays = [np.asarray(frame, dtype=np.uint8) for frame in frames]
-    if not arrays:
-        raise ValueError("save_gif needs at least one frame, got none")
-    height = max(a.shape[0] for a in arrays)
-    padded = [
-        np.pad(a, ((0, height - a.shape[0]), (0, 0), (0, 0)), constant_values=PANEL[0])
-        if a.shape[0] < height
-        else a
-        for a in arrays
-    ]
-    images = [Image.fromarray(a) for a in padded]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(
-        path,
-        save_all=True,
-        append_images=images[1:],
-        duration=max(round(1000.0 / fps), 20),
-        loop=0,
-    )
-    return path
-
-
-def show_frame(frame: np.ndarray, figure: Any) -> Any:
-    """Show ``frame`` in a matplotlib window; a no-op (logged once) without matplotlib."""
-    try:
-        import matplotlib.pyplot as plt
-    except ImportError:
-        if figure is None:
-            logger.warning("render_mode='human' needs matplotlib: pip install 'marl-highway[viz]'")
-        return False
-    if not figure:
-        figure = plt.figure("marl-highway")
-        figure.add_subplot(1, 1, 1).axis("off")
-    axes = figure.axes[0]
-    if axes.images:
-        axes.images[0].set_data(frame)
-    else:
-        axes.imshow(frame)
-    plt.pause(0.001)
-    return figure

@@ -8,17 +8,15 @@ import numpy as np
 import pytest
 
 import marl_highway
+from marl_highway.palette import TRACTOR, TRAILER, truck_colours
 from marl_highway.render import (
     EXIT,
     GUTTER,
     MARKING,
     PANEL,
-    TRACTOR,
-    TRAILER,
     Overlay,
     panel_height,
     render_frame,
-    truck_colours,
 )
 
 README_GIF = Path(__file__).resolve().parent.parent / "docs" / "results" / "figures" / "episode.gif"

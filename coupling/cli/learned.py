@@ -89,6 +89,8 @@ def _judge(args: argparse.Namespace) -> Callable[[], int]:
     if not (Path(args.dataset) / "shards").is_dir():
         raise UsageError(f"argument --dataset: {args.dataset!r} holds no shards/")
     check_file("--out", args.out)
+    if args.figure is not None:
+        check_file("--figure", args.figure)
 
     def run() -> int:
         from coupling.learned import LearnedPredictor
@@ -100,9 +102,14 @@ def _judge(args: argparse.Namespace) -> Callable[[], int]:
         predictor = (
             LearnedPredictor(config) if weights is None else LearnedPredictor(config, weights)
         )
-        figures = judge(load_dataset(args.dataset), config, predictor)
+        data = load_dataset(args.dataset)
+        figures = judge(data, config, predictor)
         figures["command"] = shlex.join(["marl-highway", *args.argv])
         Path(args.out).write_text(json.dumps(figures, indent=2) + "\n")
+        if args.figure is not None:
+            from coupling.learned.judge import merge_figure
+
+            merge_figure(data, predictor, args.figure)
         for name, error in figures["errors"].items():
             print(f"{name:24s} ADE {error['ade_m']:.3f} m, FDE {error['fde_m']:.3f} m")
         return 0
@@ -158,4 +165,10 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
         "--weights", default=None, help="weights file (default: the shipped weights)"
     )
     judge.add_argument("--out", required=True, help="the JSON file to write")
+    judge.add_argument(
+        "--figure",
+        default=None,
+        help="also draw predicted against true trajectories for a merging plan to this PNG "
+        "(needs matplotlib)",
+    )
     judge.set_defaults(handler=_judge)

@@ -108,3 +108,48 @@ def sensitivity(data: dict[str, np.ndarray], learned_end_x: np.ndarray) -> dict[
             if moved.any() else None,
         }  # fmt: skip
     return out
+
+
+def merge_figure(data: dict[str, np.ndarray], learned: LearnedPredictor, path) -> Any:
+    """Predicted against true trajectories for a merging plan: the held-out step whose
+    ``deeper`` plan (the MPC's plan leaning further into the exit lane) moves a target-lane
+    car furthest from its keep-lane answer; that car's and its neighbours' gap to where they
+    would be at constant speed, true (solid) and learned (dashed), under both plans. Needs
+    matplotlib."""
+    from matplotlib.figure import Figure
+
+    kinds = data["kind"]
+    deeper, keep = PLAN_KINDS.index("deeper"), PLAN_KINDS.index("keep-lane")
+    starts = np.flatnonzero(kinds == 0)
+    starts = starts[starts + keep < len(kinds)]
+    moves = np.abs(data["future_states"][starts + deeper, -1, :, 0]
+                   - data["future_states"][starts + keep, -1, :, 0])  # fmt: skip
+    moves[~data["valid"][starts]] = 0.0
+    best = int(np.argmax(moves.max(axis=1)))
+    start, car = int(starts[best]), int(np.argmax(moves[best]))
+    dt = learned.config.dt
+    figure = Figure(figsize=(7.2, 3.6))
+    axis = figure.subplots()
+    colours = {deeper: "tab:red", keep: "tab:blue"}
+    names = {deeper: "plan leaning into the lane", keep: "keep-lane plan"}
+    for kind in (deeper, keep):
+        index = start + kind
+        plan = EgoPlan(data["plan_states"][index], data["plan_inputs"][index])
+        prediction = learned(data["observation"][index][None], plan)
+        row = int(np.flatnonzero(prediction.slots == car + 1)[0])
+        truth = data["future_states"][index, :, car, :]
+        time = dt * np.arange(truth.shape[0])
+        free = truth[0, 0] + truth[0, 2] * time  # at constant speed
+        axis.plot(time, truth[:, 0] - free, color=colours[kind], label=f"true, {names[kind]}")
+        axis.plot(time, prediction.states[:, row, 0] - free, "--", color=colours[kind],
+                  label=f"learned, {names[kind]}")  # fmt: skip
+    c = data["observation"][start][1 + np.flatnonzero(
+        data["observation"][start][1:, 1] == car + 1)[0], -1]  # fmt: skip
+    axis.set_xlabel("time into the horizon (s)")
+    axis.set_ylabel("position relative to constant speed (m)")
+    axis.set_title(f"the exit-lane car beside the truck (c = {c:.2f}), held-out seed "
+                   f"{int(data['seed'][start])}: how far it drops back", fontsize=9)  # fmt: skip
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    return path
