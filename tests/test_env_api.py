@@ -59,7 +59,7 @@ def test_rgb_frame_shows_the_road_and_the_vehicles():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     colours = {tuple(c) for c in frame.reshape(-1, 3)}
-    from marl_highway.render import ASPHALT, TRACTOR, TRAILER
+    from marl_highway.palette import ASPHALT, TRACTOR, TRAILER
 
     assert {ASPHALT, TRACTOR, TRAILER} <= colours
 
@@ -78,12 +78,16 @@ def test_spaces_are_the_same_for_every_agent_and_observations_fit():
 @pytest.mark.parametrize("lane_width", [3.5, 3.75, 4.0])
 @pytest.mark.parametrize("pixels_per_metre", [6.0, 8.0, 10.0])
 def test_every_lane_line_is_drawn_at_every_scale(lane_width, pixels_per_metre):
-    from marl_highway.render import MARKING, render_frame
+    from marl_highway.palette import MARKING
+    from marl_highway.render import render_frame
 
     env = marl_highway.parallel_env(num_cars=0, lane_width=lane_width)
     env.reset(seed=0)
     frame = render_frame(env.world, pixels_per_metre=pixels_per_metre)
-    rows = np.flatnonzero((frame == MARKING).all(axis=2).any(axis=1))
+    # A lane line covers at least its dashes' quarter of the row; antialiased text (the
+    # lane names, the truck's label) can hit the marking's colour in a few pixels only.
+    marking_share = (frame == MARKING).all(axis=2).mean(axis=1)
+    rows = np.flatnonzero(marking_share > 0.1)
     groups = np.split(rows, np.flatnonzero(np.diff(rows) > 1) + 1)  # one group per line
     assert len(groups) == env.config.road.num_lanes + 1
 

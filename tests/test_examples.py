@@ -32,4 +32,7 @@ def test_example_runs(script, expected):
     if script == "swap_predictors.py":
         lines = [line for line in output.splitlines() if line and not line.startswith("predictor")]
         outcomes = ("success", "missed_exit", "timeout", "collision", "off_road")
-        assert len(lines) == 4 and all(line.split()[-5] in outcomes for line in lines), output
+        predictors = ("model", "cars' own", "learned", "constant velocity", "black-box")
+        assert len(lines) == len(predictors), output
+        assert all(line.startswith(name) for line, name in zip(lines, predictors)), output
+        assert all(line.split()[-5] in outcomes for line in lines), output
