@@ -34,5 +34,6 @@ def test_example_runs(script, expected):
         outcomes = ("success", "missed_exit", "timeout", "collision", "off_road")
         predictors = ("model", "cars' own", "learned", "constant velocity", "black-box")
         assert len(lines) == len(predictors), output
-        assert all(line.startswith(name) for line, name in zip(lines, predictors)), output
+        named = zip(lines, predictors, strict=True)
+        assert all(line.startswith(name) for line, name in named), output
         assert all(line.split()[-5] in outcomes for line in lines), output
