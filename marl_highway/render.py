@@ -145,13 +145,14 @@ def _draw_vehicles(draw: ImageDraw.ImageDraw, world: World, view: _View) -> None
     if world.num_trucks > 1:  # name each truck on its trailer
         for truck in np.flatnonzero(world.alive[: world.num_trucks]):
             x, y = world.state[truck, 0] - 0.5 * world.rear_length[truck], world.state[truck, 1]
-            draw.text(
-                (view.column(x), view.row(y)),
-                f"truck {truck}",
-                fill=TEXT,
-                font=font(FONT_SIZE - 2),
-                anchor="mm",
-            )
+            truck_corners = corners[2 * truck : 2 * truck + 2, :, 0]
+            if truck_corners.max() < view.x_start or truck_corners.min() > right_edge:
+                continue
+            label, label_font = f"truck {truck}", font(FONT_SIZE - 2)
+            # A truck entering or leaving the frame keeps its whole label on the road.
+            half_label = 0.5 * draw.textlength(label, font=label_font) + 2
+            column = min(max(view.column(x), half_label), view.width - half_label)
+            draw.text((column, view.row(y)), label, fill=TEXT, font=label_font, anchor="mm")
 
 
 def _draw_overlay(draw: ImageDraw.ImageDraw, view: _View, overlay: Overlay) -> None:

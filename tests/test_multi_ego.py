@@ -613,8 +613,8 @@ def test_the_committed_multi_ego_run_was_made_with_the_codes_settings():
 
 @needs_committed_run
 def test_a_committed_multi_ego_row_is_reproduced_by_this_code():
-    """The shortest committed broadcast episode (both trucks reach the exit lane within 12.4 s), rerun: if
-    this fails, the code changed the episodes and docs/results/multi_ego is stale."""
+    """The shortest committed broadcast episode (both trucks in the exit lane within 12.4 s),
+    rerun: if this fails, the code changed the episodes and docs/results/multi_ego is stale."""
     from coupling.experiment import MEASURED_FIELDS, SweepTask
     from marl_highway.evaluation import HARNESS_FIELDS, read_rows, run_task
 

@@ -218,3 +218,21 @@ def test_every_frame_of_whole_episodes_renders_to_a_gif(tmp_path):
         path = save_gif(frames, tmp_path / f"episode_{seed}.gif", fps=5)
         with Image.open(path) as image:
             assert image.n_frames == len(frames)
+
+
+def test_a_truck_at_the_frame_s_edge_keeps_its_whole_label():
+    from marl_highway.palette import TEXT
+
+    env = marl_highway.parallel_env(num_trucks=2, num_cars=0)
+    env.reset(seed=0)
+    world = env.world
+    trailer_x = world.state[1, 0] - 0.5 * world.rear_length[1]
+
+    def label_pixels(camera_x: float) -> int:
+        frame = render_frame(world, panel=False, camera_x=camera_x)
+        return int((frame[:, GUTTER:] == TEXT).all(axis=2).sum())
+
+    inside = label_pixels(trailer_x + 10.0)  # truck 1 well inside, truck 0 ahead of it
+    # truck 1's trailer centre 1 m inside the left edge: a centred label would be half cut
+    at_edge = label_pixels(trailer_x + 45.0 - 1.0)
+    assert at_edge >= 0.9 * inside > 0
