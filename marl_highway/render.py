@@ -134,20 +134,20 @@ def _draw_vehicles(draw: ImageDraw.ImageDraw, world: World, view: _View) -> None
     centres, axes, half = part_rectangles(world.footprint())
     corners = rectangle_corners(centres, axes, half)
     colours = vehicle_colours(world)
-    alive = np.repeat(world.alive, 2)
     right_edge = view.x_start + view.width / view.scale
-    for rectangle in np.flatnonzero(alive):
-        x = corners[rectangle, :, 0]
-        if x.max() < view.x_start or x.min() > right_edge:
-            continue
+    corner_x = corners[:, :, 0]
+    in_view = (
+        np.repeat(world.alive, 2)
+        & (corner_x.max(axis=1) >= view.x_start)
+        & (corner_x.min(axis=1) <= right_edge)
+    )
+    for rectangle in np.flatnonzero(in_view):
         colour = tuple(int(c) for c in colours[rectangle])
         draw.polygon(view.points(corners[rectangle]), fill=colour)
     if world.num_trucks > 1:  # name each truck on its trailer
-        for truck in np.flatnonzero(world.alive[: world.num_trucks]):
+        truck_in_view = in_view.reshape(-1, 2).any(axis=1)[: world.num_trucks]
+        for truck in np.flatnonzero(truck_in_view):
             x, y = world.state[truck, 0] - 0.5 * world.rear_length[truck], world.state[truck, 1]
-            truck_corners = corners[2 * truck : 2 * truck + 2, :, 0]
-            if truck_corners.max() < view.x_start or truck_corners.min() > right_edge:
-                continue
             label, label_font = f"truck {truck}", font(FONT_SIZE - 2)
             # A truck entering or leaving the frame keeps its whole label on the road.
             half_label = 0.5 * draw.textlength(label, font=label_font) + 2
