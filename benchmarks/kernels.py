@@ -11,32 +11,18 @@ the 10 cars over N = 30 (the compiled horizon against the step-by-step reference
 
 from __future__ import annotations
 
-import argparse
-import time
-
 import numpy as np
 
-import marl_highway
 from coupling import ModelPredictor
 from marl_highway.dynamics import rk4_rollout, rk4_step, rk4_vehicles, truck_ode
 from marl_highway.world import observation_table
 from policies import IDMConfig, cooperative_idm_controls, keep_lane_plan
 
-
-def per_call(function, repeats: int) -> float:
-    function()
-    start = time.perf_counter()
-    for _ in range(repeats):
-        function()
-    return (time.perf_counter() - start) / repeats
+from targets import per_call, repeats_and_env
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=2000)
-    args = parser.parse_args()
-    env = marl_highway.parallel_env(num_cars=10)
-    observations, _ = env.reset(seed=0)
+    repeats, env, observations = repeats_and_env(__doc__)
     world = env.world
     truck = env.config.truck
     controls = np.zeros((world.num_vehicles, 2))
@@ -83,7 +69,7 @@ def main() -> None:
     }
     print(f"{'what':<36} {'compiled us':>12} {'reference us':>13} {'ratio':>7}")
     for name, (fast, slow) in pairs.items():
-        repeats = args.repeats if "prediction" not in name else max(args.repeats // 20, 10)
+        repeats = repeats if "prediction" not in name else max(repeats // 20, 10)
         fast_s, slow_s = per_call(fast, repeats), per_call(slow, repeats)
         print(f"{name:<36} {1e6 * fast_s:>12.1f} {1e6 * slow_s:>13.1f} {slow_s / fast_s:>6.1f}x")
 

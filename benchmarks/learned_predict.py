@@ -10,45 +10,29 @@ into its parts. Algorithm 1 calls a predictor up to 3 x 16 times a control step.
 
 from __future__ import annotations
 
-import argparse
-import time
-
-import marl_highway
 from coupling import ModelPredictor
 from coupling.learned import LearnedPredictor
 from coupling.learned.features import car_features, integrate
 from policies import keep_lane_plan
 
-from targets import LEARNED_PREDICTION, print_targets
-
-
-def per_call(function, repeats: int) -> float:
-    function()
-    start = time.perf_counter()
-    for _ in range(repeats):
-        function()
-    return (time.perf_counter() - start) / repeats
+from targets import LEARNED_PREDICTION, per_call, print_targets, repeats_and_env
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=2000)
-    args = parser.parse_args()
-    env = marl_highway.parallel_env(num_cars=10)
-    observations, _ = env.reset(seed=0)
+    repeats, env, observations = repeats_and_env(__doc__)
     history = observations["truck"][None]
     plan = keep_lane_plan(env.world.state[0], 30, env.config.dt)
     learned, model = LearnedPredictor(env.config), ModelPredictor(env.config, sigma=0.1)
     features, rows = car_features(history[-1], plan, env.config.road, env.config.dt)
     accelerations = learned.network(features).T
     timings = {
-        "learned prediction": per_call(lambda: learned(history, plan), args.repeats),
+        "learned prediction": per_call(lambda: learned(history, plan), repeats),
         "  features": per_call(
-            lambda: car_features(history[-1], plan, env.config.road, env.config.dt), args.repeats
+            lambda: car_features(history[-1], plan, env.config.road, env.config.dt), repeats
         ),
-        "  network": per_call(lambda: learned.network(features), args.repeats),
-        "  integration": per_call(lambda: integrate(rows, accelerations, 0.2), args.repeats),
-        "model prediction": per_call(lambda: model(history, plan), args.repeats),
+        "  network": per_call(lambda: learned.network(features), repeats),
+        "  integration": per_call(lambda: integrate(rows, accelerations, 0.2), repeats),
+        "model prediction": per_call(lambda: model(history, plan), repeats),
     }
     for name, seconds in timings.items():
         print(f"{name:<22} {1e3 * seconds:8.3f} ms")

@@ -203,12 +203,11 @@ def main() -> None:
         controller = controllers[maneuver]
         tables = (results, iterations, costs)
         for _, x0, u_prev, lane, prediction, guess in problems:
-            speed = controller.problem.truck.reference_speed
             for name, start in (("cold", None), ("warm", guess)):
-                solution = controller.solve(x0, u_prev, lane, speed, prediction, start)
+                solution = controller.solve(x0, u_prev, lane, prediction, start)
                 record(tables, name, solution.solve_time, solution.iterations, solution.cost)
                 for label, peer in peers.items():
-                    other = peer[maneuver].solve(x0, u_prev, lane, speed, prediction, start)
+                    other = peer[maneuver].solve(x0, u_prev, lane, prediction, start)
                     record(
                         tables, f"{label} {name}", other.solve_time, other.iterations, other.cost
                     )

@@ -1,6 +1,7 @@
 """PP-DMPC control-step time beside DC-MPC's, and the predictors' speed, in one run.
 
     taskset -c 0 python benchmarks/ppdmpc_step.py [--seeds 3] [--sigma 0.5] [--reference]
+    taskset -c 0 python benchmarks/ppdmpc_step.py --against REV [--seeds 3] [--sigma 0.5]
 
 Drives the blocking forced-lane-change scenario (10 cars, N = 30) with each truck controller
 on the model predictor and reports the truck's control step (all three controllers, their
@@ -12,17 +13,29 @@ control step per controller and mode first builds the solvers. Then times one pr
 10 cars over 30 steps for each predictor, the compiled model predictor beside its
 step-by-step reference loop, and ends with the speed targets (``benchmarks/targets.py``)
 beside this run's figures.
+
+With ``--against REV`` it instead builds the git revision ``REV`` in a scratch folder and
+times DC-MPC's and PP-DMPC's control steps on this tree and on ``REV`` in one run, seed by
+seed and alternating (a fresh process per episode, each tree's code on its ``PYTHONPATH``),
+and prints both and their ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 import marl_highway
 from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor, make_policies
+from coupling.tuning import Tuning
 from policies import EgoPlan, MPCConfig
 
 from targets import DC_MPC_MEDIAN, PP_DMPC_MEDIAN, PP_DMPC_P90, PREDICTION, print_targets
@@ -32,7 +45,7 @@ def episode_steps(controller: str, seed: int, sigma: float, nlp_functions: str):
     """Step and IPOPT times (s) of every control step of one episode, and its actions."""
     env = marl_highway.parallel_env(num_cars=10)
     mpc = MPCConfig(nlp_functions=nlp_functions)
-    policies = make_policies(env.config, controller, "model", sigma, mpc=mpc)
+    policies = make_policies(env.config, controller, "model", sigma, tuning=Tuning(mpc=mpc))
     result = marl_highway.run_episode(env, policies, seed=seed)
     steps = [d.step_time for d in result.diagnostics]
     return steps, [d.solve_time for d in result.diagnostics], result.actions
@@ -43,7 +56,11 @@ def warm_up(controller: str, sigma: float, nlp_functions: str) -> None:
     loading their compiled functions) and the kernels' first compilation."""
     env = marl_highway.parallel_env(num_cars=10)
     truck = make_policies(
-        env.config, controller, "model", sigma, mpc=MPCConfig(nlp_functions=nlp_functions)
+        env.config,
+        controller,
+        "model",
+        sigma,
+        tuning=Tuning(mpc=MPCConfig(nlp_functions=nlp_functions)),
     )["truck"]
     observations, _ = env.reset(seed=0)
     truck.reset(seed=0)
@@ -75,6 +92,56 @@ def prediction_time(predictor, history: np.ndarray, plan: EgoPlan, repeats: int 
     return (time.perf_counter() - start) / repeats
 
 
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def measure_one(controller: str, seed: int, sigma: float) -> None:
+    """Print one episode's step and IPOPT times (s) as JSON, after an untimed step; only
+    the API every revision has (``make_policies``, ``run_episode``, the reports' times)."""
+    env = marl_highway.parallel_env(num_cars=10)
+    truck = make_policies(env.config, controller, "model", sigma)["truck"]
+    observations, _ = env.reset(seed=0)
+    truck.reset(seed=0)
+    truck.act(observations["truck"])  # builds the solvers and compiles the kernels
+    policies = make_policies(env.config, controller, "model", sigma)
+    result = marl_highway.run_episode(env, policies, seed=seed)
+    steps = [d.step_time for d in result.diagnostics]
+    print(json.dumps({"steps": steps, "solves": [d.solve_time for d in result.diagnostics]}))
+
+
+def against(revision: str, seeds: int, sigma: float) -> None:
+    """This tree's control steps beside ``revision``'s (module docstring)."""
+    scratch = Path(tempfile.mkdtemp(prefix="marl-highway-against-"))
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", revision], check=True, capture_output=True
+    )
+    subprocess.run(["tar", "-x", "-C", str(scratch)], input=archive.stdout, check=True)
+    trees = {"this tree": ROOT, revision: scratch}
+    times = {(tree, c): [] for tree in trees for c in ("dc-mpc", "pp-dmpc")}
+    for seed in range(seeds):
+        for controller in ("dc-mpc", "pp-dmpc"):
+            for tree, folder in trees.items():
+                command = [sys.executable, __file__, "--measure", controller, str(seed),
+                           str(sigma)]  # fmt: skip
+                environment = {**os.environ, "PYTHONPATH": str(folder)}
+                run = subprocess.run(
+                    command, cwd=folder, env=environment, check=True, capture_output=True,
+                    text=True,
+                )  # fmt: skip
+                times[tree, controller] += json.loads(run.stdout.splitlines()[-1])["steps"]
+    print(f"{'controller':<10} {'tree':<16} {'steps':>6} {'median ms':>10} {'p90 ms':>8}")
+    for controller in ("dc-mpc", "pp-dmpc"):
+        figures = {}
+        for tree in trees:
+            steps = 1e3 * np.array(times[tree, controller])
+            figures[tree] = (np.median(steps), np.percentile(steps, 90))
+            print(f"{controller:<10} {tree:<16} {steps.size:>6} {figures[tree][0]:>10.1f} "
+                  f"{figures[tree][1]:>8.1f}")  # fmt: skip
+        old, new = figures[revision], figures["this tree"]
+        print(f"{controller:<10} {'speed-up':<16} {'':>6} {old[0] / new[0]:>9.2f}x "
+              f"{old[1] / new[1]:>7.2f}x")  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
@@ -82,7 +149,14 @@ def main() -> None:
     parser.add_argument(
         "--reference", action="store_true", help="also run with interpreted NLP functions"
     )
+    parser.add_argument("--against", metavar="REV", help="time this tree beside revision REV")
+    parser.add_argument("--measure", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.measure:
+        controller, seed, sigma = args.measure
+        return measure_one(controller, int(seed), float(sigma))
+    if args.against:
+        return against(args.against, args.seeds, args.sigma)
     header = f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}"
     if args.reference:
         header += f" {'interpreted median / p90':>25} {'ratio':>6} {'same actions':>13}"

@@ -6,7 +6,33 @@ a target is a bound on one figure of the run, and the verdict says whether this 
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
+
+
+def repeats_and_env(doc: str, default: int = 2000):
+    """A micro-benchmark's ``--repeats`` (default ``default``) and the env it measures on:
+    ten cars, reset with seed 0; returns ``(repeats, env, observations)``."""
+    import argparse
+
+    import marl_highway
+
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=default)
+    args = parser.parse_args()
+    env = marl_highway.parallel_env(num_cars=10)
+    observations, _ = env.reset(seed=0)
+    return args.repeats, env, observations
+
+
+def per_call(function: Callable[[], object], repeats: int) -> float:
+    """Seconds per call of ``function`` over ``repeats`` calls, after one untimed call."""
+    function()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        function()
+    return (time.perf_counter() - start) / repeats
 
 
 @dataclass(frozen=True)

@@ -11,26 +11,38 @@ from coupling.predictors import (
     PolicyPredictor,
     Predictor,
     PredictorAdapter,
+    ResettablePredictor,
     TruckAwarePredictor,
     as_predictor,
 )
 from coupling.registry import (
     CONTROLLERS,
     PREDICTORS,
+    TruckReports,
+    TruckSeat,
     make_policies,
     make_predictor,
     make_truck_policy,
 )
-from coupling.trucks import DCMPCPolicy, PPDMPCPolicy
+from coupling.trucks import (
+    Algorithm1,
+    AmongTrucks,
+    DCMPCPolicy,
+    DecoupledPrediction,
+    PPDMPCPolicy,
+)
 
 __all__ = [
     "CONTROLLERS",
     "PREDICTORS",
     "TRUCK_PREDICTIONS",
+    "Algorithm1",
+    "AmongTrucks",
     "ConstantVelocityPredictor",
     "DCMPCPolicy",
     "DMPCConfig",
     "DMPCResult",
+    "DecoupledPrediction",
     "ModelPredictor",
     "OtherTrucks",
     "PPDMPCPolicy",
@@ -38,7 +50,10 @@ __all__ = [
     "PolicyPredictor",
     "Predictor",
     "PredictorAdapter",
+    "ResettablePredictor",
     "TruckAwarePredictor",
+    "TruckReports",
+    "TruckSeat",
     "as_predictor",
     "make_policies",
     "make_predictor",

@@ -51,8 +51,10 @@ class DMPCConfig:
 
     def __post_init__(self) -> None:
         check_integers(self, ("max_iterations",), 0)
-        for name in ("ego_weight", "prediction_weight"):
-            value = getattr(self, name)
+        for name, value in (
+            ("ego_weight", self.ego_weight),
+            ("prediction_weight", self.prediction_weight),
+        ):
             if value is not None:
                 check_number("DMPCConfig", name, value, minimum=0, maximum=1, strict=True)
         check_numbers(self, ("tolerance",))
@@ -71,7 +73,8 @@ class DMPCResult:
 
     ``iterations`` counts planning steps (``p + 1`` at the exit); ``losses`` holds
     ``L^1, L^2, ...`` and ``first_loss`` the four terms of ``L^1`` (``LOSS_COMPONENTS``;
-    empty when the first plan failed); ``plans`` every iterate's planned solution and
+    empty when the first plan failed); ``planned_against`` the prediction ``solution`` was
+    planned against; ``plans`` every iterate's planned solution and
     ``predictions`` the predictions ``Xh^0, Xh^1, ...`` (for figures); ``solve_time`` sums
     the solves, s.
     """
@@ -81,6 +84,7 @@ class DMPCResult:
     losses: list[float]
     termination: str
     solve_time: float
+    planned_against: Prediction | None = None
     plans: list[Solution] = field(default_factory=list)
     predictions: list[Prediction] = field(default_factory=list)
     ego_iterates: list[EgoPlan] = field(default_factory=list)
@@ -164,6 +168,45 @@ def loss(
     return float(sum(loss_components(prediction, previous_prediction, plan, previous_plan)))
 
 
+@dataclass
+class _Run:
+    """What one run of Algorithm 1 has gathered so far."""
+
+    predictions: list[Prediction]
+    ego_iterates: list[EgoPlan]
+    keep_iterates: bool
+    plans: list[Solution] = field(default_factory=list)
+    against: list[Prediction] = field(default_factory=list)
+    """The prediction each of ``plans`` was made against."""
+    losses: list[float] = field(default_factory=list)
+    first_loss: tuple[float, ...] = ()
+    solve_time: float = 0.0
+
+    def result(self, index: int, termination: str, failed: Solution | None = None) -> DMPCResult:
+        """The result with ``plans[index]``, or ``failed`` (planned against the newest
+        prediction) when no plan succeeded."""
+        # a failed planning step counts as one: the iteration made it
+        iterations = len(self.plans) + (termination == SOLVER_FAILURE)
+        if failed is not None:
+            chosen, basis = failed, self.predictions[-1]
+        else:
+            chosen, basis = self.plans[index], self.against[index]
+        kept = self.keep_iterates
+        return DMPCResult(
+            chosen, iterations, self.losses, termination, self.solve_time, basis,
+            self.plans if kept else [], self.predictions if kept else [],
+            self.ego_iterates if kept else [], self.first_loss,
+        )  # fmt: skip
+
+
+def blend_plan(solution: Solution, previous: EgoPlan, weight: float) -> EgoPlan:
+    """``weight * solution + (1 - weight) * previous`` of states and inputs."""
+    return EgoPlan(
+        states=weight * solution.states + (1.0 - weight) * previous.states,
+        inputs=weight * solution.inputs + (1.0 - weight) * previous.inputs,
+    )
+
+
 def predict_and_plan(
     plan_for: Callable[[Prediction, Solution | None], Solution],
     predict: Callable[[EgoPlan], Prediction],
@@ -182,49 +225,31 @@ def predict_and_plan(
     ego = initial_plan
     prediction = predict(ego)
     ego_weight, prediction_weight = config.weights(prediction.num_vehicles)
+    run = _Run([prediction], [ego], keep_iterates)
     previous_loss = np.inf
-    losses: list[float] = []
-    first_loss: tuple[float, ...] = ()
-    plans: list[Solution] = []
-    predictions = [prediction]
-    ego_iterates = [ego]
-    solve_time = 0.0
     warm = initial_guess
-
-    def result(chosen: Solution, termination: str) -> DMPCResult:
-        # a failed planning step counts as one: the iteration made it
-        iterations = len(plans) + (termination == SOLVER_FAILURE)
-        kept = keep_iterates
-        return DMPCResult(
-            chosen, iterations, losses, termination, solve_time,
-            plans if kept else [], predictions if kept else [], ego_iterates if kept else [],
-            first_loss,
-        )  # fmt: skip
-
     for _ in range(config.max_iterations + 1):
         solution = plan_for(prediction, warm)
-        solve_time += solution.solve_time
+        run.solve_time += solution.solve_time
         if not solution.success:
-            return result(plans[-1] if plans else solution, SOLVER_FAILURE)
-        plans.append(solution)
+            return run.result(-1, SOLVER_FAILURE, None if run.plans else solution)
+        run.plans.append(solution)
+        run.against.append(prediction)
         warm = solution
-        updated = EgoPlan(
-            states=ego_weight * solution.states + (1.0 - ego_weight) * ego.states,
-            inputs=ego_weight * solution.inputs + (1.0 - ego_weight) * ego.inputs,
-        )
+        updated = blend_plan(solution, ego, ego_weight)
         blended = blend_predictions(predict(updated), prediction, prediction_weight)
         components = loss_components(blended, prediction, updated, ego)
         current_loss = float(sum(components))
-        if not losses:
-            first_loss = components
-        losses.append(current_loss)
+        if not run.losses:
+            run.first_loss = components
+        run.losses.append(current_loss)
         ego, prediction = updated, blended
         if keep_iterates:
-            predictions.append(prediction)
-            ego_iterates.append(ego)
+            run.predictions.append(prediction)
+            run.ego_iterates.append(ego)
         if previous_loss < current_loss:
-            return result(plans[-2], LOSS_INCREASED)
+            return run.result(-2, LOSS_INCREASED)
         if current_loss < config.tolerance:
-            return result(plans[-1], CONVERGED)
+            return run.result(-1, CONVERGED)
         previous_loss = current_loss
-    return result(plans[-1], MAX_ITERATIONS)
+    return run.result(-1, MAX_ITERATIONS)

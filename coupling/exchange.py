@@ -35,6 +35,15 @@ import numpy as np
 from marl_highway.config import EnvConfig
 from marl_highway.validation import check_choice, check_integer, check_number, require
 from marl_highway.world import OBS, agent_name, observe, world_from_observation
+from policies import (
+    Coupling,
+    LaneController,
+    MPCTruckPolicy,
+    OtherTrucksReport,
+    PlanningStep,
+    PlanOutcome,
+    Solution,
+)
 from policies.prediction import Prediction, constant_velocity_states
 
 TRUCK_PREDICTIONS = ("constant-velocity", "broadcast", "policy")
@@ -103,7 +112,7 @@ class PlanExchange:
         self._published: dict[str, dict[int, Publication]] = {}
         self.dropped: dict[str, int] = {}
 
-    def register(self, agent: str, policy: Any) -> None:
+    def register(self, agent: str, policy: MPCTruckPolicy) -> None:
         """Make ``policy`` available to the ``policy`` mode as ``agent``'s own policy."""
         self.policies[agent] = policy
 
@@ -216,19 +225,56 @@ class OtherTrucks:
         # own; the copy neither publishes nor runs other trucks' policies in turn (it
         # predicts them at constant velocity: one level of reasoning, not a regress)
         shadow = copy.deepcopy(policy, {id(self.exchange): None})
-        shadow_view = getattr(getattr(shadow, "predictor", None), "other_trucks", None)
-        if shadow_view is not None:
-            shadow_view.mode = "constant-velocity"
+        if isinstance(shadow.coupling, AmongTrucks) and shadow.coupling.view is not None:
+            shadow.coupling.view.mode = "constant-velocity"
         world = world_from_observation(observation, self.config)
         view = observe(
             world, slot, self.config.observation_neighbours, self.config.truck_observes_drivers
         )
         shadow.act(view)
-        plan = shadow.plans.get(shadow.last_decision)
+        plan = None if shadow.diagnostics is None else shadow.diagnostics.plan
         self.policy_time_s += time.perf_counter() - start
         if plan is None or plan.states.shape[0] != self.horizon + 1:
             return None
         return np.array(plan.states, dtype=np.float64)
+
+
+@dataclass
+class AmongTrucks:
+    """A truck's coupling among several trucks: ``inner`` (any ``policies.Coupling``) plans;
+    before each step ``view`` (``coupling.exchange.OtherTrucks``, shared with the truck's
+    ``TruckAwarePredictor``) learns the other trucks' trajectories, and after it the chosen
+    plan is published on ``exchange`` as ``agent``'s. The step report's ``other_trucks``
+    counts the view's reads, fallbacks and policy time so far in the episode."""
+
+    inner: Coupling
+    agent: str | None
+    exchange: PlanExchange | None
+    view: OtherTrucks | None
+
+    def reset(self, seed: int | None = None) -> None:
+        self.inner.reset(seed=seed)
+        if self.exchange is not None:
+            self.exchange.reset()  # every truck resets it before any step: idempotent
+
+    def begin_step(self, step: PlanningStep) -> None:
+        if self.view is not None:
+            self.view.update(step.history[-1], step.index)
+        self.inner.begin_step(step)
+
+    def plan(
+        self, controller: LaneController, step: PlanningStep, guess: Solution | None
+    ) -> PlanOutcome:
+        return self.inner.plan(controller, step, guess)
+
+    def end_step(self, step: PlanningStep, plan: Solution) -> OtherTrucksReport | None:
+        self.inner.end_step(step, plan)
+        if self.exchange is not None:
+            self.exchange.publish(self.agent, step.index, plan.states, plan.inputs)
+        if self.view is None:
+            return None
+        view = self.view
+        return OtherTrucksReport(view.mode, view.reads, view.fallbacks, view.policy_time_s)
 
 
 def with_trucks(

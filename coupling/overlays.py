@@ -5,9 +5,9 @@ joint, labelled with the controller ("plan: change right"); ``plans``, the other
 controllers' plans; ``predictions``, each car's predicted path that the chosen plan was
 made against, dotted in that car's own colour and ending, ringed, where the horizon ends;
 ``iterates``, the chosen controller's Algorithm 1 plan iterates (PP-DMPC only; the policy
-must keep them, ``keep_iterates``; listed only when a step had more than one). A frame is
-drawn after the step, so every path starts at its plan's second stage, the state the frame
-shows.
+must keep them, ``TruckReports(keep_iterates=True)``; listed only when a step had more than
+one). A frame is drawn after the step, so every path starts at its plan's second stage, the
+state the frame shows.
 """
 
 from __future__ import annotations
@@ -20,9 +20,11 @@ import numpy as np
 from marl_highway.render import Overlay, cooperativeness_colour
 from marl_highway.validation import check_choice
 from marl_highway.world import OBS
-from policies import Maneuver
+from policies import Maneuver, MPCTruckPolicy
 
 OVERLAY_KINDS = ("plan", "plans", "predictions", "iterates")
+GIF_OVERLAYS = ("plan", "plans", "predictions")
+"""What an episode's GIF draws over the road unless told otherwise: the truck's intent."""
 PLAN_COLOUR = (0, 230, 255)
 OTHER_PLANS_COLOUR = (185, 185, 185)
 ITERATE_COLOUR = (255, 150, 40)
@@ -39,15 +41,14 @@ def check_overlays(kinds: Sequence[str]) -> tuple[str, ...]:
     return tuple(kinds)
 
 
-def car_colours(truck: Any, slots: np.ndarray) -> np.ndarray:
+def car_colours(truck: MPCTruckPolicy, slots: np.ndarray) -> np.ndarray:
     """``(M, 3)`` uint8: the colour the frame gives each car of roster ``slots`` (by its
     cooperativeness in the truck's newest observation; grey where the truck does not see
     it)."""
     colours = np.full((len(slots), 3), 200, dtype=np.uint8)
-    history = getattr(truck, "history", None)
-    if not history:
+    if not truck.history:
         return colours
-    rows = np.asarray(history[-1])
+    rows = np.asarray(truck.history[-1])
     present = rows[:, OBS["present"]] > 0.5
     by_slot = {int(r[OBS["slot"]]): float(r[OBS["cooperativeness"]]) for r in rows[present]}
     for index, slot in enumerate(np.asarray(slots).tolist()):
@@ -58,37 +59,37 @@ def car_colours(truck: Any, slots: np.ndarray) -> np.ndarray:
 
 def truck_overlays(truck: Any, kinds: Sequence[str]) -> list[Overlay]:
     """The overlays ``kinds`` of the MPC truck policy ``truck`` after its last ``act``
-    (none before its first, or for a policy without plans)."""
-    diagnostics = getattr(truck, "diagnostics", None)
-    plans = getattr(truck, "plans", {})
-    if diagnostics is None or not plans:
+    (none before its first, or for a policy that does not plan, such as keep-lane IDM)."""
+    if not isinstance(truck, MPCTruckPolicy) or truck.diagnostics is None:
         return []
-    chosen = Maneuver(diagnostics.decision)
+    report = truck.diagnostics
+    chosen = report.maneuver
     overlays: list[Overlay] = []
     if "iterates" in kinds:
-        result = getattr(truck, "last_results", {}).get(chosen.value)
-        iterates = getattr(result, "ego_iterates", [])[:-1]
+        run = report.controllers[chosen.value].iteration
+        iterates = [] if run is None or run.iterates is None else run.iterates.ego_plans[:-1]
         label = f"Algorithm 1 iterates ({len(iterates)})" if len(iterates) > 1 else None
         for iterate in iterates if len(iterates) > 1 else []:
             overlays.append(Overlay(iterate.states[1:, :2], ITERATE_COLOUR, 1, label))
     if "plans" in kinds:
-        for maneuver, solution in plans.items():
-            if maneuver is not chosen:
+        for name, controller in report.controllers.items():
+            if name != chosen.value:
                 label = "the other controllers' plans"
-                overlays.append(Overlay(solution.states[1:, :2], OTHER_PLANS_COLOUR, 1, label))
-    if "predictions" in kinds:
-        prediction = getattr(truck, "predictions", {}).get(chosen)
-        if prediction is not None:
-            colours = car_colours(truck, prediction.slots)
-            for vehicle in range(prediction.states.shape[1]):
-                if prediction.valid[1:, vehicle].all():
-                    points = prediction.states[1:, vehicle, :2]
-                    colour = tuple(int(c) for c in colours[vehicle])
-                    label = "predicted cars, to the horizon's end (ring)"
-                    overlays.append(Overlay(points, colour, 1, label, dotted=True, end_marker=True))
+                overlays.append(
+                    Overlay(controller.plan.states[1:, :2], OTHER_PLANS_COLOUR, 1, label)
+                )
+    if "predictions" in kinds and report.prediction is not None:
+        prediction = report.prediction
+        colours = car_colours(truck, prediction.slots)
+        for vehicle in range(prediction.states.shape[1]):
+            if prediction.valid[1:, vehicle].all():
+                points = prediction.states[1:, vehicle, :2]
+                colour = tuple(int(c) for c in colours[vehicle])
+                label = "predicted cars, to the horizon's end (ring)"
+                overlays.append(Overlay(points, colour, 1, label, dotted=True, end_marker=True))
     if "plan" in kinds:
         label = f"plan: {MANEUVER_NAMES[chosen]}"
-        overlays.append(Overlay(plans[chosen].states[1:, :2], PLAN_COLOUR, 2, label))
+        overlays.append(Overlay(report.plan.states[1:, :2], PLAN_COLOUR, 2, label))
     return overlays
 
 

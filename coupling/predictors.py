@@ -26,6 +26,7 @@ import numpy as np
 
 from coupling.exchange import with_pinned, with_trucks
 from marl_highway.config import EnvConfig
+from marl_highway.policy import BatchPolicy, RolloutPolicy, WorldPolicy
 from marl_highway.validation import check_choice, check_number
 from marl_highway.world import (
     OBS,
@@ -49,6 +50,13 @@ class Predictor(Protocol):
     """``predictor(history (H, K + 1, F), ego_plan) -> Prediction``; see the module docstring."""
 
     def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction: ...
+
+
+@runtime_checkable
+class ResettablePredictor(Predictor, Protocol):
+    """A predictor with state to forget (a noise stream): ``reset(seed)`` per episode."""
+
+    def reset(self, seed: int | None = None) -> None: ...
 
 
 class ConstantVelocityPredictor:
@@ -87,17 +95,17 @@ class PredictorAdapter:
         self.dt = dt
 
     def reset(self, seed: int | None = None) -> None:
-        reset = getattr(self.function, "reset", None)
-        if callable(reset):
-            reset(seed=seed)
+        if isinstance(self.function, ResettablePredictor):
+            self.function.reset(seed=seed)
 
     def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
         output = self.function(history, ego_plan)
-        if isinstance(output, Prediction):
-            return output
-        array = np.asarray(output, dtype=np.float64)
         rows = surrounding_rows(np.asarray(history)[-1])
         expected = (ego_plan.horizon + 1, rows.shape[0])
+        if isinstance(output, Prediction):
+            check_prediction(output, expected)
+            return output
+        array = np.asarray(output, dtype=np.float64)
         if array.ndim != 3 or array.shape[:2] != expected or array.shape[2] not in (2, 4):
             raise ValueError(
                 f"a black-box predictor must return a Prediction or an array of shape "
@@ -106,6 +114,30 @@ class PredictorAdapter:
             )
         states = _states_from_positions(array, self.dt) if array.shape[2] == 2 else array
         return prediction_from_rows(rows, states)
+
+
+def check_prediction(prediction: Prediction, expected: tuple[int, int]) -> None:
+    """Raise a ``ValueError`` naming what is wrong when ``prediction`` does not cover
+    ``expected = (N + 1, M)``: the horizon's stages and the vehicles present in the newest
+    observation."""
+    stages, vehicles = expected
+    shapes = {
+        "states": (prediction.states.shape, (stages, vehicles, 4)),
+        "valid": (prediction.valid.shape, (stages, vehicles)),
+        "slots": (prediction.slots.shape, (vehicles,)),
+        "front_length": (np.shape(prediction.front_length), (vehicles,)),
+        "rear_length": (np.shape(prediction.rear_length), (vehicles,)),
+        "width": (np.shape(prediction.width), (vehicles,)),
+    }
+    if prediction.inputs is not None:
+        shapes["inputs"] = (prediction.inputs.shape, (stages - 1, vehicles, 2))
+    for name, (shape, wanted) in shapes.items():
+        if tuple(shape) != wanted:
+            raise ValueError(
+                f"a predictor returned a Prediction whose {name} has shape {tuple(shape)}; "
+                f"expected {wanted}: N + 1 = {stages} stages of the ego plan and the M = "
+                f"{vehicles} vehicles present in the newest observation, in its row order"
+            )
 
 
 def as_predictor(predictor: Any, dt: float) -> PredictorAdapter | Any:
@@ -178,7 +210,7 @@ class PolicyPredictor:
         controls = np.zeros((slots.size, 2))
         observations = None
         for policy, rows, member_slots in groups:
-            if hasattr(policy, "act_world"):
+            if isinstance(policy, WorldPolicy):
                 controls[rows] = policy.act_world(world, member_slots)
                 continue
             if observations is None:
@@ -186,7 +218,7 @@ class PolicyPredictor:
                     world, self.config.observation_neighbours, self.config.truck_observes_drivers
                 )
             batch = observations[member_slots]
-            if hasattr(policy, "act_batch"):
+            if isinstance(policy, BatchPolicy):
                 controls[rows] = policy.act_batch(batch)
             else:
                 controls[rows] = np.stack([policy.act(o) for o in batch])
@@ -231,13 +263,13 @@ class PolicyPredictor:
         )
         noise = self.noise(horizon, slots.size, observation)
         groups = self.groups(slots)
-        if not self.reference and len(groups) == 1 and hasattr(groups[0][0], "rollout"):
+        if not self.reference and len(groups) == 1 and isinstance(groups[0][0], RolloutPolicy):
             states, inputs = groups[0][0].rollout(
-                world, slots, pinned_slots, pinned_states, noise, self.config.dt
+                world, slots, (pinned_slots, pinned_states), noise, self.config.dt
             )
         else:
             states, inputs = self.rollout_reference(
-                world, slots, pinned_slots, pinned_states, noise, groups
+                world, slots, (pinned_slots, pinned_states), noise, groups
             )
         if not pinned:
             return prediction_from_rows(rows, states, inputs)
@@ -245,16 +277,12 @@ class PolicyPredictor:
         return with_trucks(prediction_from_rows(rows, states, inputs), rows, pinned)
 
     def rollout_reference(
-        self,
-        world: World,
-        slots: np.ndarray,
-        pinned_slots: np.ndarray,
-        pinned_states: np.ndarray,
-        noise: np.ndarray,
-        groups: list[tuple[Any, np.ndarray, np.ndarray]],
+        self, world: World, slots: np.ndarray, pinned: tuple, noise: np.ndarray, groups: list
     ) -> tuple[np.ndarray, np.ndarray]:
         """The rollout one step at a time in Python: for policies without a compiled
-        ``rollout``, and the reference the compiled path is checked against."""
+        ``rollout``, and the reference the compiled path is checked against. ``pinned =
+        (pinned_slots (P,), pinned_states (N, P, 5))``, ``groups`` as ``groups`` returns."""
+        pinned_slots, pinned_states = pinned
         horizon = pinned_states.shape[0]
         states = np.empty((horizon + 1, slots.size, 4))
         inputs = np.zeros((horizon, slots.size, 2))
@@ -272,6 +300,9 @@ class PolicyPredictor:
             states[k + 1] = world.state[slots, :4]
         return states, inputs
 
+
+DEFAULT_SIGMA = 0.1
+"""m/s^2: the model predictor's noise unless a run says otherwise (the paper's smallest)."""
 
 NOISE_DRAWS = ("per-call", "per-step")
 """The allowed ``ModelPredictor.noise_draws``."""
@@ -298,7 +329,7 @@ class ModelPredictor(PolicyPredictor):
     def __init__(
         self,
         config: EnvConfig,
-        sigma: float = 0.1,
+        sigma: float = DEFAULT_SIGMA,
         policies: Mapping[str, Any] | None = None,
         reference: bool = False,
         noise_draws: str = "per-call",
@@ -351,13 +382,12 @@ class TruckAwarePredictor:
 
     def reset(self, seed: int | None = None) -> None:
         self.other_trucks.reset()
-        reset = getattr(self.cars, "reset", None)
-        if callable(reset):
-            reset(seed=seed)
+        if isinstance(self.cars, ResettablePredictor):
+            self.cars.reset(seed=seed)
 
     def __call__(self, history: np.ndarray, ego_plan: EgoPlan) -> Prediction:
         trajectories = self.other_trucks.trajectories
-        if hasattr(self.cars, "predict_around"):
+        if isinstance(self.cars, PolicyPredictor):
             return self.cars.predict_around(history, ego_plan, trajectories)
         prediction = self.cars(history, ego_plan)
         if not trajectories:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass
 from typing import Any
 
 from coupling.exchange import TRUCK_PREDICTIONS, OtherTrucks, PlanExchange
 from coupling.predictors import (
+    DEFAULT_SIGMA,
     ConstantVelocityPredictor,
     ModelPredictor,
     PolicyPredictor,
@@ -17,7 +18,7 @@ from coupling.tuning import Tuning
 from marl_highway.config import EnvConfig
 from marl_highway.validation import check_choice, require
 from marl_highway.world import agent_name, truck_agents
-from policies import CooperativeIDMPolicy, MPCConfig, MPCTruckPolicy, keep_lane_truck_policy
+from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
 
 CONTROLLERS = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan", "mpc", "keep-lane")
 """``pp-dmpc``: Algorithm 1 around the three MPCs; ``dc-mpc``: the same planner and
@@ -61,7 +62,7 @@ def uses_sigma(spec: str, default_predictor: str) -> bool:
 def make_predictor(
     name: str,
     config: EnvConfig,
-    sigma: float = 0.1,
+    sigma: float = DEFAULT_SIGMA,
     car_policies: dict[str, Any] | None = None,
     tuning: Tuning | None = None,
 ):
@@ -89,59 +90,90 @@ def make_predictor(
     return ConstantVelocityPredictor(config.dt)
 
 
+@dataclass(frozen=True)
+class TruckSeat:
+    """A truck's place among several on one road: its ``agent`` id, the run's ``exchange``
+    (``PlanExchange``) and how it predicts the other trucks (``other_trucks``, one of
+    ``TRUCK_PREDICTIONS``)."""
+
+    agent: str
+    exchange: PlanExchange | None = None
+    other_trucks: str = "constant-velocity"
+
+    def __post_init__(self) -> None:
+        check_choice("TruckSeat", "other_trucks", self.other_trucks, TRUCK_PREDICTIONS)
+
+
+@dataclass(frozen=True)
+class TruckReports:
+    """What a PP-DMPC truck reports beyond its steps; diagnostics that cost time or memory
+    and never change the episode: every Algorithm 1 iterate (``keep_iterates``, for
+    figures) and the noise floor of each run (``measure_noise_floor``,
+    ``coupling.Algorithm1``)."""
+
+    keep_iterates: bool = False
+    measure_noise_floor: bool = False
+
+
 def make_truck_policy(
     name: str,
     config: EnvConfig,
     predictor: str = "model",
-    sigma: float = 0.1,
+    sigma: float = DEFAULT_SIGMA,
     car_policies: dict[str, Any] | None = None,
-    agent: str | None = None,
-    exchange: PlanExchange | None = None,
-    other_trucks: str = "constant-velocity",
-    mpc: MPCConfig | None = None,
     tuning: Tuning | None = None,
+    seat: TruckSeat | None = None,
+    reports: TruckReports = TruckReports(),
 ):
     """The truck's policy called ``name`` (see ``CONTROLLERS``) for the env ``config``;
     every planner and predictor takes ``dt``, limits and costs from ``config``, and its
-    tuning from ``tuning`` (default ``Tuning()``; ``mpc``, if given, replaces its MPC
-    tuning). Among several trucks, ``agent`` names this one, ``exchange`` is the run's
-    ``PlanExchange`` and ``other_trucks`` (``TRUCK_PREDICTIONS``) says how it predicts the
-    others."""
+    tuning from ``tuning`` (default ``Tuning()``). Among several trucks, ``seat`` places
+    this one (its agent id, the exchange, how it predicts the others); ``reports`` asks a
+    PP-DMPC truck for diagnostics beyond its steps."""
     check_choice("", "controller", name, CONTROLLERS)
     tuning = Tuning() if tuning is None else tuning
-    if mpc is not None:
-        tuning = replace(tuning, mpc=mpc)
     if name == "keep-lane":
         return keep_lane_truck_policy(config.road, config.truck.reference_speed)
     mpc, decision = tuning.mpc, tuning.decision
     if name == "mpc":
         return MPCTruckPolicy(config, mpc, decision)
     chosen = make_predictor(predictor, config, sigma, car_policies, tuning)
+    agent = exchange = None
     if config.num_trucks > 1:
-        view = OtherTrucks(other_trucks, config, mpc.horizon, exchange)
+        seat = TruckSeat(agent_name(0, config.num_trucks)) if seat is None else seat
+        view = OtherTrucks(seat.other_trucks, config, mpc.horizon, seat.exchange)
         chosen = TruckAwarePredictor(chosen, view)
-    coupling = {"agent": agent, "exchange": exchange}
+        agent, exchange = seat.agent, seat.exchange
+    shared = {"agent": agent, "exchange": exchange}
     if name == "dc-mpc":
-        return DCMPCPolicy(chosen, config, mpc, decision, **coupling)
+        return DCMPCPolicy(chosen, config, mpc, decision, **shared)
     if name == "dc-mpc-previous-plan":
-        return DCMPCPolicy(chosen, config, mpc, decision, conditioning="previous-plan", **coupling)
-    return PPDMPCPolicy(chosen, config, mpc, decision, tuning.dmpc, **coupling)
+        return DCMPCPolicy(chosen, config, mpc, decision, conditioning="previous-plan", **shared)
+    return PPDMPCPolicy(
+        chosen,
+        config,
+        mpc,
+        decision,
+        tuning.dmpc,
+        keep_iterates=reports.keep_iterates,
+        measure_noise_floor=reports.measure_noise_floor,
+        **shared,
+    )
 
 
 def make_policies(
     config: EnvConfig,
     controller: str = "pp-dmpc",
     predictor: str = "model",
-    sigma: float = 0.1,
+    sigma: float = DEFAULT_SIGMA,
     other_trucks: str = "constant-velocity",
     exchange: PlanExchange | None = None,
-    mpc: MPCConfig | None = None,
     tuning: Tuning | None = None,
+    reports: TruckReports = TruckReports(),
 ) -> dict[str, Any]:
     """Every agent's policy: all cars on one shared cooperative IDM (``tuning.idm``), every
     truck on its own ``controller`` (whose ``model`` or ``policy`` predictor rolls that very
-    car policy) with ``tuning`` (default ``Tuning()``; ``mpc``, if given, replaces its MPC
-    tuning).
+    car policy) with ``tuning`` (default ``Tuning()``) and ``reports`` (``TruckReports``).
 
     With several trucks, each predicts the others by ``other_trucks`` (``TRUCK_PREDICTIONS``)
     and they share ``exchange`` (default: a new ``PlanExchange`` with one step of delay), on
@@ -157,17 +189,9 @@ def make_policies(
         exchange = PlanExchange(dt=config.dt)
     car_policies = dict(policies)
     for agent in truck_agents(num_trucks):
+        seat = TruckSeat(agent, exchange, other_trucks) if num_trucks > 1 else None
         policies[agent] = make_truck_policy(
-            controller,
-            config,
-            predictor,
-            sigma,
-            car_policies,
-            agent=agent if num_trucks > 1 else None,
-            exchange=exchange if num_trucks > 1 else None,
-            other_trucks=other_trucks,
-            mpc=mpc,
-            tuning=tuning,
+            controller, config, predictor, sigma, car_policies, tuning, seat, reports
         )
         if exchange is not None:
             exchange.register(agent, policies[agent])

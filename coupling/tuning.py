@@ -50,7 +50,7 @@ class Tuning:
             changes.setdefault(section, {})[name] = parse_value(key, value, self)
         return replace(
             self,
-            **{s: replace(getattr(self, s), **values) for s, values in changes.items()},
+            **{s: replace(vars(self)[s], **values) for s, values in changes.items()},
         )
 
 
@@ -62,7 +62,7 @@ def split_setting(key: str) -> tuple[str, str]:
     """``("mpc", "lateral_margin")`` of ``"mpc.lateral_margin"``, both checked."""
     section, _, name = str(key).partition(".")
     check_choice("", "setting", section, SECTIONS)
-    names = [f.name for f in fields(type(getattr(Tuning(), section)))]
+    names = [f.name for f in fields(type(vars(Tuning())[section]))]
     require(
         name in names,
         "",
@@ -79,7 +79,7 @@ def parse_value(key: str, value: Any, tuning: Tuning) -> Any:
     if not isinstance(value, str):
         return value
     section, name = split_setting(key)
-    current = getattr(getattr(tuning, section), name)
+    current = vars(vars(tuning)[section])[name]
     text = value.strip()
     try:
         if isinstance(current, bool):
@@ -101,4 +101,4 @@ def parse_value(key: str, value: Any, tuning: Tuning) -> Any:
 
 def tuning_dict(tuning: Tuning) -> dict[str, dict[str, Any]]:
     """Every section's fields as plain data (for manifests)."""
-    return {name: dataclasses.asdict(getattr(tuning, name)) for name in SECTIONS}
+    return {name: dataclasses.asdict(vars(tuning)[name]) for name in SECTIONS}

@@ -45,9 +45,9 @@ for name, predictor in predictors.items():
     policies = dict(car_policies)
     policies["truck"] = PPDMPCPolicy(predictor, config)
     result = marl_highway.run_episode(env, policies, seed=SEED)
-    runs = [r for d in result.diagnostics for r in d.extra.values()]
-    iterations = np.mean([r["iterations"] for r in runs])
-    converged = 100 * np.mean([r["termination"] == "converged" for r in runs])
+    runs = [run for step in result.diagnostics for run in step.iteration_reports()]
+    iterations = np.mean([run.iterations for run in runs])
+    converged = 100 * np.mean([run.converged for run in runs])
     print(
         f"{name:<20} {result.outcome:<12} {result.time_s:>7.1f} {result.total_cost:>8.1f} "
         f"{iterations:>6.2f} {converged:>7.1f}"

@@ -162,6 +162,10 @@ LANE_CLEARANCE = 0.25
 """m a lane must leave on each side of the widest vehicle: below it vehicles in adjacent
 lanes touch as soon as they sway."""
 
+LANE_CHANGE_TIME = 6.3
+"""s a lane change takes (the mean of 7,192 naturalistic single lane changes, 6.28 s;
+``docs/parameters.md``): the least room an exit must leave after the start."""
+
 
 @dataclass(frozen=True)
 class EnvConfig:
@@ -222,6 +226,11 @@ class EnvConfig:
         check_choice(
             "EnvConfig", "collision_ends_episode", self.collision_ends_episode, (False, True)
         )
+        check_choice("EnvConfig", "missing_actions", self.missing_actions, MISSING_ACTIONS)
+        self._check_road_fits_the_vehicles()
+        self._check_scenario_fits_the_road()
+
+    def _check_road_fits_the_vehicles(self) -> None:
         widest = max(self.truck.width, self.car.width)
         narrowest = widest + 2.0 * LANE_CLEARANCE
         require(
@@ -239,6 +248,20 @@ class EnvConfig:
             self.scenario.platoon_gap,
             f"expected gaps below the truck's length {self.truck.length:g} m (blocking traffic)",
         )
+
+    def _check_scenario_fits_the_road(self) -> None:
+        # the exit must leave room for one lane change from the start: the truck's front at
+        # x = l_1, then LANE_CHANGE_TIME s at the reference speed
+        room = self.truck.l1 + LANE_CHANGE_TIME * self.truck.reference_speed
+        require(
+            self.road.exit_position >= room,
+            "RoadConfig",
+            "exit_position",
+            self.road.exit_position,
+            f"expected at least {room:.1f} m: the truck's front starts at {self.truck.l1:.1f} m "
+            f"and one lane change takes {LANE_CHANGE_TIME:g} s at the reference speed "
+            f"{self.truck.reference_speed:.2f} m/s",
+        )
         lane = self.truck_lane
         require(
             1 <= lane < self.road.num_lanes,
@@ -249,7 +272,6 @@ class EnvConfig:
             f"{self.road.num_lanes}); lane 0 is the exit lane, where the forced lane change "
             "would be over before it began",
         )
-        check_choice("EnvConfig", "missing_actions", self.missing_actions, MISSING_ACTIONS)
         # Trucks that share a lane start ``lanes * truck_offset`` apart: they must not overlap.
         lanes_for_trucks = self.road.num_lanes - lane
         if self.num_trucks > lanes_for_trucks:

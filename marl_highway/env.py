@@ -41,108 +41,146 @@ logger = logging.getLogger(__name__)
 class HighwayEnv(ParallelEnv):
     """Multi-lane highway where a tractor-trailer must reach the exit lane through dense cars.
 
-    Every vehicle is an agent: ``"truck"`` (roster slot 0) and ``"car_0"`` ... ``"car_{M-1}"``
-    (slots 1 .. M). The truck starts in the middle lane at x = 0 m and 30 km/h and must reach
-    the centre of the rightmost lane (lane 0) before the exit at ``exit_position``; the cars
-    are packed around it with gaps shorter than the truck (paper Sec. VI-B, "forced lane
-    change"). Lanes are numbered from the right, ``y`` grows to the left, lane ``k``'s centre is
-    at ``(k + 0.5) * lane_width``.
+    Description
+    -----------
+    The paper's forced lane change (Sec. VI-B): the truck starts in the middle lane at x = 0
+    m and 30 km/h and must reach the centre of the rightmost lane (lane 0) before the exit at
+    ``exit_position``; the cars are packed around it with gaps shorter than the truck, so it
+    must lean towards the marker and find a car cooperative enough to yield. Lanes are
+    numbered from the right, ``y`` grows to the left, lane ``k``'s centre is at ``(k + 0.5)
+    * lane_width``. Dynamics: kinematic bicycles (the truck a tractor-trailer), RK4 over
+    ``dt``, actions held over the step. The rules behind rewards, terminations and outcomes
+    are the pure functions of ``marl_highway.rules``.
 
-    Several trucks (``num_trucks = K > 1``): the agents are ``"truck_0"`` .. ``"truck_{K-1}"``
-    (slots 0 .. K-1) and the cars after them; ``truck_agents`` lists the trucks. Truck ``k``
-    starts ``k * truck_offset`` (25 m) behind the first, in the next lane to the left (two
-    trucks on three lanes: the middle and the left lane), and every truck must reach lane 0,
-    so they compete for the same gaps (``marl_highway.scenario.truck_placement``). Each truck
-    is judged, rewarded and terminated on its own (below); cars yield to every truck.
+    Agents
+    ------
+    Every vehicle is an agent, in roster order: ``"truck"`` (slot 0) and ``"car_0"`` ..
+    ``"car_{M-1}"`` (slots 1 .. M). With ``num_trucks = K > 1`` the trucks are
+    ``"truck_0"`` .. ``"truck_{K-1}"`` (slots 0 .. K-1; ``truck_agents`` lists them) and the
+    cars follow. Truck ``k`` starts ``k * truck_offset`` (25 m) behind the first, one lane
+    further left, and every truck must reach lane 0, so they compete for the same gaps
+    (``marl_highway.scenario.truck_placement``); each is judged, rewarded and terminated on
+    its own, and cars yield to every truck.
 
-    Arguments (keywords of ``parallel_env``/``env``, or one ``EnvConfig``):
-        num_cars (int, 10): cars around the truck, 0 to 400.
-        num_trucks (int, 1): planning trucks, 1 to 4.
-        num_lanes (int, 3): lanes, 2 to 6.
-        lane_width (float, 3.75): m.
-        exit_position (float, 250.0): m, where the exit leaves lane 0.
-        max_time (float, 30.0): s of simulated time before truncation.
-        dt (float, 0.2): s per step (RK4 integration, actions held over the step).
-        truck_lane (int or None): the truck's initial lane; None is ``num_lanes // 2``.
-        reference_speed (float, 8.33): the truck's initial and desired speed, m/s.
-        observation_neighbours (int or None): None observes the whole roster; K observes the
-            K nearest vehicles.
-        truck_observes_drivers (bool, True): the truck also sees the cars' driver parameters
-            (the paper's model-based predictor uses the true traffic model).
-        collision_ends_episode (bool, False): any vehicle's crash ends the episode for all.
-        render_mode (None, "rgb_array" or "human").
-        road, truck, car, drivers, scenario, cost, reward: the nested config dataclasses
-            (``marl_highway.config``) for everything else.
-    Invalid values raise ``ValueError`` naming the argument, the value and what is allowed.
-
-    Action space (every agent): ``Box(2,)`` float32 ``[delta, a]``: steering angle in rad and
-    longitudinal acceleration in m/s^2 (the truck's at the joint). The bounds are the largest
+    Action space
+    ------------
+    Every agent: ``Box(2,)`` float32 ``[delta, a]``, the steering angle (rad) and the
+    longitudinal acceleration (m/s^2; the truck's at the joint). The bounds are the largest
     limits of any vehicle type; finite values beyond a vehicle's own limits are clipped to
-    them (default: |delta| <= 0.5 rad, |a| <= 4 m/s^2). NaN or infinite values, a wrong
-    shape or an unknown or finished agent raise ``ValueError`` naming the agent and the
-    value, and leave the env unchanged.
+    them (default |delta| <= 0.5 rad, |a| <= 4 m/s^2), and ``applied_controls`` holds the
+    ``(V, 2)`` controls the last step applied. NaN or infinite values, a wrong shape, or an
+    unknown or finished agent raise ``ValueError`` naming the agent and the value and leave
+    the env unchanged.
 
-    Observation space (every agent): ``Box((R, F))`` float32 with ``F = 18`` columns
-    ``OBSERVATION_FIELDS``: ``present, slot, is_truck, p_x, p_y, v_x, theta_1, theta_2,
-    front_length, rear_length, width, wheelbase, desired_speed, time_headway, jam_distance,
-    max_accel, comfort_decel, cooperativeness`` (m, m/s, rad, s, m/s^2; world frame; for a
-    car ``theta_2 == theta_1``). Row 0 is the agent itself; rows 1 .. R-1 are the other
-    vehicles, in roster order (``R = M + 1``) or the K nearest (``R = K + 1``). Absent
-    vehicles (left the road, padding) are all-zero rows. Each agent sees its own driver
-    parameters (the truck's row holds ``desired_speed = v_ref``); the truck sees the cars'
-    too when ``truck_observes_drivers``, else those columns are zero. A truck row has
-    ``front_length = l_1`` (tractor) and ``rear_length = l_2`` (trailer), the reference point
-    being the joint. ``world_from_observation`` rebuilds a world from the truck's view.
+    Observation space
+    -----------------
+    Every agent: ``Box((R, 18))`` float32 in the world frame. Row 0 is the agent itself; rows
+    1 .. R-1 the other vehicles in roster order (``R = M + K``) or the ``observation_neighbours``
+    nearest. Absent vehicles (left the road, padding) are all-zero rows. The columns
+    (``OBSERVATION_FIELDS``, indices in ``OBS``):
 
-    Rewards per step:
-        truck (each): ``-stage_cost`` (paper eq. 13 with ``cost`` weights) towards the right
-            lane's centre and ``v_ref``, with the clipped action and the previous one for the
-            comfort terms; ``- collision_penalty`` on a collision or leaving the road;
-            ``+ success_bonus`` on success.
-        car: ``-((v - v0) / v0)^2`` (speed tracking), ``- collision_penalty`` on a collision
-            or leaving the road.
+    ======  ==================  =====  ==========================================================
+    column  name                unit   meaning
+    ======  ==================  =====  ==========================================================
+    0       ``present``         -      1 for a vehicle on the road, 0 for an empty row
+    1       ``slot``            -      roster slot (0 the first truck)
+    2       ``is_truck``        -      1 for a tractor-trailer
+    3, 4    ``p_x``, ``p_y``    m      reference point (a truck's joint, a car's centre)
+    5       ``v_x``             m/s    speed along its heading
+    6, 7    ``theta_1/2``       rad    heading of the tractor / trailer (a car: equal)
+    8, 9    ``front/rear_len``  m      footprint ahead of / behind the reference point
+                                       (a truck: ``l_1`` tractor, ``l_2`` trailer)
+    10      ``width``           m      footprint width
+    11      ``wheelbase``       m      (tractor's for a truck)
+    12-16   driver              m/s,   ``desired_speed``, ``time_headway`` (s), ``jam_distance``
+                                s, m,  (m), ``max_accel``, ``comfort_decel`` (m/s^2): each
+                                m/s^2  agent's own; the truck's row holds ``v_ref``
+    17      ``cooperativeness`` -      in [0, 1]: how strongly the car yields to a truck
+    ======  ==================  =====  ==========================================================
 
-    Terminations: success (the truck's joint within ``success_tolerance`` m of lane 0's
-    centre before the truck's front passes the exit), a collision involving the truck, the
-    truck leaving the road, or the truck's front passing the exit without success (missed
-    exit) end the episode for every agent. With several trucks each of these ends only that
-    truck (a truck that succeeds or misses the exit leaves the road through or past it, one
-    that crashes leaves it as a crashed car does), and the episode ends for every agent once
-    every truck has finished. A car that collides with another car or leaves
-    the road is terminated alone and leaves the road, unless ``collision_ends_episode``
-    (default False), with which any crash ends the episode for every agent. Truncation:
-    every agent at ``max_time``. ``step`` after the episode has ended (no agents left)
-    raises ``RuntimeError``: call ``reset``.
+    The truck also sees the cars' driver columns when ``truck_observes_drivers`` (the
+    paper's model-based predictor knows the traffic model); otherwise they are zero.
+    ``world_from_observation`` rebuilds a world from the truck's view. ``state()`` is the
+    full-roster table ``(M + K, 18)`` with every driver column, for centralised critics
+    (``state_space``).
 
-    Infos per agent, every step: ``lane`` (int), ``collision`` (bool, this step),
-    ``off_road`` (bool), ``time_s`` (float); each truck's also ``success`` (bool),
-    ``distance_to_exit`` (m) and ``stage_cost``. When the episode ends, every agent's info
-    also has ``episode_summary``: ``success``, ``collision``, ``off_road``, ``missed_exit``,
-    ``time_s``, ``steps``, ``total_cost`` (sum of the truck's stage costs) and
-    ``outcome`` (``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"``,
-    ``"car_crash"`` (with ``collision_ends_episode``) or ``"timeout"``). The key ``episode``
-    is left to wrappers (Gymnasium's and Stable-Baselines3's ``{"r", "l", "t"}``). With
-    several trucks the summary is the episode's (``outcome`` is ``"success"`` when every
-    truck succeeded, else the outcome of the first truck that did not; ``collision`` any
-    truck's; ``total_cost`` the trucks' sum) and ``trucks`` lists each truck's ``agent``,
-    ``outcome``, ``success``, ``collision``, ``off_road``, ``missed_exit``, ``hit_truck`` and
-    ``hit_car`` (what it collided with), ``time_s``, ``steps``, ``total_cost`` and
-    ``min_truck_clearance_m`` (its closest approach to another truck while it drove: the
-    shortest distance between the footprints in m, 0 if they touched; None if it never
-    shared the road with another truck).
+    Rewards
+    -------
+    =====  ==================================================================================
+    agent  per step
+    =====  ==================================================================================
+    truck  ``-stage_cost`` (paper eq. 13, ``cost`` weights) towards lane 0's centre and
+           ``v_ref``, with the clipped action and the previous one for the comfort terms;
+           ``- collision_penalty`` on a collision or leaving the road; ``+ success_bonus``
+           on success
+    car    ``-((v - v0) / v0)^2`` (speed tracking); ``- collision_penalty`` on a collision or
+           leaving the road
+    =====  ==================================================================================
 
-    The rules behind rewards, terminations and the outcome are the pure functions of
-    ``marl_highway.rules``. ``applied_controls`` is the ``(V, 2)`` array of the controls the
-    last step applied after clipping (the world clips once, in ``step_world``).
+    Termination and truncation
+    --------------------------
+    A truck's episode ends with success (its joint within ``success_tolerance`` m of lane 0's
+    centre before its front passes the exit), a collision involving it, leaving the road, or
+    its front passing the exit without success (missed exit). With one truck that ends the
+    episode for every agent; with several it ends that truck (it leaves the road), and the
+    episode ends once every truck has finished. A car that collides with another car or
+    leaves the road is terminated alone, unless ``collision_ends_episode``, with which any
+    crash ends the episode for all (outcome ``"car_crash"``). Truncation: every agent at
+    ``max_time``. ``step`` once no agents are left raises ``RuntimeError``: call ``reset``.
 
-    ``state()`` is the full-roster observation table ``(M + 1, F)`` float32 with all driver
-    parameters, for centralised critics; ``state_space`` is its ``Box``. ``max_cycles`` (a
-    keyword of ``parallel_env``/``env``) sets the episode length in steps instead of
-    ``max_time``. ``world`` is the current ``World`` (read it, do not
-    change it). Rendering: ``"rgb_array"`` returns uint8 ``(H, W, 3)``, ``"human"`` shows
-    the frame with matplotlib when it is installed; ``marl_highway.save_gif`` writes frames.
-    Seeding: ``reset(seed)`` makes the one ``numpy.random.Generator`` behind everything
-    random in the episode; ``reset()`` without a seed continues it.
+    Infos
+    -----
+    Every agent, every step: ``lane`` (int), ``collision`` (bool, this step), ``off_road``
+    (bool), ``time_s`` (s); each truck's also ``success`` (bool), ``distance_to_exit`` (m)
+    and ``stage_cost``. When the episode ends every agent's info has ``episode_summary``:
+    ``success``, ``collision``, ``off_road``, ``missed_exit``, ``time_s``, ``steps``,
+    ``total_cost`` (the truck's stage costs summed) and ``outcome`` (``"success"``,
+    ``"collision"``, ``"off_road"``, ``"missed_exit"``, ``"car_crash"`` or ``"timeout"``). With
+    several trucks the summary is the episode's (``outcome`` ``"success"`` when every truck
+    succeeded, else the first failing truck's; ``collision`` any truck's; ``total_cost`` the
+    sum) and ``trucks`` lists each truck's ``agent``, ``outcome``, ``success``,
+    ``collision``, ``off_road``, ``missed_exit``, ``hit_truck``, ``hit_car``, ``time_s``,
+    ``steps``, ``total_cost`` and ``min_truck_clearance_m`` (its closest approach to another
+    truck, m between footprints, 0 if they touched; None if it never shared the road with
+    one). The key ``episode`` is left to wrappers (Gymnasium's and SB3's ``{"r", "l",
+    "t"}``).
+
+    Arguments
+    ---------
+    Keywords of ``parallel_env`` / ``env``, or one ``EnvConfig``; invalid values raise
+    ``ValueError`` naming the argument, the value and what is allowed.
+
+    ==========================  ===============  =========  =====================================
+    argument                    type             default    allowed / meaning
+    ==========================  ===============  =========  =====================================
+    ``num_cars``                int              10         0 to 400 cars around the truck
+    ``num_trucks``              int              1          1 to 4 planning trucks
+    ``num_lanes``               int              3          2 to 6
+    ``lane_width``              float (m)        3.75       wider than the truck
+    ``exit_position``           float (m)        250.0      where the exit leaves lane 0
+    ``max_time``                float (s)        30.0       >= ``dt``; truncation
+    ``max_cycles``              int              -          steps instead of ``max_time``
+    ``dt``                      float (s)        0.2        > 0, the step
+    ``truck_lane``              int or None      None       the truck's start lane
+                                                            (None: ``num_lanes // 2``)
+    ``reference_speed``         float (m/s)      8.33       the truck's start and desired speed
+    ``observation_neighbours``  int or None      None       None: the whole roster; K: the K
+                                                            nearest
+    ``truck_observes_drivers``  bool             True       the truck sees the cars' drivers
+    ``collision_ends_episode``  bool             False      any crash ends the episode
+    ``render_mode``             str or None      None       ``"rgb_array"`` or ``"human"``
+    ``road``, ``truck``, ...    dataclasses      -          ``road``, ``truck``, ``car``,
+                                                            ``drivers``, ``scenario``, ``cost``,
+                                                            ``reward`` (``marl_highway.config``)
+    ==========================  ===============  =========  =====================================
+
+    Rendering and seeding
+    ---------------------
+    ``"rgb_array"`` returns uint8 ``(H, W, 3)`` frames, ``"human"`` shows them with
+    matplotlib when it is installed; ``marl_highway.save_gif`` writes frames. ``world`` is
+    the current ``World`` (read it, do not change it). ``reset(seed)`` makes the one
+    ``numpy.random.Generator`` behind everything random in the episode; ``reset()`` without
+    a seed continues it.
     """
 
     def __init__(self, config: EnvConfig | None = None, **keywords: Any) -> None:

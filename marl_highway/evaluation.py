@@ -200,6 +200,86 @@ def _prepare(
     return {row["key"]: row for row in rows}, wanted_hash
 
 
+def _checked_keys(
+    tasks: Sequence[Task], workers: int, backend: str, address: str | None
+) -> list[str]:
+    """The tasks' keys, after checking them (unique) and the arguments of ``evaluate``."""
+    check_choice("evaluate", "backend", backend, ("local", "ray"))
+    check_integer("evaluate", "workers", workers, 1)
+    keys = [task.key for task in tasks]
+    if len(set(keys)) != len(keys):
+        duplicates = sorted({k for k in keys if keys.count(k) > 1})
+        raise ValueError(f"evaluate: task keys must be unique, got duplicates {duplicates}")
+    require(
+        address is None or backend == "ray",
+        "evaluate",
+        "address",
+        address,
+        "expected None unless backend = 'ray' (the address of a Ray cluster)",
+    )
+    return keys
+
+
+def _recorded(
+    out: Path | None, manifest: dict | None, overwrite: bool, retry_errors: bool
+) -> tuple[dict[str, dict], str | None]:
+    """The rows already recorded in ``out`` (by key; without the error rows when
+    ``retry_errors``) and the run's manifest hash; ``out`` is prepared for writing."""
+    if out is None:
+        return {}, manifest_hash(manifest) if manifest is not None else None
+    recorded, run_hash = _prepare(out, manifest, overwrite)
+    if retry_errors:
+        recorded = {key: row for key, row in recorded.items() if row.get("error") is None}
+    return recorded, run_hash
+
+
+def _in_task_order(out: Path | None, keys: Sequence[str], recorded: dict) -> list[dict]:
+    """The rows of ``keys`` in their order; ``out``'s rows file is rewritten in that order
+    (rows of other keys after them)."""
+    rows = [recorded[key] for key in keys]
+    if out is not None:
+        wanted = set(keys)
+        _write_rows(out / ROWS_FILE, rows + [r for k, r in recorded.items() if k not in wanted])
+    return rows
+
+
+class _Store:
+    """Where finished rows go: ``recorded`` (by key), each marked with the run's manifest
+    hash, appended to ``out``'s rows file as it arrives, and reported to ``progress``."""
+
+    def __init__(self, recorded: dict, run_hash: str | None, out: Path | None, progress) -> None:
+        self.recorded, self.run_hash, self.progress = recorded, run_hash, progress
+        self.row_file = None
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            self.row_file = _RowFile(out / ROWS_FILE)
+
+    def add(self, row: dict) -> None:
+        row["manifest_hash"] = self.run_hash
+        self.recorded[row["key"]] = row
+        if self.row_file is not None:
+            self.row_file.append(row)
+        if self.progress is not None:
+            self.progress(row)
+
+    def close(self) -> None:
+        if self.row_file is not None:
+            self.row_file.close()
+
+
+def _choose_pool(ray_pool, workers: int, pending: int, run: RowFunction, guard):
+    """Where the ``pending`` tasks run: the Ray pool if there is one (signals caught by the
+    guard), worker processes for more than one task and worker, else this process (a
+    signal raises at once)."""
+    if ray_pool is not None:
+        guard.install()
+        return ray_pool
+    if workers > 1 and pending > 1:
+        return _LocalWorkers(min(workers, pending), run)
+    guard.raise_at_once = True
+    return _InProcess(run)
+
+
 def evaluate(
     tasks: Sequence[Task],
     run: RowFunction,
@@ -227,37 +307,16 @@ def evaluate(
         SettingsMismatch: ``out_dir`` holds rows of another manifest (before any task runs).
         Interrupted: SIGINT or SIGTERM arrived; the recorded rows are kept.
     """
-    check_choice("evaluate", "backend", backend, ("local", "ray"))
-    check_integer("evaluate", "workers", workers, 1)
-    keys = [task.key for task in tasks]
-    if len(set(keys)) != len(keys):
-        duplicates = sorted({k for k in keys if keys.count(k) > 1})
-        raise ValueError(f"evaluate: task keys must be unique, got duplicates {duplicates}")
-    require(
-        address is None or backend == "ray",
-        "evaluate",
-        "address",
-        address,
-        "expected None unless backend = 'ray' (the address of a Ray cluster)",
-    )
+    keys = _checked_keys(tasks, workers, backend, address)
     out = Path(out_dir) if out_dir is not None else None
-    recorded: dict[str, dict] = {}
-    run_hash = manifest_hash(manifest) if manifest is not None else None
     if out is not None:
         _prepare(out, manifest, overwrite, write=False)
     # Ray first: a cluster that cannot be reached fails here, before anything is written
     ray_pool = _RayWorkers(workers, run, address) if backend == "ray" else None
-    if out is not None:
-        recorded, run_hash = _prepare(out, manifest, overwrite)
-    if retry_errors:
-        recorded = {key: row for key, row in recorded.items() if row.get("error") is None}
+    recorded, run_hash = _recorded(out, manifest, overwrite, retry_errors)
     todo = [task for task in tasks if task.key not in recorded]
-    row_file = None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        row_file = _RowFile(out / ROWS_FILE)
+    store = _Store(recorded, run_hash, out, progress)
     pool: _LocalWorkers | _RayWorkers | _InProcess | None = None
-    finished = sum(key in recorded for key in keys)
 
     def kill_local_workers() -> None:
         if isinstance(pool, _LocalWorkers):
@@ -266,37 +325,17 @@ def evaluate(
     try:
         with _SignalGuard(kill_local_workers) as guard:
             try:
-                if ray_pool is not None:
-                    pool = ray_pool
-                    guard.install()
-                elif workers > 1 and len(todo) > 1:
-                    pool = _LocalWorkers(min(workers, len(todo)), run)
-                else:
-                    pool = _InProcess(run)
-                    guard.raise_at_once = True
+                pool = _choose_pool(ray_pool, workers, len(todo), run, guard)
                 for row in pool.results(todo, guard.check):
-                    row["manifest_hash"] = run_hash
-                    recorded[row["key"]] = row
-                    finished += 1
-                    if row_file is not None:
-                        row_file.append(row)
-                    if progress is not None:
-                        progress(row)
-            except Interrupted as stop:
+                    store.add(row)
+            except BaseException as stop:
                 if pool is not None:
                     pool.kill()
-                raise Interrupted(stop.signal_number, finished, len(keys)) from None
-            except BaseException:
-                if pool is not None:
-                    pool.kill()
+                if isinstance(stop, Interrupted):
+                    finished = sum(key in recorded for key in keys)
+                    raise Interrupted(stop.signal_number, finished, len(keys)) from None
                 raise
             pool.close()
     finally:
-        if row_file is not None:
-            row_file.close()
-    rows = [recorded[key] for key in keys]
-    if out is not None:
-        wanted = set(keys)
-        others = [row for key, row in recorded.items() if key not in wanted]
-        _write_rows(out / ROWS_FILE, rows + others)
-    return rows
+        store.close()
+    return _in_task_order(out, keys, recorded)

@@ -15,9 +15,13 @@ from marl_highway.palette import PANEL
 logger = logging.getLogger(__name__)
 
 
-def save_gif(frames: Iterable[np.ndarray], path: str | Path, fps: float = 5.0) -> Path:
-    """Write ``(H, W, 3)`` uint8 frames to an animated GIF at ``fps`` frames per second;
-    frames of different heights (a legend that gained a line) are padded at the bottom."""
+def save_gif(
+    frames: Iterable[np.ndarray], path: str | Path, fps: float = 5.0, hold_last_s: float = 2.0
+) -> Path:
+    """Write ``(H, W, 3)`` uint8 frames to an animated GIF at ``fps`` frames per second, the
+    last one shown ``hold_last_s`` s (it says how the episode ended) before the loop starts
+    again; frames of different heights (a legend that gained a line) are padded at the
+    bottom."""
     arrays = [np.asarray(frame, dtype=np.uint8) for frame in frames]
     if not arrays:
         raise ValueError("save_gif needs at least one frame, got none")
@@ -31,13 +35,9 @@ def save_gif(frames: Iterable[np.ndarray], path: str | Path, fps: float = 5.0) -
     images = [Image.fromarray(a) for a in padded]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(
-        path,
-        save_all=True,
-        append_images=images[1:],
-        duration=max(round(1000.0 / fps), 20),
-        loop=0,
-    )
+    step = max(round(1000.0 / fps), 20)
+    durations = [step] * (len(images) - 1) + [max(step, round(1000.0 * hold_last_s))]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=durations, loop=0)
     return path
 
 

@@ -39,6 +39,27 @@ class BatchPolicy(Policy, Protocol):
 
 
 @runtime_checkable
+class WorldPolicy(Policy, Protocol):
+    """A policy that acts straight from the world's arrays, without building observations
+    (cooperative IDM): predictors that roll a copy of the world call it directly."""
+
+    def act_world(self, world: Any, slots: np.ndarray) -> np.ndarray:
+        """Controls ``(len(slots), 2)`` of the vehicles ``slots`` of ``world``."""
+        ...
+
+
+@runtime_checkable
+class RolloutPolicy(Policy, Protocol):
+    """A policy that rolls a whole horizon of the world in compiled code for the vehicles it
+    drives, with other vehicles pinned on given trajectories (cooperative IDM)."""
+
+    def rollout(self, world: Any, slots: np.ndarray, pinned: tuple, noise: np.ndarray, dt: float):
+        """``(states (N + 1, S, 4), inputs (N, S, 2))`` of the vehicles ``slots`` over ``N``
+        steps of ``dt`` s, ``pinned = (slots (P,), states (N, P, 5))`` put on their states."""
+        ...
+
+
+@runtime_checkable
 class ReportingPolicy(Policy, Protocol):
     """A policy that reports what it did on its last ``act``: ``diagnostics`` is any value
     (``policies.StepDiagnostics`` for the MPC truck), None before the first step. The runner

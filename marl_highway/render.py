@@ -1,4 +1,4 @@
-"""Top-down rendering of a ``World`` with Pillow's ``ImageDraw``, and GIF writing.
+"""Top-down rendering of a ``World`` with Pillow's ``ImageDraw`` (GIFs: ``frames``).
 
 A frame is the road around the followed truck (lane markings, the lanes' names, the exit,
 distance posts every 50 m, the vehicles as their footprints, each truck labelled, optional
@@ -328,3 +328,36 @@ def follow_camera(previous: float | None, target: float, dt: float, speed: float
         return target
     step = speed * dt
     return float(previous + np.clip(target - previous, -step, step))
+
+
+OUTCOME_WORDS = {
+    "success": "reached the exit lane",
+    "collision": "collided",
+    "off_road": "left the road",
+    "missed_exit": "missed the exit",
+    "car_crash": "stopped: two cars crashed",
+    "timeout": "ran out of time short of the exit lane",
+}
+"""How the last frame of an episode says why it ended, per outcome."""
+
+
+def outcome_caption(summary: dict) -> str:
+    """The words for an episode's end from its ``episode_summary`` (``HighwayEnv``): each
+    truck's outcome, with the time."""
+    trucks = summary.get("trucks") or [{"agent": "truck", **summary}]
+    said = [
+        f"{t['agent'].replace('_', ' ')} {OUTCOME_WORDS.get(t['outcome'], t['outcome'])}"
+        for t in trucks
+    ]
+    return f"episode over at {summary['time_s']:.1f} s: " + "; ".join(said)
+
+
+def with_caption(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` with ``text`` on a dark banner across its top (the last frame of a GIF says
+    why the episode ended)."""
+    image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
+    draw = ImageDraw.Draw(image)
+    text_font = font(FONT_SIZE)
+    draw.rectangle((0, 0, image.width - 1, LINE_HEIGHT + 6), fill=PANEL)
+    draw.text((GUTTER + 6, 4), text, fill=TEXT, font=text_font)
+    return np.asarray(image, dtype=np.uint8)

@@ -140,6 +140,37 @@ def truck_clearances(world: World, on_road: np.ndarray) -> np.ndarray:
     return clearance
 
 
+def truck_outcome(
+    success: bool,
+    missed_exit: bool,
+    collided: bool,
+    off_road: bool,
+    car_crash: bool,
+    timed_out: bool,
+) -> str | None:
+    """A driving truck's outcome on this step, the first that holds in this order (None: it
+    drives on)."""
+    named = (
+        ("success", success),
+        ("collision", collided),
+        ("off_road", off_road),
+        ("missed_exit", missed_exit),
+        ("car_crash", car_crash),
+        ("timeout", timed_out),
+    )
+    return next((name for name, holds in named if holds), None)
+
+
+def episode_outcome_of(outcomes: Sequence[str | None], earlier: Sequence[str | None]) -> str:
+    """The episode's outcome once it is over: ``"success"`` when every truck succeeded (now
+    or on an earlier step), else the first failing truck's outcome."""
+    final = [
+        now if now is not None else before for now, before in zip(outcomes, earlier, strict=True)
+    ]
+    failed = [outcome for outcome in final if outcome != "success"]
+    return failed[0] if failed else "success"
+
+
 def judge_step(
     world: World,
     previous: World,
@@ -169,30 +200,18 @@ def judge_step(
     car_crash = bool(config.collision_ends_episode and crashed.any())
     over = bool(np.all(finished | ~driving)) or car_crash
     timeout = steps >= config.max_steps and not over
-    outcomes: list[str | None] = []
-    for k in range(num_trucks):
-        outcome = None
-        if success[k]:
-            outcome = "success"
-        elif driving[k] and world.collided[k]:
-            outcome = "collision"
-        elif driving[k] and world.off_road[k]:
-            outcome = "off_road"
-        elif missed_exit[k]:
-            outcome = "missed_exit"
-        elif driving[k] and car_crash:
-            outcome = "car_crash"
-        elif driving[k] and timeout:
-            outcome = "timeout"
-        outcomes.append(outcome)
-    episode_outcome = None
-    if over or timeout:
-        final = [
-            now if now is not None else before
-            for now, before in zip(outcomes, earlier, strict=True)
-        ]
-        failed = [outcome for outcome in final if outcome != "success"]
-        episode_outcome = failed[0] if failed else "success"
+    outcomes = [
+        truck_outcome(
+            bool(success[k]),
+            bool(missed_exit[k]),
+            bool(driving[k]) and bool(world.collided[k]),
+            bool(driving[k]) and bool(world.off_road[k]),
+            bool(driving[k]) and car_crash,
+            bool(driving[k]) and timeout,
+        )
+        for k in range(num_trucks)
+    ]
+    episode_outcome = episode_outcome_of(outcomes, earlier) if over or timeout else None
     hit_truck, hit_car = collision_partners(world, previous.alive, world.collided)
     costs = np.where(driving, truck_stage_costs(world, previous.controls, config), 0.0)
     clearance = truck_clearances(world, driving & previous.alive[:num_trucks])

@@ -11,6 +11,7 @@ import numpy as np
 from marl_highway.drivers import DRIVER
 from marl_highway.env import HighwayEnv
 from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
+from marl_highway.render import outcome_caption, with_caption
 
 
 @dataclass(frozen=True, eq=False)
@@ -19,8 +20,8 @@ class EpisodeResult:
 
     Attributes:
         seed: the scenario seed.
-        outcome: ``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"`` or
-            ``"timeout"`` (see ``HighwayEnv``).
+        outcome: ``"success"``, ``"collision"``, ``"off_road"``, ``"missed_exit"``,
+            ``"timeout"`` or, among several trucks, ``"car_crash"`` (see ``HighwayEnv``).
         time_s: simulated time at the end, s.
         steps: env steps taken.
         total_cost: sum of the truck's stage costs (paper eq. 13) over the episode.
@@ -44,15 +45,15 @@ class EpisodeResult:
     time_s: float
     steps: int
     total_cost: float
-    returns: dict[str, float]
-    states: np.ndarray
-    actions: np.ndarray
-    alive: np.ndarray
-    cooperativeness: np.ndarray
-    diagnostics: list[Any] = field(default_factory=list)
-    frames: list[np.ndarray] = field(default_factory=list)
+    returns: dict[str, float] = field(repr=False)
+    states: np.ndarray = field(repr=False)
+    actions: np.ndarray = field(repr=False)
+    alive: np.ndarray = field(repr=False)
+    cooperativeness: np.ndarray = field(repr=False)
+    diagnostics: list[Any] = field(default_factory=list, repr=False)
+    frames: list[np.ndarray] = field(default_factory=list, repr=False)
     trucks: list[dict[str, Any]] = field(default_factory=list)
-    truck_diagnostics: dict[str, list[Any]] = field(default_factory=dict)
+    truck_diagnostics: dict[str, list[Any]] = field(default_factory=dict, repr=False)
 
     @property
     def success(self) -> bool:
@@ -113,6 +114,21 @@ def act_all(policies: Mapping[str, Policy], observations: Mapping[str, np.ndarra
     return actions
 
 
+@dataclass
+class _Trace:
+    """An episode's world states ``(V, 5)``, alive masks ``(V,)`` and applied controls
+    ``(V, 2)``, one per step."""
+
+    states: list[np.ndarray]
+    alive: list[np.ndarray]
+    actions: list[np.ndarray]
+
+    def record(self, env: HighwayEnv) -> None:
+        self.actions.append(env.applied_controls)
+        self.states.append(env.world.state)
+        self.alive.append(env.world.alive)
+
+
 def run_episode(
     env: HighwayEnv,
     policies: Mapping[str, Policy],
@@ -128,23 +144,20 @@ def run_episode(
     Every distinct policy object is reset once with a seed derived from ``seed``. Frames are
     recorded when ``record_frames`` and the env renders ``"rgb_array"``; ``overlays()``,
     called after every step, gives the ``marl_highway.render.Overlay`` lines drawn on that
-    step's frame (e.g. the truck's plans, from its policy).
+    step's frame (e.g. the truck's plans, from its policy); the last frame says why the
+    episode ended (``render.outcome_caption``).
     """
     reset_policies(env, policies, seed)
     observations, infos = env.reset(seed=seed, options=options)
-    world = env.world
-    states, alive, actions_taken, diagnostics, frames = [world.state], [world.alive], [], [], []
+    trace = _Trace([env.world.state], [env.world.alive], [])
     returns = dict.fromkeys(env.possible_agents, 0.0)
+    # the trucks whose policies report what they did (the MPC trucks' StepReport)
     reporting = {
-        agent: policies[agent]
-        for agent in env.truck_agents
-        if isinstance(policies[agent], ReportingPolicy)
+        a: policies[a] for a in env.truck_agents if isinstance(policies[a], ReportingPolicy)
     }
     truck_diagnostics: dict[str, list[Any]] = {agent: [] for agent in reporting}
-    first_truck = env.truck_agents[0]
     record = record_frames and env.render_mode == "rgb_array"
-    if record:
-        frames.append(env.render())
+    frames = [env.render()] if record else []
     summary: dict[str, Any] = {}
     while env.agents:
         # only the agents still in the episode act: a car that crashed has left the road
@@ -152,33 +165,29 @@ def run_episode(
         for agent, policy in reporting.items():
             if agent in actions:
                 truck_diagnostics[agent].append(policy.diagnostics)
-        if first_truck in reporting and first_truck in actions:
-            diagnostics.append(reporting[first_truck].diagnostics)
         observations, rewards, _, _, infos = env.step(actions)
-        world = env.world
-        actions_taken.append(env.applied_controls)
-        states.append(world.state)
-        alive.append(world.alive)
-        for agent, reward in rewards.items():
-            returns[agent] += reward
-        for info in infos.values():
-            if "episode_summary" in info:
-                summary = info["episode_summary"]
-                break
+        trace.record(env)
+        returns.update({agent: returns[agent] + reward for agent, reward in rewards.items()})
+        summary = next((i["episode_summary"] for i in infos.values() if "episode_summary" in i), {})
         if record:
             frames.append(env.frame(overlays()) if overlays is not None else env.render())
+    if record and summary:
+        frames[-1] = with_caption(frames[-1], outcome_caption(summary))
+    world = env.world
     return EpisodeResult(
         seed=seed,
         outcome=summary.get("outcome", "timeout"),
         time_s=float(world.time),
-        steps=len(actions_taken),
+        steps=len(trace.actions),
         total_cost=float(summary.get("total_cost", 0.0)),
         returns=returns,
-        states=np.stack(states),
-        actions=np.stack(actions_taken) if actions_taken else np.zeros((0, world.num_vehicles, 2)),
-        alive=np.stack(alive),
+        states=np.stack(trace.states),
+        actions=(
+            np.stack(trace.actions) if trace.actions else np.zeros((0, world.num_vehicles, 2))
+        ),
+        alive=np.stack(trace.alive),
         cooperativeness=world.driver[:, DRIVER["cooperativeness"]].copy(),
-        diagnostics=diagnostics,
+        diagnostics=truck_diagnostics.get(env.truck_agents[0], []),
         frames=frames,
         trucks=list(summary.get("trucks", [])),
         truck_diagnostics=truck_diagnostics,

@@ -111,6 +111,8 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
     ``c ~ U(feasible_cooperativeness, 1)``. So a lane change is possible if the truck lines
     up with that car and gauges it, but it is not by construction the car beside the truck.
     """
+    # Long by design: the order of the generator's draws is the seed contract (same seed,
+    # same scenario, bit for bit); kept as one sequence so that the order stays in view.
     road, truck, car, scen = config.road, config.truck, config.car, config.scenario
     num_cars = scen.num_cars
     num_trucks = config.num_trucks

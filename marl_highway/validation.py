@@ -1,8 +1,9 @@
 """Validation helpers shared by every configuration in every layer.
 
-Each raises ``ValueError`` with one message form: ``Owner.name = value is not allowed;
-expected ...``, naming the argument, the value and what is allowed. ``owner`` is the class
-(or function) whose argument is checked; pass ``""`` for a bare argument name.
+Each raises ``ConfigError`` (a ``ValueError``) with one message form: ``Owner.name = value is
+not allowed; expected ...``, naming the argument, the value and what is allowed, each also a
+field of the error. ``owner`` is the class (or function) whose argument is checked; pass
+``""`` for a bare argument name.
 """
 
 from __future__ import annotations
@@ -15,11 +16,21 @@ def _label(owner: str, name: str) -> str:
     return f"{owner}.{name}" if owner else name
 
 
+class ConfigError(ValueError):
+    """A value that is not allowed: ``owner`` (the class or function, ``""`` for a bare
+    argument), the argument ``name``, the ``value`` and what is ``allowed``, as fields (a
+    command line maps ``name`` to its flag) and in the message."""
+
+    def __init__(self, owner: str, name: str, value: object, allowed: str) -> None:
+        super().__init__(f"{_label(owner, name)} = {value!r} is not allowed; {allowed}")
+        self.owner, self.name, self.value, self.allowed = owner, name, value, allowed
+
+
 def require(condition: bool, owner: str, name: str, value: object, allowed: str) -> None:
-    """Raise ``ValueError`` naming ``owner.name``, ``value`` and ``allowed`` unless
+    """Raise ``ConfigError`` naming ``owner.name``, ``value`` and ``allowed`` unless
     ``condition`` holds."""
     if not condition:
-        raise ValueError(f"{_label(owner, name)} = {value!r} is not allowed; {allowed}")
+        raise ConfigError(owner, name, value, allowed)
 
 
 def is_number(value: object) -> bool:

@@ -150,6 +150,19 @@ class FixedRosterEnv(ParallelEnv):
         self.env.close()
 
 
+def _check_vector_arguments(num_envs, agents, truck_policy, num_cpus, base_class, frame) -> None:
+    check_integer("vector_env", "num_envs", num_envs, 1)
+    check_integer("vector_env", "num_cpus", num_cpus, 0)
+    check_choice("vector_env", "agents", agents, ("cars", "all"))
+    check_choice("vector_env", "base_class", base_class, ("gymnasium", "stable_baselines3"))
+    check_choice("vector_env", "frame", frame, FRAMES)
+    if agents == "all" and truck_policy is not None:
+        raise ValueError(
+            "vector_env: truck_policy is not allowed with agents='all' (the truck is trained); "
+            "expected agents='cars'"
+        )
+
+
 def vector_env(
     num_envs: int = 1,
     *,
@@ -189,16 +202,7 @@ def vector_env(
     with actions ``(E, 2)`` gives ``(observations, rewards, terminations, truncations,
     infos)``; a highway whose episode ended resets itself (SuperSuit's convention).
     """
-    check_integer("vector_env", "num_envs", num_envs, 1)
-    check_integer("vector_env", "num_cpus", num_cpus, 0)
-    check_choice("vector_env", "agents", agents, ("cars", "all"))
-    check_choice("vector_env", "base_class", base_class, ("gymnasium", "stable_baselines3"))
-    check_choice("vector_env", "frame", frame, FRAMES)
-    if agents == "all" and truck_policy is not None:
-        raise ValueError(
-            "vector_env: truck_policy is not allowed with agents='all' (the truck is trained); "
-            "expected agents='cars'"
-        )
+    _check_vector_arguments(num_envs, agents, truck_policy, num_cpus, base_class, frame)
     try:
         import supersuit
     except ImportError as error:
@@ -216,81 +220,8 @@ def vector_env(
 
 def sb3_vec_env(stacked: Any):
     """Stable-Baselines3's whole ``VecEnv`` interface over a SuperSuit gymnasium vector env
-    of highways (``vector_env``): ``reset`` returns observations (infos in
-    ``reset_infos``), ``step_wait`` gives ``dones`` with ``terminal_observation`` and
-    ``TimeLimit.truncated`` in the infos, ``seed(s)`` seeds highway ``h`` with ``s + h`` at
-    the next reset, and ``get_attr`` / ``set_attr`` / ``env_method`` / ``env_is_wrapped``
-    reach the highway (``FixedRosterEnv``) behind each entry. SuperSuit's own SB3 wrapper
-    (3.11.0) lacks ``seed`` and ``get_attr``, so ``PPO(..., seed=S)`` cannot use it."""
-    from stable_baselines3.common.vec_env import VecEnv
+    of highways (``vector_env``): a ``marl_highway.sb3.HighwayVecEnv`` (that module imports
+    SB3, so it is loaded only here)."""
+    from marl_highway.sb3 import HighwayVecEnv
 
-    highways = [vec.par_env for vec in getattr(stacked, "vec_envs", [])]
-    if not highways:
-        raise ValueError(
-            "vector_env: base_class='stable_baselines3' needs num_cpus=0 (the highways "
-            "must live in this process for get_attr and env_method); got worker processes"
-        )
-    per_highway = stacked.num_envs // len(highways)
-
-    class HighwayVecEnv(VecEnv):
-        """``vector_env(..., base_class="stable_baselines3")``; see ``sb3_vec_env``."""
-
-        def __init__(self) -> None:
-            self.stacked = stacked
-            self.render_mode = highways[0].render_mode
-            super().__init__(stacked.num_envs, stacked.observation_space, stacked.action_space)
-            self._actions = None
-
-        def _highways(self, indices) -> list[Any]:
-            return [highways[i // per_highway] for i in self._get_indices(indices)]
-
-        def reset(self):
-            seeds = getattr(self, "_seeds", [])
-            seed = None if not seeds or seeds[0] is None else int(seeds[0])
-            observations, infos = self.stacked.reset(seed=seed)
-            self._reset_seeds()
-            self.reset_infos = list(infos)
-            return observations
-
-        def seed(self, seed: int | None = None):
-            self._seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
-            return [None if seed is None else seed + h for h in range(len(highways))]
-
-        def step_async(self, actions) -> None:
-            self._actions = actions
-
-        def step_wait(self):
-            observations, rewards, terminations, truncations, infos = self.stacked.step(
-                self._actions
-            )
-            dones = np.logical_or(terminations, truncations)
-            infos = [dict(info) for info in infos]
-            for index in np.flatnonzero(dones):
-                infos[index]["TimeLimit.truncated"] = bool(
-                    truncations[index] and not terminations[index]
-                )
-            return observations, np.asarray(rewards, dtype=np.float32), dones, infos
-
-        def close(self) -> None:
-            self.stacked.close()
-
-        def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-            return [getattr(highway, attr_name) for highway in self._highways(indices)]
-
-        def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-            for highway in self._highways(indices):
-                setattr(highway, attr_name, value)
-
-        def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
-            return [
-                getattr(highway, method_name)(*args, **kwargs)
-                for highway in self._highways(indices)
-            ]
-
-        def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-            return [isinstance(highway, wrapper_class) for highway in self._highways(indices)]
-
-        def get_images(self):
-            return [highway.render() for highway in highways]
-
-    return HighwayVecEnv()
+    return HighwayVecEnv(stacked)

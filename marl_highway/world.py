@@ -173,12 +173,8 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
     controls, new_state, alive, collided, off_road = step_kernel(
         world.state,
         np.ascontiguousarray(actions, dtype=np.float64),
-        world.max_steer,
-        world.max_accel,
-        world.wheelbase,
-        world.front_length,
-        world.rear_length,
-        world.width,
+        (world.max_steer, world.max_accel, world.wheelbase),
+        (world.front_length, world.rear_length, world.width),
         world.alive,
         float(world.road.width),
         float(dt),
@@ -198,25 +194,14 @@ def step_world(world: World, actions: np.ndarray, dt: float, *, detect: bool = T
 
 
 @numba.njit(cache=True)
-def step_kernel(
-    state,
-    actions,
-    max_steer,
-    max_accel,
-    wheelbase,
-    front_length,
-    rear_length,
-    width,
-    alive,
-    road_width,
-    dt,
-    num_trucks,
-    detect,
-):
+def step_kernel(state, actions, limits, sizes, alive, road_width, dt, num_trucks, detect):
     """``step_world``'s arrays in one compiled call (one dispatch instead of two, no numpy
     mask arithmetic): ``advance_vehicles``, then, with ``detect``, ``contacts_kernel`` on the
-    moved vehicles. Returns ``(controls (V, 2), new_state (V, 5), alive, collided, off_road)``,
-    the last three ``(V,)`` bool."""
+    moved vehicles. ``limits = (max_steer, max_accel, wheelbase)`` and ``sizes =
+    (front_length, rear_length, width)``, each ``(V,)`` float64. Returns ``(controls (V, 2),
+    new_state (V, 5), alive, collided, off_road)``, the last three ``(V,)`` bool."""
+    max_steer, max_accel, wheelbase = limits
+    front_length, rear_length, width = sizes
     controls, moved, new_state = advance_vehicles(
         state, actions, max_steer, max_accel, wheelbase, rear_length, alive, dt, num_trucks
     )

@@ -20,11 +20,11 @@ from policies.idm import idm_acceleration
 from policies.mpc.config import MPCConfig
 
 ORACLE_SPEED_OFFSETS = (0.0, -1.0, 1.0, -2.0)
+"""m/s relative to the reference speed, in the order the strategies are tried."""
 
 FOLLOWING = DriverParams(1e3, 1.0, 2.0, 2.0, 3.0, 0.0)
 """The oracle's car following: IDM's interaction term only (a desired speed out of reach;
 the speed offset is tracked on its own), 1 s headway, 2 m jam distance."""
-"""m/s relative to the reference speed, in the order the strategies are tried."""
 
 
 @dataclass(frozen=True)

@@ -1,22 +1,36 @@
-"""The decision manager and the MPC truck policy (three controllers + decision manager)."""
+"""The MPC truck policy: three controllers and a decision manager, composed with a coupling.
+
+A ``Coupling`` says how each controller of a step gets its prediction: ``PredictAlongPlan``
+(here: predict along the controller's shifted previous plan, then solve once) or one of
+``coupling``'s (decoupled prediction, Algorithm 1). The policy itself does the rest, in named
+steps: observe, plan every controller, fall back where a solve failed, decide, report.
+"""
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from marl_highway.config import EnvConfig
-from marl_highway.validation import check_integer, check_integers, check_number, check_numbers
+from marl_highway.validation import check_integer
 from marl_highway.world import OBS
+from policies.decision import DecisionConfig, decide, derived_exit_weight
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
 from policies.mpc.controller import NON_FINITE_PREDICTION
 from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
+from policies.reports import (
+    ControllerReport,
+    OtherTrucksReport,
+    PlanOutcome,
+    StepReport,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -26,120 +40,100 @@ predictor (``coupling.Predictor`` is the full protocol)."""
 
 
 @dataclass(frozen=True)
-class DecisionConfig:
-    """Weights of the decision manager (paper eq. decision-manager).
+class PlanningStep:
+    """What the controllers of one control step share.
 
-    ``J = q_e f_e^j + q_c f_c^j + q_s f_s^j``: ``f_e^j`` the controller's optimal cost,
-    ``f_c^j = sum_i rho^i [H(i) != j]`` over the last ``memory`` decisions ``H(i)`` (newest
-    ``i = 0``) whose target lane differs from ``j``'s, with forgetting factor ``rho``,
-    ``f_s^j = (1 - (d / d_max)^gamma) [j != j*]`` with ``d`` the distance to the exit and
-    ``j*`` the controller that leads towards the exit lane (``rc``; ``nc`` once in it).
-    Sources of the defaults: ``docs/parameters.md``.
-    """
+    ``history``: ``(H, K + 1, F)`` float32, the truck's last observations, newest last;
+    ``x0``: ``(5,)`` float64 ``[p_x, p_y, v_x, theta_1, theta_2]`` (m, m, m/s, rad, rad);
+    ``lane``: the truck's lane; ``previous_input``: ``(2,)`` the input applied last step
+    ``[delta (rad), a (m/s^2)]``; ``index``: control steps since ``reset`` (0-based)."""
 
-    cost_weight: float = 1.0
-    """``q_e``."""
-    switch_weight: float = 50.0
-    """``q_c`` per previous decision with another target lane."""
-    memory: int = 10
-    """``m``, previous decisions remembered."""
-    forgetting: float = 0.9
-    """``rho`` in [0, 1], weight of a decision ``i`` steps old is ``rho^i``."""
-    exit_weight: float | None = None
-    """``q_s``; None derives it from the planner (``derived_exit_weight``): twice the cost
-    of a blocked lane change over the horizon, divided by ``f_s`` at the start, so that
-    from the start the truck prefers the lane change, whose constraints let it only lean
-    towards the marker (gauge) until the prediction shows a gap."""
-    blocked_margin: float = 2.0
-    """How many blocked lane changes' costs ``q_s f_s`` is worth at the start when
-    ``exit_weight`` is derived."""
-    exit_horizon: float = 2000.0
-    """``d_max`` in m (larger than the initial distance to the exit)."""
-    exit_exponent: float = 0.4
-    """``gamma`` in [0, 1]."""
-
-    def __post_init__(self) -> None:
-        weights = ("cost_weight", "switch_weight", "exit_horizon", "blocked_margin")
-        check_numbers(self, weights, positive=False)
-        if self.exit_weight is not None:
-            check_number("DecisionConfig", "exit_weight", self.exit_weight, minimum=0)
-        check_integers(self, ("memory",), 0)
-        check_number("DecisionConfig", "exit_exponent", self.exit_exponent, minimum=0, maximum=1)
-        check_number("DecisionConfig", "forgetting", self.forgetting, minimum=0, maximum=1)
-
-
-def exit_cost(distance_to_exit: float, config: DecisionConfig) -> float:
-    """``1 - (d / d_max)^gamma``, clipped to [0, 1]: 0 far from the exit, 1 at it."""
-    ratio = min(max(distance_to_exit / config.exit_horizon, 0.0), 1.0)
-    return 1.0 - ratio**config.exit_exponent
-
-
-def blocked_lane_change_cost(env: EnvConfig, controller: LaneController) -> float:
-    """The objective of a lane change that stays blocked over the whole horizon: the joint
-    held at the deepest lean the constraints allow beside a car centred in the target lane
-    (its half width, the lateral margin ``d_y`` and the span ``d_w`` from the target lane's
-    centre), at the reference speed: ``(N q_y + P_yy) e^2``."""
-    problem = controller.problem
-    lean_error = 0.5 * env.car.width + problem.config.lateral_margin + problem.span
-    stages = problem.config.horizon * env.cost.lateral
-    return float((stages + controller.terminal_matrix[1, 1]) * lean_error**2)
-
-
-def derived_exit_weight(
-    env: EnvConfig, controller: LaneController, config: DecisionConfig
-) -> float:
-    """``q_s`` such that ``q_s f_s`` at the truck's start (``exit_position`` ahead) is
-    ``blocked_margin`` blocked lane changes (``blocked_lane_change_cost``)."""
-    start = exit_cost(env.road.exit_position, config)
-    return config.blocked_margin * blocked_lane_change_cost(env, controller) / max(start, 1e-9)
-
-
-def decide(
-    costs: dict[Maneuver, float],
-    lane: int,
-    distance_to_exit: float,
-    history: Sequence[int],
-    config: DecisionConfig,
-) -> tuple[Maneuver, dict[Maneuver, float]]:
-    """The decision and every controller's total decision cost.
-
-    ``costs`` holds the optimal cost of each controller that was solved (inf if it failed);
-    ``history`` the target lanes of the previous decisions, newest last.
-    """
-    desired = Maneuver.RIGHT if lane > 0 else Maneuver.KEEP
-    remembered = list(history)[-config.memory :] if config.memory else []
-    exit_term = exit_cost(distance_to_exit, config)
-    totals: dict[Maneuver, float] = {}
-    for maneuver, cost in costs.items():
-        target = lane + maneuver.lane_offset
-        switches = sum(
-            config.forgetting**age
-            for age, previous in enumerate(reversed(remembered))
-            if previous != target
-        )
-        totals[maneuver] = (
-            config.cost_weight * cost
-            + config.switch_weight * switches
-            + config.exit_weight * exit_term * (maneuver is not desired)
-        )
-    return min(totals, key=lambda m: (totals[m], list(Maneuver).index(m))), totals
-
-
-@dataclass
-class StepDiagnostics:
-    """What the planner did on one control step."""
-
-    decision: str
+    history: np.ndarray
+    x0: np.ndarray
     lane: int
-    costs: dict[str, float]
-    decision_costs: dict[str, float]
-    statuses: dict[str, str]
-    iterations: dict[str, int]
-    fallback: bool
-    solver_failures: int
-    solve_time: float
-    step_time: float
-    extra: dict[str, Any] = field(default_factory=dict)
+    previous_input: np.ndarray
+    index: int
+
+    def solve(
+        self, controller: LaneController, prediction: Prediction, guess: Solution | None
+    ) -> Solution:
+        """``controller``'s solve from this step's state against ``prediction``."""
+        return controller.solve(self.x0, self.previous_input, self.lane, prediction, guess)
+
+
+@runtime_checkable
+class Coupling(Protocol):
+    """How the controllers of a step get their predictions (the seam for a coupling of
+    your own). Called by ``MPCTruckPolicy`` in this order each step: ``begin_step`` once,
+    ``plan`` per controller (keep lane, change left, change right, where they exist),
+    ``end_step`` once with the chosen plan; ``reset`` per episode."""
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the previous episode; reseed the predictor."""
+        ...
+
+    def begin_step(self, step: PlanningStep) -> None:
+        """Work every controller of the step shares (e.g. one decoupled prediction)."""
+        ...
+
+    def plan(
+        self, controller: LaneController, step: PlanningStep, guess: Solution | None
+    ) -> PlanOutcome:
+        """``controller``'s plan for ``step``; ``guess`` is its shifted previous solution
+        (None on a cold start), the warm start."""
+        ...
+
+    def end_step(self, step: PlanningStep, plan: Solution) -> OtherTrucksReport | None:
+        """After the decision: ``plan`` is the chosen one. Returns what the coupling knows of
+        other trucks (None alone on the road)."""
+        ...
+
+
+def initial_plan(controller: LaneController, x0: np.ndarray, guess: Solution | None) -> EgoPlan:
+    """The plan a step starts from: the shifted previous solution, or on a cold start the
+    controller's straight initial guess."""
+    if guess is None:
+        states, inputs, _ = controller.unpack(controller.initial_guess(x0))
+        return EgoPlan(states=states, inputs=inputs)
+    return EgoPlan(states=guess.states, inputs=guess.inputs)
+
+
+class PredictAlongPlan:
+    """Predict along each controller's initial plan (``initial_plan``), then solve once: the
+    planner with a predictor and no coupling. ``predict`` defaults to constant velocity
+    over the env's step ``dt`` s."""
+
+    def __init__(self, dt: float, predict: PredictFunction | None = None) -> None:
+        self.predict = (
+            functools.partial(constant_velocity_prediction, dt=dt) if predict is None else predict
+        )
+
+    def reset(self, seed: int | None = None) -> None:
+        """Stateless: the predictor's reset is its owner's."""
+
+    def begin_step(self, step: PlanningStep) -> None:
+        """Nothing shared."""
+
+    def plan(
+        self, controller: LaneController, step: PlanningStep, guess: Solution | None
+    ) -> PlanOutcome:
+        prediction = self.predict(step.history, initial_plan(controller, step.x0, guess))
+        solution = step.solve(controller, prediction, guess)
+        return PlanOutcome(solution, prediction, solution.solve_time)
+
+    def end_step(self, step: PlanningStep, plan: Solution) -> OtherTrucksReport | None:
+        return None
+
+
+def available_maneuvers(lane: int, num_lanes: int) -> list[Maneuver]:
+    """The controllers that make sense in ``lane``: keep lane, and a change towards each
+    neighbouring lane that exists."""
+    maneuvers = [Maneuver.KEEP]
+    if lane < num_lanes - 1:
+        maneuvers.append(Maneuver.LEFT)
+    if lane > 0:
+        maneuvers.append(Maneuver.RIGHT)
+    return maneuvers
 
 
 class MPCTruckPolicy:
@@ -147,22 +141,18 @@ class MPCTruckPolicy:
 
     ``act(observation)`` takes the truck's observation (see ``marl_highway.HighwayEnv``) and
     returns ``[delta (rad), a (m/s^2)]``. Each control step, for every controller that makes
-    sense in the current lane: start from the shifted previous solution, ask ``predict`` for
-    the surrounding vehicles conditioned on that shifted plan, solve, then let the decision
-    manager pick. ``predict(history, ego_plan) -> Prediction`` is injected (default: constant
-    velocity), with ``history`` the last ``history_length`` observations, newest last.
+    sense in the current lane, the ``coupling`` (a ``Coupling``; default ``PredictAlongPlan``
+    with constant-velocity predictions) plans from the shifted previous solution, then the
+    decision manager (``decision``, ``policies.decision``) picks. ``history_length``
+    observations are kept for the predictor, newest last.
 
     A failed solve never raises: the controller falls back to its shifted previous plan; the
     failure is counted in ``solver_failures`` (a prediction with NaN or infinite states, on
     which no solve is tried, in ``prediction_failures``, logged once) and reported in
-    ``diagnostics`` (a
-    ``StepDiagnostics`` of the last step). If every controller fails the first input of the
-    shifted plan of the last decision is applied (zero steering, gentle braking without
-    one). Picklable: the solvers are rebuilt in the process that unpickles it.
-
-    After each ``act``, for pictures and analysis: ``plans`` maps each controller of the
-    step to its ``Solution`` (the shifted previous plan where a solve failed) and
-    ``predictions`` to the ``Prediction`` its final plan was made against.
+    ``diagnostics``, a ``policies.reports.StepReport`` of the last step (the plans and
+    predictions of every controller included). If every controller fails the first input
+    of the shifted plan of the last decision is applied (zero steering, gentle braking
+    without one). Picklable: the solvers are rebuilt in the process that unpickles it.
     """
 
     def __init__(
@@ -170,7 +160,7 @@ class MPCTruckPolicy:
         env: EnvConfig,
         config: MPCConfig | None = None,
         decision: DecisionConfig | None = None,
-        predict: PredictFunction | None = None,
+        coupling: Coupling | None = None,
         history_length: int = 10,
     ) -> None:
         if not isinstance(env, EnvConfig):
@@ -178,112 +168,121 @@ class MPCTruckPolicy:
                 f"{type(self).__name__}.env = {env!r} is not allowed; expected the env's "
                 "EnvConfig (env.config), from which the planner takes dt, limits and costs"
             )
+        if coupling is not None and not isinstance(coupling, Coupling):
+            raise ValueError(
+                f"{type(self).__name__}.coupling = {coupling!r} is not allowed; expected a "
+                "policies.Coupling (reset, begin_step, plan, end_step)"
+            )
+        check_integer(type(self).__name__, "history_length", history_length, 1)
         self.env = env
         self.road = env.road
-        self.truck = env.truck
         self.config = MPCConfig() if config is None else config
-        self.decision = DecisionConfig() if decision is None else decision
-        self.predict = predict
-        check_integer(type(self).__name__, "history_length", history_length, 1)
+        self.coupling = PredictAlongPlan(env.dt) if coupling is None else coupling
         self.history_length = history_length
         self.controllers = {m: LaneController(m, env, self.config) for m in Maneuver}
-        if self.decision.exit_weight is None:
-            weight = derived_exit_weight(env, self.controllers[Maneuver.RIGHT], self.decision)
-            self.decision = replace(self.decision, exit_weight=weight)
-        self.reset()
+        decision = DecisionConfig() if decision is None else decision
+        if decision.exit_weight is None:
+            weight = derived_exit_weight(env, self.controllers[Maneuver.RIGHT], decision)
+            decision = replace(decision, exit_weight=weight)
+        self.decision = decision
+        self._forget()
 
-    def reset(self, seed: int | None = None) -> None:
-        """Forget the previous episode (plans, warm starts, decisions, counters)."""
-        del seed  # the planner is deterministic
+    def _forget(self) -> None:
         self.history: deque[np.ndarray] = deque(maxlen=self.history_length)
         self.solutions: dict[Maneuver, Solution] = {}
-        self.plans: dict[Maneuver, Solution] = {}
-        self.predictions: dict[Maneuver, Prediction | None] = {}
-        self.latest_prediction: Prediction | None = None
         self.decisions: list[int] = []
         self.previous_input = np.zeros(2)
-        self.last_decision: Maneuver | None = None
         self.lane: int | None = None
+        self.step_index = 0
         self.solver_failures = 0
         self.prediction_failures = 0
-        self.diagnostics: StepDiagnostics | None = None
+        self.diagnostics: StepReport | None = None
 
-    # -- the pieces a coupled planner overrides -----------------------------------------------
-    def begin_step(self, history: np.ndarray, x0: np.ndarray) -> None:
-        """Called once per control step before the controllers plan (a hook for work that
-        all controllers share, such as one decoupled prediction)."""
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the previous episode (plans, warm starts, decisions, counters) and reset
+        the coupling (which reseeds its predictor with ``seed``)."""
+        self._forget()
+        self.coupling.reset(seed=seed)
 
-    def prediction_for(self, history: np.ndarray, plan: EgoPlan) -> Prediction:
-        if self.predict is None:
-            prediction = constant_velocity_prediction(history, plan, self.env.dt)
-        else:
-            prediction = self.predict(history, plan)
-        self.latest_prediction = prediction
-        return prediction
+    @property
+    def last_decision(self) -> Maneuver | None:
+        """The controller chosen on the last step (None before the first)."""
+        return None if self.diagnostics is None else self.diagnostics.maneuver
 
-    def plan(
-        self,
-        controller: LaneController,
-        x0: np.ndarray,
-        lane: int,
-        history: np.ndarray,
-        guess: Solution | None,
-    ) -> tuple[Solution, dict[str, Any]]:
-        """One controller's plan for this step: predict along the shifted previous plan (or a
-        straight cold-start plan), then solve once. Returns the solution and extra
-        diagnostics (``solve_time``, s, when it solved more than once).
-        ``coupling.PPDMPCPolicy`` replaces this with Algorithm 1."""
-        plan = self.guess_plan(controller, x0, guess)
-        prediction = self.prediction_for(history, plan)
-        solution = controller.solve(
-            x0, self.previous_input, lane, self.truck.reference_speed, prediction, guess
-        )
-        return solution, {}
-
-    def guess_plan(
-        self, controller: LaneController, x0: np.ndarray, guess: Solution | None
-    ) -> EgoPlan:
-        if guess is None:
-            states, inputs, _ = controller.unpack(controller.initial_guess(x0))
-        else:
-            states, inputs = guess.states, guess.inputs
-        return EgoPlan(states=states, inputs=inputs)
-
-    # -- acting -------------------------------------------------------------------------------
+    # -- acting, in named steps -----------------------------------------------------------------
     def act(self, observation: np.ndarray) -> np.ndarray:
         start = time.perf_counter()
+        step = self._observe(observation)
+        self.coupling.begin_step(step)
+        maneuvers = available_maneuvers(step.lane, self.road.num_lanes)
+        guesses = {m: self._guess(m, step) for m in maneuvers}
+        outcomes = {m: self.coupling.plan(self.controllers[m], step, guesses[m]) for m in maneuvers}
+        reports, failures, bad_predictions = self._fall_back(outcomes, guesses)
+        chosen, totals, fallback = self._decide(reports, step)
+        plan = reports[chosen].plan
+        if plan.inputs.shape[0] and np.all(np.isfinite(plan.inputs[0])):
+            action = plan.inputs[0].copy()
+        else:
+            action = np.array([0.0, -1.0])
+        other_trucks = self.coupling.end_step(step, plan)
+        self.solutions = {m: r.plan for m, r in reports.items() if r.plan.lam_x is not None}
+        self.decisions.append(step.lane + chosen.lane_offset)
+        self.lane = step.lane
+        self.previous_input = action
+        self.step_index += 1
+        self.solver_failures += failures
+        self.prediction_failures += bad_predictions
+        untimed = sum(outcome.untimed_s for outcome in outcomes.values())
+        self.diagnostics = StepReport(
+            decision=chosen.value,
+            lane=step.lane,
+            costs={m.value: float(self._cost(r.plan)) for m, r in reports.items()},
+            decision_costs={m.value: float(c) for m, c in totals.items()},
+            statuses={m.value: r.status for m, r in reports.items()},
+            iterations={m.value: r.plan.iterations for m, r in reports.items()},
+            fallback=fallback or not plan.success,
+            solver_failures=failures,
+            prediction_failures=bad_predictions,
+            solve_time=sum(outcome.solve_time for outcome in outcomes.values()),
+            step_time=time.perf_counter() - start - untimed,
+            controllers={m.value: r for m, r in reports.items()},
+            other_trucks=other_trucks,
+        )
+        return action
+
+    def _observe(self, observation: np.ndarray) -> PlanningStep:
         observation = np.asarray(observation, dtype=np.float32)
         self.history.append(observation)
-        history = np.stack(self.history)
-        own = observation[0].astype(np.float64)
-        x0 = own[OBS["p_x"] : OBS["theta_2"] + 1]
-        lane = int(self.road.lane_of(x0[1]))
-        maneuvers = [Maneuver.KEEP]
-        if lane < self.road.num_lanes - 1:
-            maneuvers.append(Maneuver.LEFT)
-        if lane > 0:
-            maneuvers.append(Maneuver.RIGHT)
+        x0 = observation[0].astype(np.float64)[OBS["p_x"] : OBS["theta_2"] + 1]
+        return PlanningStep(
+            history=np.stack(self.history),
+            x0=x0,
+            lane=int(self.road.lane_of(x0[1])),
+            previous_input=self.previous_input,
+            index=self.step_index,
+        )
 
-        self.begin_step(history, x0)
-        solutions: dict[Maneuver, Solution] = {}
-        predictions: dict[Maneuver, Prediction | None] = {}
-        extras: dict[str, Any] = {}
+    def _guess(self, maneuver: Maneuver, step: PlanningStep) -> Solution | None:
+        """The controller's warm start: its previous solution shifted one step on."""
+        previous = self.solutions.get(maneuver)
+        if previous is None:
+            return None
+        guess = self.controllers[maneuver].shift(previous, step.x0)
+        if step.lane != self.lane:
+            # a new lane is a new problem (other references and constraints): the shifted
+            # plan is still a good primal guess, its multipliers are not
+            guess = replace(guess, lam_x=None, lam_g=None)
+        return guess
+
+    def _fall_back(
+        self, outcomes: dict[Maneuver, PlanOutcome], guesses: dict[Maneuver, Solution | None]
+    ) -> tuple[dict[Maneuver, ControllerReport], int, int]:
+        """Every controller's report, with the shifted previous plan (its guess) where its
+        solve failed, and the step's solver and prediction failures."""
+        reports: dict[Maneuver, ControllerReport] = {}
         failures = bad_predictions = 0
-        solve_time = 0.0
-        for maneuver in maneuvers:
-            controller = self.controllers[maneuver]
-            previous = self.solutions.get(maneuver)
-            guess = controller.shift(previous, x0) if previous is not None else None
-            if guess is not None and lane != self.lane:
-                # a new lane is a new problem (other references and constraints): the shifted
-                # plan is still a good primal guess, its multipliers are not
-                guess = replace(guess, lam_x=None, lam_g=None)
-            self.latest_prediction = None
-            solution, extra = self.plan(controller, x0, lane, history, guess)
-            predictions[maneuver] = self.latest_prediction
-            solve_time += extra.get("solve_time", solution.solve_time)
-            if extra:
-                extras[maneuver.value] = extra
+        for maneuver, outcome in outcomes.items():
+            solution = outcome.solution
             if not solution.success and solution.status == NON_FINITE_PREDICTION:
                 bad_predictions += 1
                 if not self.prediction_failures and bad_predictions == 1:
@@ -295,48 +294,27 @@ class MPCTruckPolicy:
                     )
             elif not solution.success:
                 failures += 1
-            if not solution.success:
-                # keep the shifted previous plan as this controller's plan and warm start
-                if guess is not None:
-                    solution = guess
-            solutions[maneuver] = solution
-        self.solver_failures += failures
-        self.prediction_failures += bad_predictions
+            guess = guesses[maneuver]
+            plan = guess if not solution.success and guess is not None else solution
+            reports[maneuver] = ControllerReport(
+                plan, outcome.prediction, plan.status, outcome.solve_time, outcome.iteration
+            )
+        return reports, failures, bad_predictions
 
-        costs = {
-            m: (s.cost if s.status != "shifted" and np.isfinite(s.cost) else np.inf)
-            for m, s in solutions.items()
-        }
-        distance = self.road.exit_position - x0[0]
+    @staticmethod
+    def _cost(plan: Solution) -> float:
+        return plan.cost if plan.status != "shifted" and np.isfinite(plan.cost) else np.inf
+
+    def _decide(
+        self, reports: dict[Maneuver, ControllerReport], step: PlanningStep
+    ) -> tuple[Maneuver, dict[Maneuver, float], bool]:
+        """The chosen controller, every controller's decision cost and whether no plan was
+        fresh (then the last decision is kept, where it exists)."""
+        costs = {m: self._cost(r.plan) for m, r in reports.items()}
         if all(np.isinf(c) for c in costs.values()):
-            chosen = self.last_decision if self.last_decision in solutions else Maneuver.KEEP
-            totals = dict.fromkeys(costs, np.inf)
-            fallback = True
-        else:
-            chosen, totals = decide(costs, lane, distance, self.decisions, self.decision)
-            fallback = False
-        plan = solutions[chosen]
-        if plan.inputs.shape[0] and np.all(np.isfinite(plan.inputs[0])):
-            action = plan.inputs[0].copy()
-        else:
-            action = np.array([0.0, -1.0])
-        self.solutions = {m: s for m, s in solutions.items() if s.lam_x is not None}
-        self.plans, self.predictions = solutions, predictions
-        self.decisions.append(lane + chosen.lane_offset)
-        self.last_decision = chosen
-        self.lane = lane
-        self.previous_input = action
-        self.diagnostics = StepDiagnostics(
-            decision=chosen.value,
-            lane=lane,
-            costs={m.value: float(c) for m, c in costs.items()},
-            decision_costs={m.value: float(c) for m, c in totals.items()},
-            statuses={m.value: s.status for m, s in solutions.items()},
-            iterations={m.value: s.iterations for m, s in solutions.items()},
-            fallback=fallback or not solutions[chosen].success,
-            solver_failures=failures,
-            solve_time=solve_time,
-            step_time=time.perf_counter() - start,
-            extra=extras,
-        )
-        return action
+            last = self.last_decision
+            chosen = last if last in reports else Maneuver.KEEP
+            return chosen, dict.fromkeys(costs, np.inf), True
+        distance = self.road.exit_position - step.x0[0]
+        chosen, totals = decide(costs, step.lane, distance, self.decisions, self.decision)
+        return chosen, totals, False

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import marl_highway
+from marl_highway.runner import act_all
 from policies import CooperativeIDMPolicy, keep_lane_truck_policy
 
 
@@ -14,3 +17,25 @@ def idm_policies(env: marl_highway.HighwayEnv) -> dict:
         env.config.road, env.config.truck.reference_speed
     )
     return policies
+
+
+def place(env: marl_highway.HighwayEnv, rows: dict[int, list[float]]) -> None:
+    """Put vehicles by hand (a test's setup): ``rows`` maps a roster slot to its state
+    ``[p_x, p_y, v_x, theta_1, theta_2]``, or to ``{column: value}``."""
+    state = env.world.state.copy()
+    for slot, row in rows.items():
+        if isinstance(row, dict):
+            for column, value in row.items():
+                state[slot, column] = value
+        else:
+            state[slot] = row
+    env._world = replace(env.world, state=state)
+
+
+def steps_with(policies: dict, env: marl_highway.HighwayEnv, seed: int, steps: int) -> dict:
+    """Reset ``env`` with ``seed`` and run ``steps`` steps with ``policies``; the last
+    observations."""
+    observations, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        observations, *_ = env.step(act_all(policies, observations))
+    return observations

@@ -100,3 +100,47 @@ def test_an_internal_error_is_exit_1_with_one_line_and_a_traceback_under_debug(
     assert "--debug" in error
     assert main(["--debug", *argv]) == 1
     assert "Traceback" in capsys.readouterr().err
+
+
+def _subcommand(name: str):
+    from coupling.cli import build_parser
+
+    parser = build_parser()
+    actions = [a for a in parser._actions if a.dest == "command" or a.choices]
+    for action in actions:
+        if isinstance(action.choices, dict) and name in action.choices:
+            return action.choices[name]
+    raise AssertionError(f"no subcommand {name}")
+
+
+def test_the_command_lines_defaults_are_the_settings_dataclasses():
+    """Every default is defined once: ``run`` and ``evaluate`` read theirs from
+    ``RunSettings`` and ``SweepSettings`` (whose env fields are the env's)."""
+    from coupling.experiment import RunSettings, SweepSettings
+    from marl_highway.config import EnvConfig
+
+    run, sweep, env = RunSettings(), SweepSettings(), EnvConfig()
+    run_parser, sweep_parser = _subcommand("run"), _subcommand("evaluate")
+    run_args = run_parser.parse_args([])
+    sweep_args = sweep_parser.parse_args([])
+    for settings, args in ((run, run_args), (sweep, sweep_args)):
+        assert (args.cars, args.lanes, args.max_time, args.trucks) == (
+            settings.num_cars,
+            settings.num_lanes,
+            settings.max_time,
+            settings.num_trucks,
+        )
+        assert (settings.num_cars, settings.num_lanes, settings.max_time) == (
+            env.scenario.num_cars,
+            env.road.num_lanes,
+            env.max_time,
+        )
+    assert (run_args.seed, run_args.controller) == (run.seed, run.controller)
+    assert (sweep_args.scenarios, sweep_args.first_seed) == (sweep.scenarios, sweep.first_seed)
+    assert tuple(sweep_args.controllers) == sweep.controllers
+    # flags left unset (None) take the settings' value when the command runs
+    assert run_args.sigma is None and run_args.predictor is None and sweep_args.sigmas is None
+    run_help = " ".join(run_parser.format_help().split())
+    sweep_help = " ".join(sweep_parser.format_help().split())
+    assert f"default {run.sigma})" in run_help and f"default {run.predictor})" in run_help
+    assert "default " + ",".join(f"{s:g}" for s in sweep.sigmas) + ")" in sweep_help

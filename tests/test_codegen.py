@@ -7,6 +7,7 @@ import pytest
 
 import marl_highway
 from coupling import make_policies
+from coupling.tuning import Tuning
 from policies import Maneuver, MPCConfig
 from policies.mpc import codegen
 from policies.mpc.config import LaneProblem
@@ -35,7 +36,7 @@ def test_compiled_functions_drive_exactly_as_the_interpreted_ones():
     results = []
     for mpc in (compiled, interpreted):
         env = marl_highway.parallel_env(num_cars=10, max_time=10.0)
-        policies = make_policies(env.config, "pp-dmpc", "model", 0.5, mpc=mpc)
+        policies = make_policies(env.config, "pp-dmpc", "model", 0.5, tuning=Tuning(mpc=mpc))
         results.append(marl_highway.run_episode(env, policies, seed=3))
     first, second = results
     assert first.steps == second.steps >= 40

@@ -75,7 +75,8 @@ def test_the_prediction_along_the_plan_has_the_car_further_back_than_the_decoupl
     gaps = []
 
     def compare(env, truck, observation):
-        plan = truck.plans.get(Maneuver.RIGHT)
+        report = truck.diagnostics.controllers.get(Maneuver.RIGHT.value)
+        plan = None if report is None else report.plan
         if plan is None or env.world.state[0, 1] < env.config.road.width / 3 + 0.2:
             return  # not leaning yet, or already across the marker
         exact = ModelPredictor(env.config, sigma=0.0)

@@ -7,25 +7,17 @@ import dataclasses
 import re
 from pathlib import Path
 
+import marl_highway
+import policies
 from coupling.dmpc import DMPCConfig
 from coupling.tuning import PredictorTuning
-from marl_highway.config import (
-    CarConfig,
-    CostWeights,
-    EnvConfig,
-    RewardConfig,
-    RoadConfig,
-    ScenarioConfig,
-    TruckConfig,
-)
-from marl_highway.drivers import DriverDistribution
-from policies import DecisionConfig, IDMConfig, MPCConfig
 
 ROOT = Path(__file__).resolve().parent.parent
+world = marl_highway
 CONFIGURATIONS = (
-    RoadConfig, TruckConfig, CarConfig, EnvConfig, CostWeights, RewardConfig,
-    DriverDistribution, IDMConfig, ScenarioConfig, MPCConfig, DecisionConfig, DMPCConfig,
-    PredictorTuning,
+    world.RoadConfig, world.TruckConfig, world.CarConfig, world.EnvConfig, world.CostWeights,
+    world.RewardConfig, world.DriverDistribution, policies.IDMConfig, world.ScenarioConfig,
+    policies.MPCConfig, policies.DecisionConfig, DMPCConfig, PredictorTuning,
 )  # fmt: skip
 
 

@@ -11,7 +11,7 @@ import pytest
 import marl_highway
 from marl_highway.config import EnvConfig
 from marl_highway.runner import act_all
-from tests.helpers import idm_policies
+from tests.helpers import idm_policies, place
 
 
 def action_sequence(env, seed, steps):
@@ -66,7 +66,7 @@ def test_policy_driven_episodes_repeat_across_processes():
 
     code = (
         "import marl_highway, json, sys\n"
-        "from tests.helpers import idm_policies\n"
+        "from tests.helpers import idm_policies, place\n"
         "env = marl_highway.parallel_env(num_cars=10)\n"
         "r = marl_highway.run_episode(env, idm_policies(env), seed=11)\n"
         "sys.stdout.write(r.states.tobytes().hex()[:20000] + str(r.total_cost))\n"
@@ -147,6 +147,7 @@ def test_unknown_agent_raises():
         ({"render_mode": "ascii"}, "render_mode"),
         ({"truck_lane": 3}, "truck_lane"),
         ({"lanes": 3}, "lanes"),
+        ({"exit_position": 3.0}, "exit_position"),
     ],
 )
 def test_invalid_config_names_the_argument_and_what_is_allowed(keywords, name):
@@ -165,10 +166,7 @@ def test_clipping_beyond_limits():
 def test_success_when_the_truck_reaches_the_right_lane():
     env = marl_highway.parallel_env(num_cars=0)
     env.reset(seed=0)
-    world = env.world
-    state = world.state.copy()
-    state[0, 1] = world.road.lane_centre(0) + 0.1
-    env._world = replace(world, state=state)  # place the truck by hand for this test
+    place(env, {0: {1: env.world.road.lane_centre(0) + 0.1}})  # the truck, by hand
     _, rewards, terminations, _, infos = env.step({"truck": np.zeros(2)})
     assert terminations["truck"] and infos["truck"]["success"]
     assert infos["truck"]["episode_summary"]["outcome"] == "success"
@@ -179,11 +177,8 @@ def test_success_when_the_truck_reaches_the_right_lane():
 def test_truck_collision_ends_the_episode_for_everyone_and_is_penalised():
     env = marl_highway.parallel_env(num_cars=3)
     env.reset(seed=0)
-    world = env.world
-    state = world.state.copy()
-    state[1] = [0.0, world.road.lane_centre(0), 8.0, 0.0, 0.0]
-    state[0, 1] = world.road.lane_centre(0) + 2.0  # the truck's side hits car_0
-    env._world = replace(world, state=state)
+    right = env.world.road.lane_centre(0)
+    place(env, {1: [0.0, right, 8.0, 0.0, 0.0], 0: {1: right + 2.0}})  # the truck's side hits car_0
     _, rewards, terminations, _, infos = env.step({a: np.zeros(2) for a in env.agents})
     assert all(terminations.values())
     assert infos["car_2"]["episode_summary"]["outcome"] == "collision"
@@ -193,11 +188,8 @@ def test_truck_collision_ends_the_episode_for_everyone_and_is_penalised():
 def test_a_car_car_collision_removes_only_those_cars():
     env = marl_highway.parallel_env(num_cars=3)
     env.reset(seed=0)
-    world = env.world
-    state = world.state.copy()
-    state[1] = [100.0, world.road.lane_centre(2), 8.0, 0.0, 0.0]
-    state[2] = [103.0, world.road.lane_centre(2), 8.0, 0.0, 0.0]
-    env._world = replace(world, state=state)
+    left = env.world.road.lane_centre(2)
+    place(env, {1: [100.0, left, 8.0, 0.0, 0.0], 2: [103.0, left, 8.0, 0.0, 0.0]})
     observations, _, terminations, _, infos = env.step({a: np.zeros(2) for a in env.agents})
     assert terminations["car_0"] and terminations["car_1"]
     assert not terminations["truck"] and not terminations["car_2"]

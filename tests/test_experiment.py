@@ -121,12 +121,12 @@ def test_table_one_formatter_on_hand_made_rows():
     closed_loop = summary["comparisons"]["0.1"]["pp-dmpc vs dc-mpc"]["closed_loop"]
     assert closed_loop["median_pct"] == pytest.approx(100 * (-30 / 90 - 38 / 110) / 2)
     assert (closed_loop["wins"], closed_loop["ties"], closed_loop["losses"]) == (2, 0, 0)
-    low, high = closed_loop["ci95_pct"]  # two seeds: the interval spans the two differences
-    assert low == pytest.approx(-100 * 38 / 110) and high == pytest.approx(-100 * 30 / 90)
+    assert closed_loop["ci95_pct"] is None  # two seeds are too few for an interval
     noisy = summary["comparisons"]["1.0"]["pp-dmpc vs dc-mpc"]["closed_loop"]
     assert noisy["median_pct"] == pytest.approx(100 * (-0.2 - 220 / 300) / 2)
     assert summary["comparisons"]["0.1"]["pp-dmpc vs dc-mpc"]["objective"] is None  # not recorded
-    assert "| PP-DMPC vs DC-MPC | 0.1 | -33.9 [-34.5, -33.3] | 2 / 0 / 0 | --- | --- |" in table
+    line = "| PP-DMPC vs DC-MPC | 0.1 | -33.9 (2 pairs: no interval) | 2 / 0 / 0 | --- | --- |"
+    assert line in table
 
 
 COMMITTED = Path(__file__).resolve().parent.parent / "docs" / "results"
@@ -138,20 +138,29 @@ needs_committed_run = pytest.mark.skipif(
 
 
 @needs_committed_run
-def test_the_committed_table_one_run_is_reproduced_by_this_code():
-    """One row of docs/results, rerun: if this fails, the code changed the episodes and the
-    committed Table I run (README) is stale; rerun the command in docs/results/summary.json."""
+@pytest.mark.parametrize(
+    "task",
+    [
+        SweepTask("dc-mpc", 0.5, 2),
+        SweepTask("dc-mpc-previous-plan", 0.1, 3),
+        SweepTask("pp-dmpc", 1.0, 1),
+        SweepTask("pp-dmpc@policy", None, 4),
+    ],
+    ids=lambda task: task.key,
+)
+def test_the_committed_table_one_run_is_reproduced_by_this_code(task):
+    """One row of docs/results per controller, rerun: if this fails, the code changed the
+    episodes and the committed Table I run (README) is stale; rerun the command in
+    docs/results/summary.json."""
     results = Path(__file__).resolve().parent.parent / "docs" / "results"
     summary = json.loads((results / "summary.json").read_text())
-    recorded = {
-        (r["controller"], r["sigma"], r["seed"]): r
-        for r in read_episodes_csv(results / "episodes.csv")
-    }
     assert len(read_rows(results)) == summary["run"]["episodes"] and summary["errors"] == 0
-    task = SweepTask("pp-dmpc", 1.0, 1)
+    recorded = {row["key"]: row for row in read_rows(results)}
     row = task_rows([task], [run_task(task, TableIEpisode())])[0]
-    old = recorded[task.controller, task.sigma, task.seed]
-    assert comparable([{k: row[k] for k in old}]) == comparable([old])
+    old = task_rows([task], [recorded[task.key]])[0]
+    harness = ("manifest_hash", "traceback", "wall_s")  # the harness's, not the episode's
+    differing = {k for k in set(row) | set(old) if k not in harness and row.get(k) != old.get(k)}
+    assert differing <= set(MEASURED_FIELDS), {k: (old.get(k), row.get(k)) for k in differing}
 
 
 @needs_committed_run
@@ -198,8 +207,11 @@ def test_an_errored_episode_is_listed_and_makes_evaluate_fail(tmp_path, monkeypa
     assert main(argv) == 1  # a plain resume keeps the recorded error
     assert main([*argv, "--retry-errors"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["errors"] == 0 and summary["run"]["episodes_run_now"] == 1
+    assert summary["errors"] == 0 and summary["invocations"][-1]["episodes_run_now"] == 1
     assert [r["key"] for r in read_rows(out)] == ["dc-mpc/0.5/0", "dc-mpc/0.5/1"]
+    # every invocation is on record; the run block is the one that ran the most episodes
+    assert [i["episodes_run_now"] for i in summary["invocations"]] == [2, 0, 1]
+    assert summary["run"]["episodes_run_now"] == 2 and summary["run"]["episodes"] == 2
 
 
 def test_the_figures_rerun_episodes_chosen_by_their_stated_rules():
@@ -243,3 +255,15 @@ def test_the_figures_are_drawn_from_rows_and_reruns(tmp_path):
     with Image.open(path) as image:
         pixels = np.asarray(image.convert("RGB"))
     assert pixels.shape[1] > 600 and (pixels.std(axis=2) > 30).sum() > 1000  # coloured lines
+
+
+def test_a_paired_interval_needs_ten_seeds_and_spans_the_differences():
+    from coupling.experiment.statistics import MIN_PAIRS_FOR_INTERVAL, paired_differences
+
+    theirs = [100.0] * MIN_PAIRS_FOR_INTERVAL
+    ours = [100.0 - k for k in range(MIN_PAIRS_FOR_INTERVAL)]  # -0 % .. -9 %
+    result = paired_differences(ours, theirs)
+    low, high = result["ci95_pct"]
+    assert -9.0 <= low <= result["median_pct"] <= high <= 0.0
+    assert (result["wins"], result["ties"], result["losses"]) == (9, 1, 0)
+    assert paired_differences(ours[:-1], theirs[:-1])["ci95_pct"] is None

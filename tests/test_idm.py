@@ -326,8 +326,23 @@ def assert_kernel_is_reference(scene, index, driver, road, cooperative):
         )
 
 
-def test_the_compiled_law_equals_the_numpy_reference():
+def assert_kernel_is_reference_on(world, first_car: int) -> None:
+    """``assert_kernel_is_reference`` for the cars of ``world`` (slots from ``first_car``),
+    on the world's shared table and on one observation per car, with and without yielding."""
     from marl_highway.world import observation_table
+
+    slots = np.arange(first_car, world.num_vehicles)
+    shared = observation_table(world)[None]
+    own = observe_all(world)[first_car:].astype(np.float64)  # one scene per car
+    for scene, index, driver in (
+        (shared, slots, world.driver[slots]),
+        (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
+    ):
+        for cooperative in (True, False):
+            assert_kernel_is_reference(scene, index, driver, world.road, cooperative)
+
+
+def test_the_compiled_law_equals_the_numpy_reference():
 
     env = marl_highway.parallel_env(num_cars=12)
     rng = np.random.default_rng(0)
@@ -338,15 +353,7 @@ def test_the_compiled_law_equals_the_numpy_reference():
         state[0, 1] -= rng.uniform(0.0, 2.5)  # the truck leans over the marker, or crosses
         state[0, 3] = state[0, 4] = rng.uniform(-0.1, 0.0)
         world = replace(world, state=state)
-        slots = np.arange(1, world.num_vehicles)
-        shared = observation_table(world)[None]
-        own = observe_all(world)[1:].astype(np.float64)  # one scene per car
-        for scene, index, driver in (
-            (shared, slots, world.driver[slots]),
-            (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
-        ):
-            for cooperative in (True, False):
-                assert_kernel_is_reference(scene, index, driver, world.road, cooperative)
+        assert_kernel_is_reference_on(world, first_car=1)
 
 
 def test_the_sorted_leader_search_equals_the_reference_in_dense_and_tied_traffic():

@@ -15,11 +15,15 @@ from policies import (
     EgoPlan,
     LaneController,
     Maneuver,
+    MPCConfig,
     MPCTruckPolicy,
+    PredictAlongPlan,
     Prediction,
+    constant_velocity_prediction,
     decide,
 )
 from policies.mpc import linearised_model, riccati_residual, solve_dare, terminal_weights
+from policies.mpc.config import LaneProblem
 from tests.helpers import idm_policies
 
 ENV = marl_highway.EnvConfig()
@@ -62,9 +66,7 @@ def truck_state(y: float = ROAD.lane_centre(1), v: float = V_REF) -> np.ndarray:
 
 @pytest.mark.parametrize("maneuver", list(Maneuver))
 def test_free_road_tracks_speed_and_lane_centre_without_slack(controllers, maneuver):
-    solution = controllers[maneuver].solve(
-        truck_state(v=V_REF - 1.0), np.zeros(2), 1, V_REF, no_traffic()
-    )
+    solution = controllers[maneuver].solve(truck_state(v=V_REF - 1.0), np.zeros(2), 1, no_traffic())
     assert solution.success, solution.status
     start, target = ROAD.lane_centre(1), ROAD.lane_centre(1 + maneuver.lane_offset)
     y = solution.states[:, 1]
@@ -87,7 +89,7 @@ def test_keep_lane_keeps_its_distance_behind_a_braking_leader(controllers):
     position = 30.0 + np.concatenate([[0.0], np.cumsum(0.1 * (speed[1:] + speed[:-1]))])
     leader = np.stack([position, np.full(N + 1, ROAD.lane_centre(1)), speed, np.zeros(N + 1)], 1)
     controller = controllers[Maneuver.KEEP]
-    solution = controller.solve(truck_state(), np.zeros(2), 1, V_REF, prediction(leader[:, None]))
+    solution = controller.solve(truck_state(), np.zeros(2), 1, prediction(leader[:, None]))
     assert solution.success, solution.status
     config = controller.config
     x = solution.states[1:]
@@ -104,7 +106,7 @@ def test_car_alongside_in_target_lane_keeps_the_plan_in_lane_near_the_marker(con
     target_lane = 1 + maneuver.lane_offset
     beside = constant_speed(-3.0, ROAD.lane_centre(target_lane), V_REF)
     controller = controllers[maneuver]
-    solution = controller.solve(truck_state(), np.zeros(2), 1, V_REF, prediction(beside[:, None]))
+    solution = controller.solve(truck_state(), np.zeros(2), 1, prediction(beside[:, None]))
     assert solution.success, solution.status
     y = solution.states[:, 1]
     marker = ROAD.lane_width if maneuver is Maneuver.RIGHT else 2 * ROAD.lane_width
@@ -124,7 +126,7 @@ def test_free_gap_in_target_lane_changes_lane(controllers, maneuver):
     target_lane = 1 + maneuver.lane_offset
     y = ROAD.lane_centre(target_lane)
     cars = np.stack([constant_speed(45.0, y, V_REF), constant_speed(-40.0, y, V_REF)], axis=1)
-    solution = controllers[maneuver].solve(truck_state(), np.zeros(2), 1, V_REF, prediction(cars))
+    solution = controllers[maneuver].solve(truck_state(), np.zeros(2), 1, prediction(cars))
     assert solution.success, solution.status
     # by the horizon's end the whole truck is inside the target lane (its joint within the
     # lane shrunk by the truck's half width and span margin), still heading on
@@ -138,9 +140,9 @@ def test_invalid_predictions_are_ignored(controllers):
     beside = constant_speed(-3.0, ROAD.lane_centre(0), V_REF)[:, None]
     controller = controllers[Maneuver.RIGHT]
     ignored = controller.solve(
-        truck_state(), np.zeros(2), 1, V_REF, prediction(beside, np.zeros((N + 1, 1), bool))
+        truck_state(), np.zeros(2), 1, prediction(beside, np.zeros((N + 1, 1), bool))
     )
-    free = controller.solve(truck_state(), np.zeros(2), 1, V_REF, no_traffic())
+    free = controller.solve(truck_state(), np.zeros(2), 1, no_traffic())
     np.testing.assert_allclose(ignored.states, free.states, atol=1e-6)
 
 
@@ -162,15 +164,13 @@ def test_warm_starts_need_fewer_iterations_than_cold_starts(controllers):
     )
     x0 = truck_state()
     previous_input = np.zeros(2)
-    solution = controller.solve(x0, previous_input, 1, V_REF, prediction(cars))
+    solution = controller.solve(x0, previous_input, 1, prediction(cars))
     warm_iterations, cold_iterations = [], []
     for step in range(1, 10):
         x0 = solution.states[1]
         shifted_cars = prediction(np.concatenate([cars[step:], np.repeat(cars[-1:], step, 0)]))
-        cold = controller.solve(x0, solution.inputs[0], 1, V_REF, shifted_cars)
-        warm = controller.solve(
-            x0, solution.inputs[0], 1, V_REF, shifted_cars, controller.shift(solution)
-        )
+        cold = controller.solve(x0, solution.inputs[0], 1, shifted_cars)
+        warm = controller.solve(x0, solution.inputs[0], 1, shifted_cars, controller.shift(solution))
         assert cold.success and warm.success
         np.testing.assert_allclose(warm.inputs[0], cold.inputs[0], atol=1e-3)
         warm_iterations.append(warm.iterations)
@@ -204,16 +204,19 @@ def test_exit_cost_pushes_right_as_the_exit_nears():
 def test_nan_prediction_falls_back_without_raising_and_is_counted():
     env = marl_highway.parallel_env(num_cars=4)
     observations, _ = env.reset(seed=0)
-    truck = MPCTruckPolicy(env.config)
+    broken = {"now": False}
+
+    def breaks_on_the_second_step(history, plan: EgoPlan) -> Prediction:
+        if not broken["now"]:
+            return constant_velocity_prediction(history, plan, env.config.dt)
+        rows = history[-1][1:]
+        return prediction(np.full((N + 1, rows.shape[0], 4), np.nan))
+
+    coupling = PredictAlongPlan(env.config.dt, breaks_on_the_second_step)
+    truck = MPCTruckPolicy(env.config, coupling=coupling)
     first = truck.act(observations["truck"])
     assert truck.solver_failures == 0
-
-    def broken(history, plan: EgoPlan) -> Prediction:
-        rows = history[-1][1:]
-        states = np.full((N + 1, rows.shape[0], 4), np.nan)
-        return prediction(states)
-
-    truck.predict = broken
+    broken["now"] = True
     observations, *_ = env.step({a: np.zeros(2) for a in env.agents} | {"truck": first})
     action = truck.act(observations["truck"])
     assert np.all(np.isfinite(action))
@@ -224,7 +227,7 @@ def test_nan_prediction_falls_back_without_raising_and_is_counted():
 
 def test_infeasible_start_is_a_counted_failure(controllers):
     too_fast = truck_state(v=40.0)  # far above v_ref + 5 km/h, unreachable in one step
-    solution = controllers[Maneuver.KEEP].solve(too_fast, np.zeros(2), 1, V_REF, no_traffic())
+    solution = controllers[Maneuver.KEEP].solve(too_fast, np.zeros(2), 1, no_traffic())
     assert not solution.success and solution.cost == np.inf
 
 
@@ -279,7 +282,7 @@ def test_spral_reaches_the_optimum_of_mumps(controllers, maneuver):
     y = ROAD.lane_centre(0)
     cars = np.stack([constant_speed(30.0, y, V_REF - 3.0), constant_speed(-25.0, y, V_REF)], axis=1)
     solutions = [
-        c.solve(truck_state(), np.zeros(2), 1, V_REF, prediction(cars))
+        c.solve(truck_state(), np.zeros(2), 1, prediction(cars))
         for c in (controllers[maneuver], spral)
     ]
     assert all(s.success for s in solutions), [s.status for s in solutions]
@@ -301,13 +304,24 @@ def test_a_linear_solver_ipopt_cannot_load_is_refused_when_the_controller_is_bui
     with pytest.raises(ValueError, match=r"linear_solver = 'pardiso'.*'mumps', 'spral'"):
         MPCConfig(linear_solver="pardiso")
     # the default still builds and solves in the same process
-    solution = LaneController(Maneuver.KEEP, ENV).solve(
-        truck_state(), np.zeros(2), 1, V_REF, no_traffic()
-    )
+    solution = LaneController(Maneuver.KEEP, ENV).solve(truck_state(), np.zeros(2), 1, no_traffic())
     assert solution.success
     # the setting reaches IPOPT: past the check, every solve stops as IPOPT cannot load it,
     # a counted failure rather than an exception
     monkeypatch.setattr(formulation, "linear_solver_loads", lambda name: True)
     unchecked = LaneController(Maneuver.KEEP, ENV, config)
-    failed = unchecked.solve(truck_state(), np.zeros(2), 1, V_REF, no_traffic())
+    failed = unchecked.solve(truck_state(), np.zeros(2), 1, no_traffic())
     assert not failed.success and failed.status == "Invalid_Option"
+
+
+def test_the_nlp_cache_is_keyed_on_what_shapes_the_nlp():
+    from policies.mpc.controller import cached_solvers
+
+    base = LaneProblem(Maneuver.KEEP, ENV, MPCConfig())
+    other_env = marl_highway.make_config(num_cars=3, render_mode="rgb_array")
+    assert cached_solvers(LaneProblem(Maneuver.KEEP, other_env, MPCConfig())) is cached_solvers(
+        base
+    )
+    wider = marl_highway.make_config(lane_width=4.0)
+    assert LaneProblem(Maneuver.KEEP, wider, MPCConfig()) != base
+    assert LaneProblem(Maneuver.LEFT, ENV, MPCConfig()) != base

@@ -32,11 +32,11 @@ from marl_highway.geometry import (
 )
 from marl_highway.rules import truck_clearances
 from marl_highway.scenario import truck_placement
-from marl_highway.world import OBS, contacts, observation_table, observe_all
+from marl_highway.world import OBS, contacts, observation_table
 from policies import MPCConfig
 from policies.mpc.parameters import lateral_extent
 from policies.prediction import Prediction, constant_velocity_states, keep_lane_plan
-from tests.test_idm import assert_kernel_is_reference
+from tests.test_idm import assert_kernel_is_reference_on
 
 HORIZON = MPCConfig().horizon
 
@@ -237,15 +237,7 @@ def test_cars_yield_to_every_truck_and_the_kernel_equals_the_reference():
         state[:2, 1] -= rng.uniform(0.0, 2.5, size=2)  # both trucks lean right, or cross
         state[:2, 3] = state[:2, 4] = rng.uniform(-0.1, 0.0, size=2)
         world = replace(world, state=state)
-        slots = np.arange(2, world.num_vehicles)
-        shared = observation_table(world)[None]
-        own = observe_all(world)[2:].astype(np.float64)
-        for scene, index, driver in (
-            (shared, slots, world.driver[slots]),
-            (own, np.zeros(slots.size, dtype=np.int64), own[:, 0, OBS["desired_speed"] :]),
-        ):
-            for cooperative in (True, False):
-                assert_kernel_is_reference(scene, index, driver, world.road, cooperative)
+        assert_kernel_is_reference_on(world, first_car=2)
 
 
 def test_a_car_yields_to_the_second_truck_too():
@@ -328,8 +320,8 @@ def test_two_pp_dmpc_trucks_run_an_episode_in_a_plain_parallel_loop():
     summary = infos["truck_0"]["episode_summary"]
     assert [t["agent"] for t in summary["trucks"]] == ["truck_0", "truck_1"]
     for agent in ("truck_0", "truck_1"):
-        view = policies[agent].diagnostics.extra["other_trucks"]
-        assert view["reads"] == steps and view["fallbacks"] == 1  # nothing to read at step 0
+        view = policies[agent].diagnostics.other_trucks
+        assert view.reads == steps and view.fallbacks == 1  # nothing to read at step 0
         assert policies[agent].solver_failures == 0
 
 
@@ -348,14 +340,15 @@ def test_with_broadcast_a_truck_predicts_the_other_on_its_previous_plan_shifted_
             np.testing.assert_array_equal(
                 second.predictor.other_trucks.trajectories[0][:HORIZON], expected
             )
-            for prediction in second.predictions.values():
+            for report in second.diagnostics.controllers.values():
+                prediction = report.prediction
                 row = int(np.flatnonzero(prediction.slots == 0)[0])
                 np.testing.assert_array_equal(prediction.states[:HORIZON, row], expected[:, :4])
                 assert prediction.articulated[row]
                 np.testing.assert_array_equal(
                     prediction.trailer_heading[:HORIZON, row], expected[:, 4]
                 )
-        previous_plan = first.plans[first.last_decision].states.copy()
+        previous_plan = first.diagnostics.plan.states.copy()
         observations, *_ = env.step(actions)
 
 
@@ -374,8 +367,8 @@ def test_a_dropped_exchange_falls_back_to_constant_velocity_and_is_counted():
             constant_velocity_states(truck_row, HORIZON, 0.2)[:, 0],
         )
         observations, *_ = env.step(actions)
-    view = second.diagnostics.extra["other_trucks"]
-    assert view["reads"] == 3 and view["fallbacks"] == 3
+    view = second.diagnostics.other_trucks
+    assert view.reads == 3 and view.fallbacks == 3
     assert exchange.dropped == {"truck_0": 3, "truck_1": 3}
 
 
@@ -391,8 +384,8 @@ def test_the_policy_mode_runs_a_copy_of_the_other_truck_and_measures_it():
     decisions_before = list(first.decisions)
     policies["truck_1"].act(observations["truck_1"])
     assert first.decisions == decisions_before  # the copy, not the truck itself, was run
-    view = policies["truck_1"].diagnostics.extra["other_trucks"]
-    assert view["fallbacks"] == 0 and view["policy_time_s"] > 0
+    view = policies["truck_1"].diagnostics.other_trucks
+    assert view.fallbacks == 0 and view.policy_time_s > 0
     trajectory = policies["truck_1"].predictor.other_trucks.trajectories[0]
     assert trajectory.shape == (HORIZON + 1, 5)
 
@@ -444,7 +437,7 @@ def test_a_black_box_predictor_gets_the_other_trucks_rows_replaced():
     truck = PPDMPCPolicy(predictor, config)
     truck.reset(seed=0)
     truck.act(observations["truck_0"])
-    prediction = truck.predictions[truck.last_decision]
+    prediction = truck.diagnostics.prediction
     row = int(np.flatnonzero(prediction.slots == 1)[0])
     assert prediction.articulated[row] and prediction.states[0, row, 0] == -25.0
     assert np.all(prediction.states[:, row != np.arange(5), :2] == 0.0)
@@ -486,8 +479,11 @@ def test_run_with_two_trucks_reports_every_truck(capsys):
     assert [t["agent"] for t in summary["trucks"]] == ["truck_0", "truck_1"]
     for truck in summary["trucks"]:
         assert {"success", "collision", "time_s", "total_cost", "mean_iterations"} <= set(truck)
-    assert summary["total_cost"] == summary["trucks"][0]["total_cost"]
-    assert summary["step_compute_ms_median"] > 0
+    # the headline is the episode's, each truck's numbers are its own
+    assert summary["total_cost"] == pytest.approx(sum(t["total_cost"] for t in summary["trucks"]))
+    assert summary["all_success"] == all(t["success"] for t in summary["trucks"])
+    assert all(t["step_compute_ms_median"] > 0 for t in summary["trucks"])
+    assert "step_compute_ms_median" not in summary and "mean_iterations" not in summary
 
 
 def test_a_bad_truck_count_is_a_usage_error(capsys):

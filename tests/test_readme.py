@@ -41,3 +41,51 @@ def test_a_readme_block_runs(block):
     if reason is not None:
         pytest.skip(f"needs {module}: {reason}")
     exec(compile(block, str(README), "exec"), {"__name__": "readme"})
+
+
+RESULTS = README.parent / "docs" / "results"
+
+
+@pytest.mark.skipif(not (RESULTS / "summary.json").exists(), reason="no committed Table I run")
+def test_the_readmes_table_i_figures_are_the_committed_runs():
+    """The numbers the README quotes about Table I come from ``docs/results``: the table's
+    rows, the run's length, and the paired medians and means, table costs and times of its
+    prose."""
+    import json
+
+    import numpy as np
+
+    from coupling.experiment.summary import read_episodes_csv
+
+    text = " ".join(README.read_text().split())
+    summary = json.loads((RESULTS / "summary.json").read_text())
+    for line in (RESULTS / "table.md").read_text().splitlines():
+        if line.startswith("| ") and "---" not in line:
+            assert " ".join(line.split()) in text, line
+    run = summary["run"]
+    minutes = round(run["wall_time_s"] / 60)
+    assert f"1,000 episodes in {run['wall_time_s']:,.0f} s ({minutes} min)" in text
+    assert f"the full run takes {minutes} minutes on 2 workers" in text
+    pairs = [
+        summary["comparisons"][s]["pp-dmpc vs dc-mpc"]["closed_loop"] for s in ("0.1", "0.5", "1.0")
+    ]
+    medians = " / ".join(f"{p['median_pct']:+.1f}" for p in pairs).replace("+", "")
+    assert f"paired median ({medians} %)" in text
+    means = [p["mean_pct"] for p in pairs]
+    assert f"(-{abs(means[0]):.1f} / {means[2]:.1f} %) but not at 0.5 (+{means[1]:.1f} %" in text
+    costs = {c: [summary["results"][c][s]["total_cost_pct"] for s in ("0.1", "0.5", "1.0")]
+             for c in ("pp-dmpc", "dc-mpc")}  # fmt: skip
+    quoted = " / ".join(f"{v:.1f}" for v in costs["pp-dmpc"])
+    assert f"({quoted} against DC-MPC's {' / '.join(f'{v:.1f}' for v in costs['dc-mpc'])})" in text
+    rows = read_episodes_csv(RESULTS / "episodes.csv")
+    times = {}
+    for controller in ("dc-mpc", "pp-dmpc"):
+        done = [
+            r["completion_time_s"]
+            for r in rows
+            if r["controller"] == controller and r["sigma"] == 0.1 and r["success"]
+        ]
+        times[controller] = (np.mean(done), np.median(done))
+    (dc_mean, dc_median), (pp_mean, pp_median) = times["dc-mpc"], times["pp-dmpc"]
+    assert f"means {dc_mean:.1f} s for DC-MPC and {pp_mean:.1f} s for PP-DMPC" in text
+    assert f"medians {dc_median:.1f} / {pp_median:.1f} s" in text

@@ -12,7 +12,7 @@ import marl_highway
 from coupling import DCMPCPolicy, ModelPredictor, PPDMPCPolicy, make_policies
 from marl_highway.runner import act_all
 from policies import CooperativeIDMPolicy, keep_lane_plan
-from tests.helpers import idm_policies
+from tests.helpers import idm_policies, steps_with
 
 
 def test_a_black_box_lambda_drives_a_whole_episode():
@@ -35,16 +35,16 @@ def test_a_black_box_lambda_drives_a_whole_episode():
 def test_pp_dmpc_reports_its_iterations_per_controller():
     env = marl_highway.parallel_env(num_cars=10)
     policies = make_policies(env.config, "pp-dmpc", "model", sigma=1.0)
-    observations, _ = env.reset(seed=0)
-    for _ in range(5):
-        observations, *_ = env.step(act_all(policies, observations))
+    steps_with(policies, env, seed=0, steps=5)
     diagnostics = policies["truck"].diagnostics
-    assert set(diagnostics.extra) == {"nc", "lc", "rc"}
-    for run in diagnostics.extra.values():
-        assert 1 <= run["iterations"] <= 16
-        assert len(run["losses"]) == run["iterations"]
-        assert run["termination"] in {"converged", "loss increased", "p_max reached"}
-        assert all(np.isfinite(run["losses"]))
+    assert set(diagnostics.controllers) == {"nc", "lc", "rc"}
+    for report in diagnostics.controllers.values():
+        run = report.iteration
+        assert 1 <= run.iterations <= 16
+        assert len(run.losses) == run.iterations
+        assert run.termination in {"converged", "loss increased", "p_max reached"}
+        assert all(np.isfinite(run.losses))
+        assert report.prediction is not None and report.plan.success
 
 
 def counting_dc_mpc(env, conditioning="keep-lane"):
@@ -67,7 +67,10 @@ def test_dc_mpc_predicts_once_per_step_along_a_keep_lane_extrapolation():
     x0 = env.world.state[0]
     expected = keep_lane_plan(x0, truck.config.horizon, env.config.dt)
     np.testing.assert_allclose(calls[0].states, expected.states, atol=1e-5)  # float32 obs
-    assert truck.diagnostics.extra == {}
+    assert truck.diagnostics.iteration_reports() == []
+    # every controller planned against the step's one prediction
+    step_prediction = truck.coupling.step_prediction
+    assert all(c.prediction is step_prediction for c in truck.diagnostics.controllers.values())
     previous, previous_calls = counting_dc_mpc(env, "previous-plan")
     previous.act(observations["truck"])
     assert len(previous_calls) == 3  # one per controller, along its own plan
@@ -92,9 +95,7 @@ def test_dc_mpc_prediction_does_not_change_when_the_previous_plan_changes():
 def test_trucks_pickle_with_their_predictor_state():
     env = marl_highway.parallel_env(num_cars=6)
     policies = make_policies(env.config, "pp-dmpc", "model", sigma=0.5)
-    observations, _ = env.reset(seed=4)
-    for _ in range(3):
-        observations, *_ = env.step(act_all(policies, observations))
+    observations = steps_with(policies, env, seed=4, steps=3)
     truck = policies["truck"]
     clone = pickle.loads(pickle.dumps(truck))
     np.testing.assert_array_equal(
@@ -137,11 +138,11 @@ def test_pp_dmpc_acts_as_dc_mpc_when_algorithm_1_returns_its_first_plan():
         if controller == "pp-dmpc":
             # the first plan comes back when the first loss is below epsilon, or when the
             # second loss is above the first
-            for run in truck.diagnostics.extra.values():
-                first = run["iterations"] == 1 or (
-                    run["iterations"] == 2 and run["termination"] == "loss increased"
+            for run in truck.diagnostics.iteration_reports():
+                first = run.iterations == 1 or (
+                    run.iterations == 2 and run.termination == "loss increased"
                 )
-                assert first, truck.diagnostics.extra
+                assert first, run
     np.testing.assert_array_equal(actions["pp-dmpc"], actions["dc-mpc-previous-plan"])
 
 
@@ -217,3 +218,31 @@ def test_a_non_finite_prediction_is_its_own_counted_failure_logged_once(caplog):
     assert truck.prediction_failures == 5 * 3  # every step, nc, lc and rc
     assert truck.solver_failures == 0
     assert sum("non-finite states" in r.message for r in caplog.records) == 1
+
+
+def test_a_malformed_prediction_is_named_before_the_planner_sees_it():
+    env = marl_highway.parallel_env(num_cars=4)
+    observations, _ = env.reset(seed=0)
+    exact = ModelPredictor(env.config, sigma=0.0)
+
+    def one_car_short(history, plan):
+        prediction = exact(history, plan)
+        return replace(prediction, states=prediction.states[:, 1:])
+
+    truck = PPDMPCPolicy(one_car_short, env.config)
+    truck.reset(seed=0)
+    with pytest.raises(ValueError, match=r"Prediction whose states has shape \(31, 3, 4\)"):
+        truck.act(observations["truck"])
+    # the truck is still usable with a predictor that answers in shape
+    fixed = PPDMPCPolicy(exact, env.config)
+    fixed.reset(seed=0)
+    assert np.all(np.isfinite(fixed.act(observations["truck"])))
+
+
+def test_reports_and_results_print_short():
+    env = marl_highway.parallel_env(num_cars=10, max_time=1.0)
+    policies = make_policies(env.config, "pp-dmpc", "model", sigma=0.1)
+    result = marl_highway.run_episode(env, policies, seed=0)
+    assert len(repr(result)) < 1000
+    assert len(repr(result.diagnostics[-1])) < 2000
+    assert "controllers" not in repr(result.diagnostics[-1])

@@ -124,6 +124,11 @@ def test_the_sb3_vec_env_has_the_whole_interface():
     vector = marl_highway.vector_env(
         2, agents="cars", base_class="stable_baselines3", num_cars=3, max_cycles=5
     )
+    from stable_baselines3.common.vec_env import VecEnv
+
+    from marl_highway.sb3 import HighwayVecEnv
+
+    assert isinstance(vector, HighwayVecEnv) and isinstance(vector, VecEnv)
     assert vector.num_envs == 6
     assert vector.seed(7) == [7, 8]  # one seed per highway
     first = vector.reset()

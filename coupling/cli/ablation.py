@@ -8,8 +8,8 @@ from pathlib import Path
 
 from coupling.cli.arguments import (
     UsageError,
+    add_integer,
     check_folder,
-    integer,
     name_list,
     numbers,
 )
@@ -53,9 +53,7 @@ def add_ablation_command(commands: argparse._SubParsersAction) -> None:
     ablation = commands.add_parser(
         "ablation", help="the paired sweep under one changed choice at a time (resumable)"
     )
-    ablation.add_argument(
-        "--scenarios", type=integer(1), default=50, help="scenario seeds (default 50)"
-    )
+    add_integer(ablation, "--scenarios", 50, "scenario seeds", 1)
     ablation.add_argument(
         "--sigmas",
         type=numbers,
@@ -68,9 +66,7 @@ def add_ablation_command(commands: argparse._SubParsersAction) -> None:
         default=[v.name for v in VARIANTS],
         help="comma separated, some of " + ", ".join(v.name for v in VARIANTS) + " (default all)",
     )
-    ablation.add_argument(
-        "--workers", type=integer(1), default=1, help="parallel episodes (default 1)"
-    )
+    add_integer(ablation, "--workers", 1, "parallel episodes", 1)
     ablation.add_argument(
         "--out", default="results/ablation", help="output folder (default results/ablation/)"
     )

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from coupling.exchange import TRUCK_PREDICTIONS
+from coupling.experiment.episodes import RunSettings
+from coupling.experiment.sweep import SweepSettings
 from coupling.overlays import OVERLAY_KINDS
 from coupling.registry import (
     CONTROLLERS,
@@ -19,13 +20,13 @@ from coupling.registry import (
     split_controller,
 )
 from coupling.tuning import SECTIONS
+from marl_highway.config import MAX_TRUCKS
+from marl_highway.validation import ConfigError
 
-DEFAULT_PREDICTOR = "model"
-DEFAULT_SIGMA = 0.1
-DEFAULT_SIGMAS = (0.1, 0.5, 1.0)
-DEFAULT_EXCHANGE = "broadcast"
-DEFAULT_EXCHANGES = ("constant-velocity", "broadcast")
-DEFAULT_CONTROLLERS = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
+RUN = RunSettings()
+"""``marl-highway run``'s defaults: the settings dataclass's."""
+SWEEP = SweepSettings()
+"""``marl-highway evaluate``'s defaults: the settings dataclass's."""
 PROGRESS_WIDTH = 100
 """Columns of the progress bar when the terminal reports no width."""
 
@@ -39,8 +40,11 @@ def checked(build: Callable[[], object]) -> object:
     names the flag behind the field: argument checks happen before anything runs."""
     try:
         return build()
+    except ConfigError as error:
+        flag = FLAGS.get(error.name)
+        raise UsageError(f"argument {flag}: {error}" if flag else str(error)) from None
     except ValueError as error:
-        raise UsageError(with_flag(str(error))) from None
+        raise UsageError(str(error)) from None
 
 
 # -- argument types: argparse turns their errors into "argument --flag: ..." and exit code 2 ------
@@ -121,7 +125,7 @@ def controller_specs(text: str) -> list[str]:
         raise argparse.ArgumentTypeError(f"{text!r} is not allowed; expected {CONTROLLER_HELP}")
     for spec in specs:
         try:
-            split_controller(spec, DEFAULT_PREDICTOR)
+            split_controller(spec, RUN.predictor)
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f"unknown controller {spec!r}; allowed: {CONTROLLER_HELP}"
@@ -149,11 +153,14 @@ def setting(text: str) -> tuple[str, str]:
 
 
 def overlays(text: str) -> tuple[str, ...]:
+    """Comma separated overlay kinds, or ``none``."""
+    if text.strip() == "none":
+        return ()
     kinds = tuple(part.strip() for part in text.split(",") if part.strip())
     unknown = [k for k in kinds if k not in OVERLAY_KINDS]
     if not kinds or unknown:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is not allowed; expected some of {', '.join(OVERLAY_KINDS)}"
+            f"{text!r} is not allowed; expected some of {', '.join(OVERLAY_KINDS)}, or none"
         )
     return kinds
 
@@ -209,15 +216,6 @@ FLAGS = {
 """The flag behind each configuration field that a command-line value sets."""
 
 
-def with_flag(message: str) -> str:
-    """A configuration error (``"Owner.field = value is not allowed; ..."``) prefixed with
-    the flag that set the field, when one did."""
-    match = re.match(r"\w+\.(\w+) = ", message)
-    if match and match.group(1) in FLAGS:
-        return f"argument {FLAGS[match.group(1)]}: {message}"
-    return message
-
-
 def counted(count: int, noun: str) -> str:
     """``"1 episode"``, ``"2 episodes"``."""
     return f"{count} {noun}{'' if count == 1 else 's'}"
@@ -239,4 +237,53 @@ def add_settings_argument(parser: argparse.ArgumentParser) -> None:
         help="a tuning setting, repeatable (sections: "
         + ", ".join((*SECTIONS, "cost"))
         + "; e.g. mpc.lateral_margin=0.8, idm.yield_law=switch, cost.speed=30)",
+    )
+
+
+def add_integer(
+    parser: argparse.ArgumentParser,
+    flag: str,
+    default: int,
+    what: str,
+    minimum: int,
+    maximum: int | None = None,
+) -> None:
+    """An integer flag from ``minimum`` (to ``maximum``) whose help names ``what`` it is and
+    its ``default``."""
+    parser.add_argument(
+        flag, type=integer(minimum, maximum), default=default, help=f"{what} (default {default})"
+    )
+
+
+def add_choice(
+    parser: argparse.ArgumentParser,
+    flag: str,
+    choices: Sequence[str],
+    what: str,
+    default: str | None,
+    shown_default: str | None = None,
+) -> None:
+    """A flag that takes one of ``choices``; its help names ``what`` it is and the default
+    (``shown_default`` where the flag's ``default`` is None: a value decided later)."""
+    shown = default if shown_default is None else shown_default
+    parser.add_argument(flag, default=default, choices=choices, help=f"{what} (default {shown})")
+
+
+def add_episode_arguments(parser: argparse.ArgumentParser, defaults: RunSettings | SweepSettings):
+    """``--cars``, ``--lanes``, ``--max-time`` and ``--trucks``, defaulting to ``defaults``."""
+    add_integer(parser, "--cars", defaults.num_cars, "number of cars", 0)
+    add_integer(parser, "--lanes", defaults.num_lanes, "number of lanes", 1)
+    parser.add_argument(
+        "--max-time",
+        type=positive_number,
+        default=defaults.max_time,
+        help=f"episode length in s (default {defaults.max_time:g})",
+    )
+    add_integer(
+        parser,
+        "--trucks",
+        defaults.num_trucks,
+        f"planning trucks, 1 to {MAX_TRUCKS}; more than one is the multi-ego setting",
+        1,
+        MAX_TRUCKS,
     )

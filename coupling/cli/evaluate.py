@@ -12,33 +12,30 @@ from collections.abc import Callable, Sequence
 import marl_highway
 from coupling.cli.arguments import (
     CONTROLLER_HELP,
-    DEFAULT_CONTROLLERS,
-    DEFAULT_EXCHANGES,
-    DEFAULT_PREDICTOR,
-    DEFAULT_SIGMAS,
     PROGRESS_WIDTH,
+    SWEEP,
     UsageError,
+    add_choice,
+    add_episode_arguments,
+    add_integer,
     add_settings_argument,
     check_folder,
     checked,
     controller_specs,
     counted,
     exchanges,
-    integer,
     numbers,
-    positive_number,
     warn,
 )
 from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment import SweepSettings
-from coupling.experiment.sweep import pending_tasks, run_sweep
+from coupling.experiment.sweep import MULTI_EGO_EXCHANGES, pending_tasks, run_sweep
 from coupling.registry import (
     PREDICTORS,
     USES_PREDICTOR,
     uses_sigma,
 )
 from marl_highway.backends import check_ray_address
-from marl_highway.config import MAX_TRUCKS
 from marl_highway.evaluation import Interrupted, SettingsMismatch
 
 
@@ -99,7 +96,7 @@ def _resume_command(argv: Sequence[str]) -> str:
 
 
 def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
-    predictor = args.predictor or DEFAULT_PREDICTOR
+    predictor = args.predictor or SWEEP.predictor
     predictor_controllers = [c for c in args.controllers if c.partition("@")[0] in USES_PREDICTOR]
     if not predictor_controllers and (args.predictor is not None or args.sigmas is not None):
         warn(
@@ -115,13 +112,13 @@ def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
         )
     exchanges: list[str] = []
     if args.trucks > 1:
-        exchanges = args.exchange or list(DEFAULT_EXCHANGES)
+        exchanges = args.exchange or list(MULTI_EGO_EXCHANGES)
     elif args.exchange is not None:
         warn("one truck has no other truck to predict; --exchange ignored")
     settings = checked(
         lambda: SweepSettings(
             controllers=tuple(args.controllers),
-            sigmas=tuple(DEFAULT_SIGMAS if args.sigmas is None else args.sigmas),
+            sigmas=tuple(SWEEP.sigmas if args.sigmas is None else args.sigmas),
             scenarios=args.scenarios,
             first_seed=args.first_seed,
             predictor=predictor,
@@ -187,7 +184,7 @@ def _run_sweep(args: argparse.Namespace, settings: SweepSettings, total: int) ->
         return stop.exit_code
     finally:
         progress.close()
-    run = summary["run"]
+    run = summary["invocations"][-1]
     print(summary["table"], end="")
     print(
         f"{counted(run['episodes'], 'episode')} in {args.out}; this run: "
@@ -209,59 +206,42 @@ def add_evaluate_command(commands: argparse._SubParsersAction) -> None:
     sweep = commands.add_parser(
         "evaluate", help="run a paired sweep of episodes and write Table I (resumable)"
     )
-    sweep.add_argument(
-        "--scenarios", type=integer(1), default=100, help="scenario seeds (default 100)"
-    )
-    sweep.add_argument(
-        "--first-seed", type=integer(0), default=0, help="first scenario seed (default 0)"
-    )
+    add_integer(sweep, "--scenarios", SWEEP.scenarios, "scenario seeds", 1)
+    add_integer(sweep, "--first-seed", SWEEP.first_seed, "first scenario seed", 0)
     sweep.add_argument(
         "--sigmas",
         type=numbers,
         default=None,
-        help="predictor noise, m/s^2, comma separated (default 0.1,0.5,1.0)",
+        help="predictor noise, m/s^2, comma separated "
+        f"(default {','.join(f'{s:g}' for s in SWEEP.sigmas)})",
     )
     sweep.add_argument(
         "--controllers",
         type=controller_specs,
-        default=list(DEFAULT_CONTROLLERS),
+        default=list(SWEEP.controllers),
         help=f"comma separated, each one of {CONTROLLER_HELP} "
-        f"(default {','.join(DEFAULT_CONTROLLERS)})",
+        f"(default {','.join(SWEEP.controllers)})",
     )
-    sweep.add_argument(
-        "--predictor",
-        default=None,
-        choices=PREDICTORS,
-        help=f"what the trucks predict with (default {DEFAULT_PREDICTOR})",
+    add_choice(
+        sweep, "--predictor", PREDICTORS, "what the trucks predict with", None, SWEEP.predictor
     )
-    sweep.add_argument("--cars", type=integer(0), default=10, help="number of cars (default 10)")
-    sweep.add_argument("--lanes", type=integer(1), default=3, help="number of lanes (default 3)")
-    sweep.add_argument(
-        "--max-time", type=positive_number, default=30.0, help="episode length in s (default 30)"
-    )
-    sweep.add_argument(
-        "--trucks",
-        type=integer(1, MAX_TRUCKS),
-        default=1,
-        help=f"planning trucks per episode, 1 to {MAX_TRUCKS}; more than one is the "
-        "multi-ego experiment (default 1: Table I)",
-    )
+    add_episode_arguments(sweep, SWEEP)
+    _add_output_arguments(sweep)
+    sweep.set_defaults(handler=_evaluate)
+    add_settings_argument(sweep)
+
+
+def _add_output_arguments(sweep: argparse.ArgumentParser) -> None:
+    """Where and how the sweep runs and what it writes."""
     sweep.add_argument(
         "--exchange",
         type=exchanges,
         default=None,
         help="with --trucks > 1, how each truck predicts the others, comma separated, each "
-        f"swept: {', '.join(TRUCK_PREDICTIONS)} (default {','.join(DEFAULT_EXCHANGES)})",
+        f"swept: {', '.join(TRUCK_PREDICTIONS)} (default {','.join(MULTI_EGO_EXCHANGES)})",
     )
-    sweep.add_argument(
-        "--workers", type=integer(1), default=1, help="parallel episodes (default 1)"
-    )
-    sweep.add_argument(
-        "--backend",
-        default="local",
-        choices=("local", "ray"),
-        help="local worker processes, or Ray (default local)",
-    )
+    add_integer(sweep, "--workers", 1, "parallel episodes", 1)
+    add_choice(sweep, "--backend", ("local", "ray"), "local worker processes, or Ray", "local")
     sweep.add_argument(
         "--address",
         default=None,
@@ -286,5 +266,3 @@ def add_evaluate_command(commands: argparse._SubParsersAction) -> None:
         action="store_false",
         help="leave the command line out of summary.json",
     )
-    sweep.set_defaults(handler=_evaluate)
-    add_settings_argument(sweep)

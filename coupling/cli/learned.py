@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import marl_highway
-from coupling.cli.arguments import UsageError, check_file, check_folder, integer
+from coupling.cli.arguments import UsageError, add_integer, check_file, check_folder, integer
 from coupling.cli.evaluate import Progress
 from marl_highway.evaluation import SettingsMismatch
 
@@ -122,21 +122,10 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
     dataset = commands.add_parser(
         "dataset", help="record the learned predictor's data from the world (resumable)"
     )
-    dataset.add_argument(
-        "--scenarios", type=integer(1), default=100, help="scenarios (default 100)"
-    )
-    dataset.add_argument(
-        "--first-seed",
-        type=integer(0),
-        default=10_000,
-        help="first scenario seed (default 10000, away from Table I's)",
-    )
-    dataset.add_argument(
-        "--stride", type=integer(1), default=5, help="record every this many steps (default 5)"
-    )
-    dataset.add_argument(
-        "--workers", type=integer(1), default=1, help="parallel scenarios (default 1)"
-    )
+    add_integer(dataset, "--scenarios", 100, "scenarios", 1)
+    add_integer(dataset, "--first-seed", 10_000, "first scenario seed, away from Table I's", 0)
+    add_integer(dataset, "--stride", 5, "record every this many steps", 1)
+    add_integer(dataset, "--workers", 1, "parallel scenarios", 1)
     dataset.add_argument("--out", required=True, help="output folder")
     dataset.add_argument(
         "--overwrite", action="store_true", help="discard what --out holds and start afresh"
@@ -146,17 +135,15 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
     train = commands.add_parser("train", help="train the learned predictor (needs PyTorch)")
     train.add_argument("--dataset", required=True, help="a folder made by marl-highway dataset")
     train.add_argument("--out", required=True, help="the weights file to write (.npz)")
-    train.add_argument("--epochs", type=integer(1), default=40, help="epochs (default 40)")
+    add_integer(train, "--epochs", 40, "epochs", 1)
     train.add_argument(
         "--scenarios",
         type=integer(1),
         default=None,
         help="train on the dataset's first this many scenarios (default: all)",
     )
-    train.add_argument(
-        "--hidden", type=integer(1), default=128, help="units per hidden layer (default 128)"
-    )
-    train.add_argument("--seed", type=integer(0), default=0, help="seed (default 0)")
+    add_integer(train, "--hidden", 128, "units per hidden layer", 1)
+    add_integer(train, "--seed", 0, "seed", 0)
     train.set_defaults(handler=_train)
 
     judge = commands.add_parser("judge", help="the learned predictor's open-loop errors")

@@ -8,31 +8,29 @@ from collections.abc import Callable
 
 import marl_highway
 from coupling.cli.arguments import (
-    DEFAULT_EXCHANGE,
-    DEFAULT_PREDICTOR,
-    DEFAULT_SIGMA,
+    RUN,
     UsageError,
+    add_choice,
+    add_episode_arguments,
+    add_integer,
     add_settings_argument,
     check_file,
     checked,
     counted,
-    integer,
     non_negative_number,
     overlays,
-    positive_number,
     warn,
 )
 from coupling.exchange import TRUCK_PREDICTIONS
 from coupling.experiment import SweepTask, TableIEpisode, run_summary
 from coupling.experiment.sweep import settings_episode
-from coupling.overlays import OVERLAY_KINDS
+from coupling.overlays import GIF_OVERLAYS, OVERLAY_KINDS
 from coupling.registry import (
     CONTROLLERS,
     PREDICTORS,
     USES_PREDICTOR,
     USES_SIGMA,
 )
-from marl_highway.config import MAX_TRUCKS
 
 
 def _run(args: argparse.Namespace) -> Callable[[], int]:
@@ -41,24 +39,22 @@ def _run(args: argparse.Namespace) -> Callable[[], int]:
     uses_predictor = args.controller in USES_PREDICTOR
     if not uses_predictor and (args.predictor is not None or args.sigma is not None):
         warn(f"controller {args.controller!r} uses no predictor; --predictor/--sigma ignored")
-    predictor = (args.predictor or DEFAULT_PREDICTOR) if uses_predictor else None
+    predictor = (args.predictor or RUN.predictor) if uses_predictor else None
     sigma = None
     if predictor in USES_SIGMA:
-        sigma = DEFAULT_SIGMA if args.sigma is None else args.sigma
+        sigma = RUN.sigma if args.sigma is None else args.sigma
     elif predictor is not None and args.sigma is not None:
         warn(f"predictor {predictor!r} adds no noise; --sigma ignored (recorded as null)")
     options: dict = {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time}
     exchange = None
     if args.trucks > 1:
         options["num_trucks"] = args.trucks
-        exchange = args.exchange or DEFAULT_EXCHANGE
+        exchange = args.exchange or RUN.exchange
     elif args.exchange is not None:
         warn("one truck has no other truck to predict; --exchange ignored")
-    if args.overlay and args.gif is None:
+    if args.overlay is not None and args.gif is None:
         raise UsageError("argument --overlay: draws on the GIF; expected --gif FILE with it")
-    episode = checked(
-        lambda: settings_episode(options, predictor or DEFAULT_PREDICTOR, args.settings)
-    )
+    episode = checked(lambda: settings_episode(options, predictor or RUN.predictor, args.settings))
     checked(lambda: marl_highway.make_config(**episode.env_options))
     task = SweepTask(args.controller, sigma, args.seed, exchange)
     return lambda: _run_episode(args, episode, task, predictor, sigma)
@@ -71,7 +67,8 @@ def _run_episode(
     predictor: str | None,
     sigma: float | None,
 ) -> int:
-    summary = run_summary(episode, task, args.gif, overlays=args.overlay)
+    kinds = GIF_OVERLAYS if args.overlay is None else args.overlay
+    summary = run_summary(episode, task, args.gif, overlays=kinds)
     summary.update(predictor=predictor, sigma=sigma)
     if args.json:
         print(json.dumps(summary))
@@ -95,41 +92,23 @@ def _run_episode(
 def add_run_command(commands: argparse._SubParsersAction) -> None:
     """The ``run`` subcommand's arguments."""
     run = commands.add_parser("run", help="run one episode and print a summary")
-    run.add_argument("--seed", type=integer(0), default=0, help="scenario seed (default 0)")
-    run.add_argument("--cars", type=integer(0), default=10, help="number of cars (default 10)")
-    run.add_argument("--lanes", type=integer(1), default=3, help="number of lanes (default 3)")
-    run.add_argument(
-        "--max-time", type=positive_number, default=30.0, help="episode length in s (default 30)"
-    )
-    run.add_argument(
-        "--controller",
-        default="pp-dmpc",
-        choices=CONTROLLERS,
-        help="the truck's policy (default pp-dmpc)",
-    )
-    run.add_argument(
-        "--predictor",
-        default=None,
-        choices=PREDICTORS,
-        help=f"what the truck predicts with (default {DEFAULT_PREDICTOR})",
-    )
+    add_integer(run, "--seed", RUN.seed, "scenario seed", 0)
+    add_episode_arguments(run, RUN)
+    add_choice(run, "--controller", CONTROLLERS, "the truck's policy", RUN.controller)
+    add_choice(run, "--predictor", PREDICTORS, "what the truck predicts with", None, RUN.predictor)
     run.add_argument(
         "--sigma",
         type=non_negative_number,
         default=None,
-        help=f"model predictor noise, m/s^2 (default {DEFAULT_SIGMA})",
+        help=f"model predictor noise, m/s^2 (default {RUN.sigma})",
     )
-    run.add_argument(
-        "--trucks",
-        type=integer(1, MAX_TRUCKS),
-        default=1,
-        help=f"planning trucks, 1 to {MAX_TRUCKS} (default 1)",
-    )
-    run.add_argument(
+    add_choice(
+        run,
         "--exchange",
-        default=None,
-        choices=TRUCK_PREDICTIONS,
-        help=f"how each truck predicts the others (default {DEFAULT_EXCHANGE})",
+        TRUCK_PREDICTIONS,
+        "how each truck predicts the others",
+        None,
+        RUN.exchange,
     )
     run.add_argument(
         "--gif", default=None, help="write the episode to this GIF file (default: none)"
@@ -137,8 +116,9 @@ def add_run_command(commands: argparse._SubParsersAction) -> None:
     run.add_argument(
         "--overlay",
         type=overlays,
-        default=(),
-        help=f"draw on the GIF, comma separated: {', '.join(OVERLAY_KINDS)}",
+        default=None,
+        help=f"draw on the GIF, comma separated: {', '.join(OVERLAY_KINDS)}, or none "
+        f"(default {','.join(GIF_OVERLAYS)})",
     )
     run.add_argument("--json", action="store_true", help="print one JSON object instead")
     run.set_defaults(handler=_run)

@@ -4,7 +4,13 @@ aggregates and the table (``summary``), the whole sweep on disk (``sweep``) and 
 (``feasibility``) and the ablation (``ablation``). Metric definitions: ``docs/metrics.md``.
 """
 
-from coupling.experiment.episodes import SweepTask, TableIEpisode, run_summary, sweep_tasks
+from coupling.experiment.episodes import (
+    RunSettings,
+    SweepTask,
+    TableIEpisode,
+    run_summary,
+    sweep_tasks,
+)
 from coupling.experiment.metrics import (
     MEASURED_FIELDS,
     ROW_FIELDS,
@@ -24,6 +30,7 @@ __all__ = [
     "MEASURED_FIELDS",
     "ROW_FIELDS",
     "TIMING_FIELDS",
+    "RunSettings",
     "SweepSettings",
     "SweepTask",
     "TableIEpisode",

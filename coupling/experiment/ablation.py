@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from coupling.experiment.summary import display_name
+from coupling.experiment.summary import display_name, format_median
 from coupling.experiment.sweep import SweepSettings, run_sweep
 
 CONTROLLERS = ("dc-mpc", "dc-mpc-previous-plan", "pp-dmpc")
@@ -121,11 +121,7 @@ def variant_figures(summary: dict, sigma: float) -> dict[str, Any]:
 def _cell(result: dict | None) -> str:
     if result is None:
         return "---"
-    low, high = result["ci95_pct"]
-    return (
-        f"{result['median_pct']:+.1f} [{low:+.1f}, {high:+.1f}] "
-        f"({result['wins']}/{result['ties']}/{result['losses']})"
-    )
+    return f"{format_median(result)} ({result['wins']}/{result['ties']}/{result['losses']})"
 
 
 def format_ablation(gathered: dict[str, Any], scenarios: int) -> str:

@@ -20,8 +20,33 @@ from coupling.experiment.metrics import (
     truck_results,
 )
 from coupling.overlays import check_overlays, trucks_overlays
-from coupling.registry import make_policies, split_controller, uses_sigma
+from coupling.predictors import DEFAULT_SIGMA
+from coupling.registry import TruckReports, make_policies, split_controller, uses_sigma
 from coupling.tuning import Tuning
+from marl_highway.config import EnvConfig
+
+ENV_DEFAULTS = EnvConfig()
+"""The env's defaults (cars, lanes, episode length), which the settings below start from."""
+
+DEFAULT_PREDICTOR = "model"
+"""What a planning truck predicts the cars with unless told otherwise (paper Sec. VI)."""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """One episode of ``marl-highway run``; the command line's defaults are these. ``sigma``
+    in m/s^2 (the model predictor's noise), ``max_time`` in s; with several trucks,
+    ``exchange`` says how each predicts the others."""
+
+    controller: str = "pp-dmpc"
+    predictor: str = DEFAULT_PREDICTOR
+    sigma: float = DEFAULT_SIGMA
+    seed: int = 0
+    num_cars: int = ENV_DEFAULTS.scenario.num_cars
+    num_lanes: int = ENV_DEFAULTS.road.num_lanes
+    max_time: float = ENV_DEFAULTS.max_time
+    num_trucks: int = 1
+    exchange: str = "broadcast"
 
 
 @dataclass(frozen=True)
@@ -85,8 +110,8 @@ class TableIEpisode:
     spec's, else ``predictor``) at the task's sigma, its noise seeded by the scenario seed,
     every policy tuned by ``tuning``."""
 
-    env_options: dict[str, Any] = field(default_factory=lambda: {"num_cars": 10})
-    predictor: str = "model"
+    env_options: dict[str, Any] = field(default_factory=dict)
+    predictor: str = DEFAULT_PREDICTOR
     tuning: Tuning = field(default_factory=Tuning)
     measure_noise_floor: bool = True
     """PP-DMPC trucks also report each run's noise floor (``coupling.PPDMPCPolicy``); a
@@ -105,22 +130,25 @@ class TableIEpisode:
     def make_env(self, render_mode: str | None = None) -> marl_highway.HighwayEnv:
         return marl_highway.parallel_env(**self.env_options, render_mode=render_mode)
 
-    def policies(self, env: marl_highway.HighwayEnv, task: SweepTask) -> dict[str, Any]:
-        """Every agent's policy for ``task`` in ``env``."""
+    def policies(
+        self, env: marl_highway.HighwayEnv, task: SweepTask, keep_iterates: bool = False
+    ) -> dict[str, Any]:
+        """Every agent's policy for ``task`` in ``env``; with ``keep_iterates`` PP-DMPC trucks
+        keep every Algorithm 1 iterate (pictures only: iterates cost memory, not results)."""
         controller, predictor = split_controller(task.controller, self.predictor)
-        policies = make_policies(
+        reports = TruckReports(
+            keep_iterates=keep_iterates,
+            measure_noise_floor=self.measure_noise_floor and env.config.num_trucks == 1,
+        )
+        return make_policies(
             env.config,
             controller,
             predictor or self.predictor,
             0.0 if task.sigma is None else task.sigma,
             other_trucks=task.exchange or "constant-velocity",
             tuning=self.tuning,
+            reports=reports,
         )
-        if self.measure_noise_floor and env.config.num_trucks == 1:
-            truck = policies[env.truck_agents[0]]
-            if hasattr(truck, "measure_noise_floor"):
-                truck.measure_noise_floor = True
-        return policies
 
     def play(
         self, task: SweepTask, record_frames: bool = False, overlays: Sequence[str] = ()
@@ -130,11 +158,8 @@ class TableIEpisode:
         (``coupling.overlays``)."""
         kinds = check_overlays(overlays)
         env = self.make_env("rgb_array" if record_frames else None)
-        policies = self.policies(env, task)
+        policies = self.policies(env, task, keep_iterates="iterates" in kinds)
         trucks = [policies[agent] for agent in env.truck_agents]
-        for truck in trucks:
-            if "iterates" in kinds and hasattr(truck, "keep_iterates"):
-                truck.keep_iterates = True  # pictures only: iterates cost memory, not results
 
         def on_road() -> list:
             """The truck policies; among several, None for a truck that has left the road."""
@@ -156,7 +181,7 @@ class TableIEpisode:
 
     def __call__(self, task: SweepTask) -> dict:
         start = time.perf_counter()
-        result, policies, _, verification = self.play(task)
+        result, _, _, verification = self.play(task)
         row: dict[str, Any] = dict.fromkeys(ROW_FIELDS)
         row.update(
             controller=task.controller,
@@ -174,12 +199,12 @@ class TableIEpisode:
             row.update(
                 scenario_attempt=verification.attempt, scenario_rejected=verification.rejected
             )
-        row.update(planner_metrics(result, policies))
+        row.update(planner_metrics(result))
         if result.trucks:
-            metrics = [planner_metrics(result, policies, a) for a in result.truck_diagnostics]
+            metrics = [planner_metrics(result, a) for a in result.truck_diagnostics]
             for name in ("planner_s", "prediction_s"):
                 row[name] = sum(m.get(name, 0.0) for m in metrics)
-            trucks = truck_results(result, policies)
+            trucks = truck_results(result)
             row.update(multi_truck_fields(trucks), exchange=task.exchange, trucks=trucks)
         if row["planner_s"] is not None:
             elapsed = time.perf_counter() - start
@@ -205,26 +230,26 @@ def run_summary(
 ) -> dict:
     """One episode's JSON-ready summary (``EpisodeResult.summary`` plus the controller and
     ``RUN_METRICS``); with ``gif`` the episode is also written to that file, with the
-    truck's ``overlays`` drawn on it. With several trucks the headline keys are the first
-    truck's, ``trucks`` lists every truck (``TRUCK_FIELDS``) and ``all_success`` says
-    whether every one succeeded."""
-    result, policies, env, verification = episode.play(
+    truck's ``overlays`` drawn on it. With several trucks the headline keys are the
+    episode's (``HighwayEnv``'s episode summary: the outcome of the first truck that failed,
+    the trucks' summed cost), ``trucks`` lists every truck with its own outcome, time, cost
+    and planner metrics (``TRUCK_FIELDS``) and ``all_success`` says whether every one
+    succeeded."""
+    result, _, env, verification = episode.play(
         task, record_frames=gif is not None, overlays=overlays
     )
     summary = result.summary()
     summary["controller"] = task.controller
     if verification is not None:
         summary["scenario_attempt"] = verification.attempt
-    metrics = planner_metrics(result, policies)
-    summary.update({k: v for k, v in metrics.items() if k in RUN_METRICS})
     if result.trucks:
-        trucks = truck_results(result, policies)
-        first = trucks[0]
-        summary.update({k: first[k] for k in ("outcome", "success", "collision", "time_s")})
-        summary["total_cost"] = first["total_cost"]
+        trucks = truck_results(result)
         summary["exchange"] = task.exchange
         summary["all_success"] = all(t["success"] for t in trucks)
         summary["trucks"] = trucks
+    else:
+        metrics = planner_metrics(result)
+        summary.update({k: v for k, v in metrics.items() if k in RUN_METRICS})
     if gif is not None:
         marl_highway.save_gif(result.frames, gif, fps=env.metadata["render_fps"])
         summary["gif"] = gif

@@ -14,8 +14,10 @@ import numpy as np
 
 import marl_highway
 from coupling.experiment.episodes import SweepTask, TableIEpisode
+from coupling.overlays import GIF_OVERLAYS
 from marl_highway.render import lane_name
 from marl_highway.runner import act_all, reset_policies
+from policies import IterationReport, Maneuver
 
 
 def _figure(**options: Any):
@@ -74,16 +76,15 @@ def loss_figure(rows: Sequence[dict], path: str | Path) -> Path:
     return _save(figure, path)
 
 
-def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -> Path:
-    """Paper Fig. 2: the ego plan and the prediction of the target-lane car nearest the
-    truck at Algorithm 1's first, middle and last iterates, at the step of the sweep's
-    episode ``task`` (a PP-DMPC one) whose right-lane-change run had the largest first loss
-    (the first such step on a tie). Lanes are named, the car is named by its lane and
-    cooperativeness, the title names the controller, the step and the loss."""
+def largest_first_loss_run(
+    episode: TableIEpisode, task: SweepTask
+) -> tuple[IterationReport, float, np.ndarray, marl_highway.HighwayEnv]:
+    """The change-right run of the sweep's PP-DMPC episode ``task`` with the largest first
+    loss (the first on a tie), with every iterate: the run, its time (s), every vehicle's
+    cooperativeness and the env."""
     env = episode.make_env()
-    policies = episode.policies(env, task)
+    policies = episode.policies(env, task, keep_iterates=True)
     truck = policies[marl_highway.TRUCK_AGENT]
-    truck.keep_iterates = True
     reset_policies(env, policies, task.seed)  # as in the sweep's episode of this task
     verification = episode.verification(env, task.seed)
     options = None if verification is None else {"scenario_attempt": verification.attempt}
@@ -91,31 +92,41 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
     best, best_time, cooperativeness = None, 0.0, env.world.driver[:, -1].copy()
     while env.agents:
         actions = act_all(policies, {agent: observations[agent] for agent in env.agents})
-        result = truck.last_results.get("rc")
-        if (
-            result is not None
-            and result.losses
-            and (best is None or result.losses[0] > best.losses[0])
-        ):
-            best, best_time = result, env.world.time
+        report = truck.diagnostics.controllers.get(Maneuver.RIGHT.value)
+        run = None if report is None else report.iteration
+        if run is not None and run.losses and (best is None or run.losses[0] > best.losses[0]):
+            best, best_time = run, env.world.time
         observations, *_ = env.step(actions)
     if best is None:
         raise ValueError(f"seed {task.seed}: the truck never planned a right lane change")
+    return best, best_time, cooperativeness, env
+
+
+def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -> Path:
+    """Paper Fig. 2: the ego plan and the prediction of the target-lane car nearest the
+    truck at Algorithm 1's first, middle and last iterates, at the step of the sweep's
+    episode ``task`` (a PP-DMPC one) whose right-lane-change run had the largest first loss
+    (``largest_first_loss_run``). Lanes are named, the car is named by its lane and
+    cooperativeness, the title names the controller, the step and the loss."""
+    run, best_time, cooperativeness, env = largest_first_loss_run(episode, task)
+    best = run.iterates
     road = env.config.road
     first = best.predictions[0]
-    truck_x = best.ego_iterates[0].states[0, 0]
+    truck_x = best.ego_plans[0].states[0, 0]
     in_target = np.flatnonzero(road.lane_of(first.states[0, :, 1]) == 0)
     if in_target.size == 0:
         in_target = np.arange(first.num_vehicles)
     car = in_target[np.argmin(np.abs(first.states[0, in_target, 0] - truck_x))]
     car_lane = lane_name(int(road.lane_of(first.states[0, car, 1])), road.num_lanes)
     car_label = f"car in the {car_lane}, c = {cooperativeness[int(first.slots[car])]:.2f}"
-    last = len(best.ego_iterates) - 1
+    last = len(best.ego_plans) - 1
     shown = sorted({0, last // 2, last})
-    figure = _figure(figsize=(7.2, 1.9 * len(shown) + 0.6))
-    axes = np.atleast_1d(figure.subplots(len(shown), 1, sharex=True))
+    figure = _figure(figsize=(7.2, 1.9 * len(shown) + 2.5))
+    grid = figure.add_gridspec(len(shown) + 1, 1, height_ratios=[1] * len(shown) + [1.2])
+    axes = [figure.add_subplot(grid[0])]
+    axes += [figure.add_subplot(grid[k], sharex=axes[0]) for k in range(1, len(shown))]
     for axis, p in zip(axes, shown, strict=True):
-        ego = best.ego_iterates[p].states
+        ego = best.ego_plans[p].states
         predicted = best.predictions[p].states[:, car]
         axis.plot(ego[:, 0], ego[:, 1], "o-", color="tab:blue", markersize=2,
                   label="truck's plan (joint)")  # fmt: skip
@@ -126,21 +137,49 @@ def iterates_figure(path: str | Path, episode: TableIEpisode, task: SweepTask) -
         axis.set_yticks([road.lane_centre(k) for k in range(road.num_lanes)])
         axis.set_yticklabels([lane_name(k, road.num_lanes) for k in range(road.num_lanes)],
                              fontsize=7)  # fmt: skip
-        loss = "" if p == 0 else f", $L^{{{p}}}$ = {best.losses[p - 1]:.2f}"
+        loss = "" if p == 0 else f", $L^{{{p}}}$ = {run.losses[p - 1]:.2f}"
         axis.set_title(f"p = {p}" + (" (last iterate)" if p == last else "") + loss, fontsize=9)
     axes[0].legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel(r"$p_x$ (m)")
+    _draw_iterate_changes(figure.add_subplot(grid[-1]), best, car, env.config.dt)
     figure.suptitle(
         f"PP-DMPC, change-right controller, $\\sigma_a$ = {task.sigma:g}, seed {task.seed}\n"
         f"the step with the episode's largest first loss, t = {best_time:.1f} s "
-        f"({best.iterations} iterates)",
+        f"({run.iterations} iterates)",
         fontsize=9,
     )
     return _save(figure, path)
 
 
-GIF_OVERLAYS = ("plan", "plans", "predictions")
-"""What the sweep's GIF draws over the road (``coupling.overlays``)."""
+def _draw_iterate_changes(axis: Any, iterates: Any, car: int, dt: float) -> None:
+    """What iterating changed, drawn: at every stage of the horizon, each iterate's plan
+    lateral position (cm) and the car's predicted position along the road (cm) less the
+    first iterate's, so that changes too small to see in the paths above show."""
+    plans = [plan.states for plan in iterates.ego_plans]
+    cars = [prediction.states[:, car] for prediction in iterates.predictions]
+    time = dt * np.arange(plans[0].shape[0])
+    colours = matplotlib_colours(len(plans) - 1)
+    for p in range(1, len(plans)):
+        colour = colours[p - 1]
+        axis.plot(time, 100 * (plans[p][:, 1] - plans[0][:, 1]), "-", color=colour)
+        axis.plot(time, 100 * (cars[p][:, 0] - cars[0][:, 0]), "--", color=colour)
+    axis.plot([], [], "-", color="black", label="the plan's lateral position $p_y$")
+    axis.plot([], [], "--", color="black", label="the car's predicted $p_x$")
+    axis.axhline(0.0, color="grey", linewidth=0.6)
+    axis.set_xlabel("time along the horizon (s)")
+    axis.set_ylabel("change from p = 0 (cm)", fontsize=8)
+    last = len(plans) - 1
+    axis.set_title(f"what iterating changed: iterates p = 1 (light) to {last} (dark) less p = 0",
+                   fontsize=8)  # fmt: skip
+    axis.legend(fontsize=7, loc="lower left")
+
+
+def matplotlib_colours(count: int) -> list:
+    """``count`` colours from light to dark along one colour map (later iterates darker)."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    return [cmap(0.85 - 0.7 * k / max(count - 1, 1)) for k in range(count)]
 
 
 def episode_gif(

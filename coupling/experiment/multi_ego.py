@@ -21,7 +21,6 @@ The aggregates (``docs/metrics.md``, "Several trucks"), per controller, sigma an
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,18 +28,11 @@ from typing import Any
 import numpy as np
 
 from coupling.experiment.episodes import SweepTask
-from coupling.experiment.metrics import MULTI_TRUCK_FIELDS
-from coupling.experiment.summary import CONTROLLER_NAMES, csv_cell
+from coupling.experiment.schema import MultiEgoRow, blank, columns, write_csv
+from coupling.experiment.statistics import mean, median
+from coupling.experiment.summary import CONTROLLER_NAMES
 
-MULTI_EGO_COLUMNS = (
-    "controller",
-    "sigma",
-    *MULTI_TRUCK_FIELDS,
-    "seed",
-    "outcome",
-    "time_s",
-    "steps",
-)
+MULTI_EGO_COLUMNS = columns(MultiEgoRow)
 """The columns of a multi-ego ``episodes.csv``."""
 
 NEAR_MISS_M = 0.5
@@ -53,7 +45,7 @@ def multi_ego_rows(tasks: Sequence[SweepTask], rows: Sequence[dict]) -> list[dic
     ``outcome = "error"``."""
     complete = []
     for task, row in zip(tasks, rows, strict=True):
-        full: dict[str, Any] = dict.fromkeys(MULTI_EGO_COLUMNS)
+        full: dict[str, Any] = blank(MultiEgoRow)
         full.update(row)
         full.update(
             controller=task.controller, sigma=task.sigma, seed=task.seed, exchange=task.exchange
@@ -64,12 +56,43 @@ def multi_ego_rows(tasks: Sequence[SweepTask], rows: Sequence[dict]) -> list[dic
     return complete
 
 
-def _mean(values: Sequence[float]) -> float | None:
-    return float(np.mean(values)) if len(values) else None
-
-
-def _median(values: Sequence[float]) -> float | None:
-    return float(np.median(values)) if len(values) else None
+def group_aggregates(group: Sequence[dict], paired: set) -> dict[str, Any]:
+    """The module docstring's aggregates of one controller, sigma and exchange; ``paired``
+    are the seeds on which every truck succeeded under every exchange."""
+    trucks = [t for r in group for t in r["trucks"]]
+    clearances = [
+        r["min_truck_clearance_m"] for r in group if r.get("min_truck_clearance_m") is not None
+    ]
+    return {
+        "episodes": len(group),
+        "trucks_per_episode": len(group[0]["trucks"]),
+        "all_success_pct": 100.0 * float(np.mean([r["all_success"] for r in group])),
+        "truck_success_pct": 100.0 * float(np.mean([t["success"] for t in trucks])),
+        "truck_truck_collision_pct": 100.0
+        * float(np.mean([r["truck_truck_collision"] for r in group])),
+        "truck_car_collision_pct": 100.0
+        * float(np.mean([r["truck_car_collision"] for r in group])),
+        "median_min_truck_clearance_m": median(clearances),
+        "near_miss_pct": (
+            100.0 * float(np.mean([c < NEAR_MISS_M for c in clearances])) if clearances else None
+        ),
+        "mean_truck_cost": mean([t["total_cost"] for t in trucks]),
+        "paired_seeds": len(paired),
+        "paired_mean_truck_cost": mean(
+            [t["total_cost"] for r in group if r["seed"] in paired for t in r["trucks"]]
+        ),
+        "step_compute_ms_median": mean(
+            [t["step_compute_ms_median"] for t in trucks if t["step_compute_ms_median"]]
+        ),
+        "step_compute_ms_p90": mean(
+            [t["step_compute_ms_p90"] for t in trucks if t["step_compute_ms_p90"]]
+        ),
+        "mean_iterations": mean(
+            [t["mean_iterations"] for t in trucks if t["mean_iterations"] is not None]
+        ),
+        "exchange_fallbacks_per_truck": mean([t["exchange_fallbacks"] or 0 for t in trucks]),
+        "solver_failures": int(sum(t["solver_failures"] or 0 for t in trucks)),
+    }
 
 
 def summarize_multi_ego(rows: Sequence[dict]) -> dict[str, Any]:
@@ -85,49 +108,16 @@ def summarize_multi_ego(rows: Sequence[dict]) -> dict[str, Any]:
     results = {}
     for (controller, sigma, exchange), group in groups.items():
         # seeds on which every truck succeeded under every exchange of this controller/sigma
-        paired = None
+        paired: set | None = None
         for other in exchanges_of[controller, sigma]:
             seeds = {r["seed"] for r in groups[controller, sigma, other] if r["all_success"]}
             paired = seeds if paired is None else paired & seeds
-        trucks = [t for r in group for t in r["trucks"]]
-        clearances = [
-            r["min_truck_clearance_m"] for r in group if r.get("min_truck_clearance_m") is not None
-        ]
         key = f"{controller}/{'-' if sigma is None else repr(float(sigma))}/{exchange}"
         results[key] = {
             "controller": controller,
             "sigma": sigma,
             "exchange": exchange,
-            "episodes": len(group),
-            "trucks_per_episode": len(group[0]["trucks"]),
-            "all_success_pct": 100.0 * float(np.mean([r["all_success"] for r in group])),
-            "truck_success_pct": 100.0 * float(np.mean([t["success"] for t in trucks])),
-            "truck_truck_collision_pct": 100.0
-            * float(np.mean([r["truck_truck_collision"] for r in group])),
-            "truck_car_collision_pct": 100.0
-            * float(np.mean([r["truck_car_collision"] for r in group])),
-            "median_min_truck_clearance_m": _median(clearances),
-            "near_miss_pct": (
-                100.0 * float(np.mean([c < NEAR_MISS_M for c in clearances]))
-                if clearances
-                else None
-            ),
-            "mean_truck_cost": _mean([t["total_cost"] for t in trucks]),
-            "paired_seeds": len(paired or ()),
-            "paired_mean_truck_cost": _mean(
-                [t["total_cost"] for r in group if r["seed"] in (paired or ()) for t in r["trucks"]]
-            ),
-            "step_compute_ms_median": _mean(
-                [t["step_compute_ms_median"] for t in trucks if t["step_compute_ms_median"]]
-            ),
-            "step_compute_ms_p90": _mean(
-                [t["step_compute_ms_p90"] for t in trucks if t["step_compute_ms_p90"]]
-            ),
-            "mean_iterations": _mean(
-                [t["mean_iterations"] for t in trucks if t["mean_iterations"] is not None]
-            ),
-            "exchange_fallbacks_per_truck": _mean([t["exchange_fallbacks"] or 0 for t in trucks]),
-            "solver_failures": int(sum(t["solver_failures"] or 0 for t in trucks)),
+            **group_aggregates(group, paired or set()),
         }
     return {
         "experiment": "multi-ego",
@@ -187,18 +177,15 @@ def format_multi_ego_table(summary: dict[str, Any]) -> str:
 
 def write_multi_ego_csv(rows: Sequence[dict], path: str | Path) -> Path:
     """One line per episode with ``MULTI_EGO_COLUMNS`` and each truck's outcome and cost."""
-    path = Path(path)
     num_trucks = max((len(r.get("trucks") or ()) for r in rows), default=0)
-    truck_columns = [f"truck_{k}_{f}" for k in range(num_trucks) for f in ("outcome", "cost")]
+
+    def truck_cell(k: int, name: str):
+        return lambda row: ((row.get("trucks") or [])[k : k + 1] or [{}])[0].get(name)
+
+    extra = [
+        (f"truck_{k}_{label}", truck_cell(k, name))
+        for k in range(num_trucks)
+        for label, name in (("outcome", "outcome"), ("cost", "total_cost"))
+    ]
     ordered = sorted(rows, key=lambda r: (r["controller"], r["exchange"], r["seed"]))
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow([*MULTI_EGO_COLUMNS, *truck_columns])
-        for row in ordered:
-            trucks = row.get("trucks") or []
-            per_truck = []
-            for k in range(num_trucks):
-                truck = trucks[k] if k < len(trucks) else {}
-                per_truck += [csv_cell(truck.get("outcome")), csv_cell(truck.get("total_cost"))]
-            writer.writerow([csv_cell(row.get(name)) for name in MULTI_EGO_COLUMNS] + per_truck)
-    return path
+    return write_csv(ordered, path, MultiEgoRow, extra)

@@ -5,9 +5,7 @@ The aggregates are defined in ``docs/metrics.md``.
 
 from __future__ import annotations
 
-import csv
-import math
-from collections import Counter, defaultdict
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -16,7 +14,8 @@ import numpy as np
 
 from coupling.dmpc import LOSS_COMPONENTS
 from coupling.experiment.episodes import SweepTask
-from coupling.experiment.metrics import ROW_FIELDS
+from coupling.experiment.schema import TableIRow, blank, read_csv, write_csv
+from coupling.experiment.statistics import mean, median, paired_differences
 
 EPISODES_FILE = "episodes.csv"
 
@@ -26,7 +25,7 @@ def task_rows(tasks: Sequence[SweepTask], rows: Sequence[dict]) -> list[dict]:
     ``ROW_FIELDS`` column, and an error row (``outcome = "error"``) named by its task."""
     complete = []
     for task, row in zip(tasks, rows, strict=True):
-        full = dict.fromkeys(ROW_FIELDS)
+        full = blank(TableIRow)
         full.update(row)
         full.update(controller=task.controller, sigma=task.sigma, seed=task.seed)
         if row.get("error") is not None:
@@ -48,55 +47,15 @@ def every_sigma(rows: Sequence[dict], sigmas: Sequence[float]) -> list[dict]:
     return expanded
 
 
-def csv_cell(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return "" if math.isnan(value) else repr(value)
-    return str(value)
-
-
-def _parse(name: str, text: str) -> Any:
-    if text == "":
-        return None
-    if name in ("success", "collision"):
-        return text == "true"
-    if name in (
-        "seed", "steps", "solver_failures", "prediction_failures", "objective_missing_steps",
-        "scenario_attempt",
-        "scenario_rejected",
-    ):  # fmt: skip
-        return int(text)
-    if name in ("controller", "outcome", "error"):
-        return text
-    return float(text)
-
-
 def write_episodes_csv(rows: Sequence[dict], path: str | Path) -> Path:
     """One line per row with the scalar ``ROW_FIELDS``, sorted by (controller, sigma, seed)."""
-    path = Path(path)
     ordered = sorted(rows, key=lambda r: (r["controller"], r["sigma"], r["seed"]))
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(ROW_FIELDS)
-        for row in ordered:
-            writer.writerow([csv_cell(row.get(name)) for name in ROW_FIELDS])
-    return path
+    return write_csv(ordered, path, TableIRow)
 
 
 def read_episodes_csv(path: str | Path) -> list[dict]:
     """The typed rows of an ``episodes.csv``."""
-    with Path(path).open(newline="") as handle:
-        return [
-            {name: _parse(name, record.get(name, "") or "") for name in ROW_FIELDS}
-            for record in csv.DictReader(handle)
-        ]
-
-
-def _mean(values: list[float]) -> float | None:
-    return float(np.mean(values)) if values else None
+    return read_csv(path, TableIRow)
 
 
 COST_READINGS = {"closed_loop": "total_cost", "objective": "objective_total"}
@@ -105,18 +64,13 @@ closed-loop stage cost of the driven trajectory (``total_cost``, Table I's colum
 sum over the episode of the chosen controller's optimal objective, slack and terminal terms
 included (``objective_total``)."""
 
-BOOTSTRAP_RESAMPLES = 2000
-BOOTSTRAP_SEED = 0
-
 
 def paired_comparison(
     rows: Sequence[dict], controller: str, reference: str, sigma: float, field: str
 ) -> dict | None:
     """``controller`` against ``reference`` on the seeds both ran at ``sigma``: the median
-    over seeds of the relative difference ``100 (a - b) / b`` in ``field`` with its 95 %
-    percentile bootstrap interval (``BOOTSTRAP_RESAMPLES`` resamples of the seeds, a fixed
-    seed: the same numbers every time), and the seeds where ``controller`` is lower (wins),
-    equal (ties) and higher (losses). None without a pair."""
+    over seeds of the relative difference ``100 (a - b) / b`` in ``field`` and the rest of
+    ``statistics.paired_differences``. None without a pair."""
 
     def by_seed(name: str) -> dict[int, float]:
         return {
@@ -132,22 +86,7 @@ def paired_comparison(
     seeds = sorted(set(ours) & set(theirs))
     if not seeds:
         return None
-    a = np.array([ours[s] for s in seeds], dtype=np.float64)
-    b = np.array([theirs[s] for s in seeds], dtype=np.float64)
-    relative = 100.0 * (a - b) / np.maximum(np.abs(b), 1e-12)
-    rng = np.random.default_rng(BOOTSTRAP_SEED)
-    resampled = rng.integers(0, len(seeds), size=(BOOTSTRAP_RESAMPLES, len(seeds)))
-    medians = np.median(relative[resampled], axis=1)
-    low, high = np.percentile(medians, [2.5, 97.5])
-    return {
-        "pairs": len(seeds),
-        "median_pct": float(np.median(relative)),
-        "ci95_pct": [float(low), float(high)],
-        "mean_pct": float(np.mean(relative)),
-        "wins": int(np.sum(a < b)),
-        "ties": int(np.sum(a == b)),
-        "losses": int(np.sum(a > b)),
-    }
+    return paired_differences([ours[s] for s in seeds], [theirs[s] for s in seeds])
 
 
 def comparison_pairs(controllers: Sequence[str], reference: str) -> list[tuple[str, str]]:
@@ -182,11 +121,6 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
     sigmas = sorted({r["sigma"] for r in valid})
     controllers = sorted({r["controller"] for r in valid})
     reference = reference_controller(controllers, reference) or reference
-    runs: dict[tuple[str, float], dict[str, list]] = defaultdict(lambda: defaultdict(list))
-    for row in valid:
-        group = runs[row["controller"], float(row["sigma"])]
-        group["iterations"] += row.get("iterations") or []
-        group["converged"] += row.get("converged") or []
     reference_cost = None
     if reference in controllers and sigmas:
         costs = [
@@ -194,7 +128,7 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
             for r in valid
             if (r["controller"], r["sigma"]) == (reference, sigmas[-1])
         ]
-        reference_cost = _mean(costs)
+        reference_cost = mean(costs)
     summary: dict[str, Any] = {
         "sigmas": sigmas,
         "controllers": controllers,
@@ -208,58 +142,8 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
         per_sigma = {}
         for sigma in sigmas:
             group = [r for r in valid if (r["controller"], r["sigma"]) == (controller, sigma)]
-            if not group:
-                continue
-            cost = _mean([r["total_cost"] for r in group])
-            iterations = runs[controller, sigma]["iterations"]
-            converged = runs[controller, sigma]["converged"]
-            episode_iterations = [
-                r["mean_iterations"] for r in group if r["mean_iterations"] is not None
-            ]
-            episode_convergence = [
-                r["convergence_rate"] for r in group if r["convergence_rate"] is not None
-            ]
-            per_sigma[repr(sigma)] = {
-                "episodes": len(group),
-                "success_pct": 100.0 * np.mean([r["success"] for r in group]),
-                "collision_pct": 100.0 * np.mean([r["collision"] for r in group]),
-                "time_s": _mean([r["completion_time_s"] for r in group if r["success"]]),
-                "total_cost": cost,
-                "total_cost_pct": (
-                    100.0 * cost / reference_cost if reference_cost and cost is not None else None
-                ),
-                "mean_iterations": _mean(iterations) if iterations else _mean(episode_iterations),
-                "convergence_pct": (
-                    100.0 * float(np.mean(converged))
-                    if converged
-                    else (100.0 * _mean(episode_convergence) if episode_convergence else None)
-                ),
-                "step_compute_ms_median": _mean(
-                    [
-                        r["step_compute_ms_median"]
-                        for r in group
-                        if r["step_compute_ms_median"] is not None
-                    ]
-                ),
-                "solver_failures": int(sum(r["solver_failures"] or 0 for r in group)),
-                "objective_total": _mean(
-                    [r["objective_total"] for r in group if r.get("objective_total") is not None]
-                ),
-                "noise_floor_median": _median(
-                    [r["noise_floor"] for r in group if r.get("noise_floor") is not None]
-                ),
-                "first_loss_median": {
-                    name: _median(
-                        [
-                            r[f"first_loss_{name}"]
-                            for r in group
-                            if r.get(f"first_loss_{name}") is not None
-                        ]
-                    )
-                    for name in LOSS_COMPONENTS
-                },
-                "outcomes": dict(sorted(Counter(r["outcome"] for r in group).items())),
-            }
+            if group:
+                per_sigma[repr(sigma)] = group_aggregates(group, reference_cost)
         summary["results"][controller] = per_sigma
     summary["comparisons"] = {
         repr(sigma): {
@@ -274,8 +158,49 @@ def summarize(rows: Sequence[dict], reference: str = "dc-mpc") -> dict:
     return summary
 
 
-def _median(values: list[float]) -> float | None:
-    return float(np.median(values)) if values else None
+def _present(group: Sequence[dict], name: str) -> list:
+    """The values of column ``name`` in ``group`` that are not None."""
+    return [r[name] for r in group if r.get(name) is not None]
+
+
+def iteration_aggregates(group: Sequence[dict]) -> tuple[float | None, float | None]:
+    """The mean Algorithm 1 iterations and the convergence rate (%) of ``group``'s runs:
+    exact over every run where the rows carry the per-run lists, else the mean of the
+    per-episode values."""
+    iterations = [v for r in group for v in r.get("iterations") or []]
+    converged = [v for r in group for v in r.get("converged") or []]
+    episode_convergence = _present(group, "convergence_rate")
+    mean_iterations = mean(iterations) if iterations else mean(_present(group, "mean_iterations"))
+    if converged:
+        return mean_iterations, 100.0 * float(np.mean(converged))
+    return mean_iterations, (100.0 * mean(episode_convergence) if episode_convergence else None)
+
+
+def group_aggregates(group: Sequence[dict], reference_cost: float | None) -> dict[str, Any]:
+    """Table I's aggregates of one controller at one sigma (``docs/metrics.md``), the total
+    cost also relative to ``reference_cost``."""
+    cost = mean([r["total_cost"] for r in group])
+    mean_iterations, convergence = iteration_aggregates(group)
+    return {
+        "episodes": len(group),
+        "success_pct": 100.0 * np.mean([r["success"] for r in group]),
+        "collision_pct": 100.0 * np.mean([r["collision"] for r in group]),
+        "time_s": mean([r["completion_time_s"] for r in group if r["success"]]),
+        "total_cost": cost,
+        "total_cost_pct": (
+            100.0 * cost / reference_cost if reference_cost and cost is not None else None
+        ),
+        "mean_iterations": mean_iterations,
+        "convergence_pct": convergence,
+        "step_compute_ms_median": mean(_present(group, "step_compute_ms_median")),
+        "solver_failures": int(sum(r["solver_failures"] or 0 for r in group)),
+        "objective_total": mean(_present(group, "objective_total")),
+        "noise_floor_median": median(_present(group, "noise_floor")),
+        "first_loss_median": {
+            name: median(_present(group, f"first_loss_{name}")) for name in LOSS_COMPONENTS
+        },
+        "outcomes": dict(sorted(Counter(r["outcome"] for r in group).items())),
+    }
 
 
 def _joined(values: list[Any], digits: int) -> str:
@@ -312,6 +237,15 @@ def display_name(spec: str) -> str:
     return f"{name} ({predictor} predictor)" if predictor else name
 
 
+def format_median(result: dict) -> str:
+    """A paired median with its interval, or with its number of pairs where there are too
+    few for one."""
+    if result["ci95_pct"] is None:
+        return f"{result['median_pct']:+.1f} ({result['pairs']} pairs: no interval)"
+    low, high = result["ci95_pct"]
+    return f"{result['median_pct']:+.1f} [{low:+.1f}, {high:+.1f}]"
+
+
 def format_comparisons(summary: dict) -> list[str]:
     """The paired comparisons as Markdown lines: one row per pair and sigma."""
     comparisons = summary.get("comparisons") or {}
@@ -337,8 +271,7 @@ def format_comparisons(summary: dict) -> list[str]:
                 if result is None:
                     cells += ["---", "---"]
                     continue
-                low, high = result["ci95_pct"]
-                cells.append(f"{result['median_pct']:+.1f} [{low:+.1f}, {high:+.1f}]")
+                cells.append(format_median(result))
                 cells.append(f"{result['wins']} / {result['ties']} / {result['losses']}")
             title = f"{display_name(a)} vs {display_name(b)}"
             lines.append(f"| {title} | {float(sigma):g} | " + " | ".join(cells) + " |")

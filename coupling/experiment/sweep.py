@@ -16,7 +16,13 @@ from typing import Any
 
 import marl_highway
 from coupling.exchange import TRUCK_PREDICTIONS
-from coupling.experiment.episodes import SweepTask, TableIEpisode, sweep_tasks
+from coupling.experiment.episodes import (
+    DEFAULT_PREDICTOR,
+    ENV_DEFAULTS,
+    SweepTask,
+    TableIEpisode,
+    sweep_tasks,
+)
 from coupling.experiment.multi_ego import (
     format_multi_ego_table,
     multi_ego_rows,
@@ -36,6 +42,7 @@ from coupling.tuning import Tuning, tuning_dict
 from marl_highway.config import MAX_TRUCKS, CostWeights, make_config
 from marl_highway.evaluation import evaluate, manifest_hash, read_rows
 from marl_highway.validation import (
+    ConfigError,
     check_choice,
     check_choices,
     check_integer,
@@ -45,6 +52,32 @@ from marl_highway.validation import (
 from policies.mpc.config import RESULT_NEUTRAL_FIELDS
 
 TIMING_TOTALS = ("wall_s", "planner_s", "prediction_s", "simulation_s")
+
+MULTI_EGO_EXCHANGES = ("constant-velocity", "broadcast")
+"""The ways of predicting the other trucks a multi-ego sweep compares unless told which."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """What a sweep's rows become, as functions: ``rows(tasks, recorded, sigmas)`` completes
+    the harness's rows, then the summary, the CSV, the Markdown table and the figures.
+    ``name`` is recorded in the manifest."""
+
+    name: str
+    rows: Callable[[Sequence[SweepTask], Sequence[dict], Sequence[float]], list[dict]]
+    summarize: Callable[[Sequence[dict]], dict[str, Any]]
+    write_csv: Callable[[Sequence[dict], Path], Path]
+    format_table: Callable[[dict[str, Any]], str]
+    write_figures: Callable[[SweepSettings, Sequence[dict], Path], None]
+
+
+def _table_i_rows(tasks, recorded, sigmas) -> list[dict]:
+    # a controller that uses no predictor ran once per seed: reported under every sigma
+    return every_sigma(task_rows(tasks, recorded), sigmas)
+
+
+def _multi_ego_rows(tasks, recorded, sigmas) -> list[dict]:
+    return multi_ego_rows(tasks, recorded)
 
 
 @dataclass(frozen=True)
@@ -56,10 +89,10 @@ class SweepSettings:
     """Model predictor noise ``sigma_a`` in m/s^2."""
     scenarios: int = 100
     first_seed: int = 0
-    predictor: str = "model"
-    num_cars: int = 10
-    num_lanes: int = 3
-    max_time: float = 30.0
+    predictor: str = DEFAULT_PREDICTOR
+    num_cars: int = ENV_DEFAULTS.scenario.num_cars
+    num_lanes: int = ENV_DEFAULTS.road.num_lanes
+    max_time: float = ENV_DEFAULTS.max_time
     """s."""
     num_trucks: int = 1
     """Trucks per episode; with more than one the sweep is the multi-ego experiment."""
@@ -82,9 +115,9 @@ class SweepSettings:
             try:
                 split_controller(spec, self.predictor)
             except ValueError as error:
-                raise ValueError(
-                    f"SweepSettings.controllers = {spec!r} is not allowed; expected one of "
-                    f"{', '.join(CONTROLLERS)}, optionally with @PREDICTOR ({error})"
+                allowed = f"expected one of {', '.join(CONTROLLERS)}, optionally with @PREDICTOR"
+                raise ConfigError(
+                    "SweepSettings", "controllers", spec, f"{allowed} ({error})"
                 ) from None
         require(
             len(set(self.controllers)) == len(self.controllers),
@@ -131,6 +164,11 @@ class SweepSettings:
     def multi_ego(self) -> bool:
         """Whether this is the multi-ego experiment (several trucks)."""
         return self.num_trucks > 1
+
+    @property
+    def experiment(self) -> Experiment:
+        """What the rows of this sweep become (chosen once: Table I, or multi-ego)."""
+        return MULTI_EGO if self.multi_ego else TABLE_I
 
     @property
     def tasks(self) -> list[SweepTask]:
@@ -213,7 +251,7 @@ def sweep_manifest(settings: SweepSettings) -> dict[str, Any]:
     env = make_config(**settings.episode.env_options)
     defaults = code_defaults(settings.tuning)
     return {
-        "experiment": "multi-ego" if settings.multi_ego else "table-i",
+        "experiment": settings.experiment.name,
         "settings": asdict(settings),
         "env": asdict(env),
         "defaults": defaults,
@@ -240,6 +278,39 @@ def peak_memory(rows: Sequence[dict]) -> list[float]:
         if "pid" in usage:
             peaks[usage["pid"]] = max(peaks.get(usage["pid"], 0.0), usage["peak_rss_mb"])
     return sorted(peaks.values(), reverse=True)
+
+
+def invocation_record(recorded: Sequence[dict], ran: Sequence[dict], wall: float) -> dict:
+    """What one invocation of a sweep did: the episodes recorded and run now, its wall time
+    (s) and rate, each worker's peak memory and the recorded episodes' summed times."""
+    return {
+        "episodes": len(recorded),
+        "episodes_run_now": len(ran),
+        "wall_time_s": wall,
+        "episodes_per_minute": 60.0 * len(ran) / wall if wall > 0 else None,
+        "peak_memory_mb_per_worker": peak_memory(ran),
+        "episode_time_s": {
+            name: float(sum(r.get(name) or 0.0 for r in recorded)) for name in TIMING_TOTALS
+        },
+    }
+
+
+def run_record(
+    path: Path, record: dict[str, Any], overwrite: bool
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The run block of ``summary.json`` and every invocation's record, oldest first, after
+    this invocation's ``record``: a resume adds its record to the earlier ones (of the same
+    manifest, unless ``overwrite``) instead of replacing them, and the run block keeps the
+    invocation that ran the most episodes (the run the figures come from), with the
+    episode count of now."""
+    invocations: list[dict[str, Any]] = []
+    if path.exists() and not overwrite:
+        previous = json.loads(path.read_text())
+        earlier = previous.get("invocations") or [previous.get("run") or {}]
+        invocations = [r for r in earlier if r.get("manifest_hash") == record["manifest_hash"]]
+    invocations.append(record)
+    main = max(invocations, key=lambda r: r.get("episodes_run_now") or 0)
+    return {**main, "episodes": record["episodes"]}, invocations
 
 
 def run_sweep(
@@ -287,39 +358,34 @@ def run_sweep(
         retry_errors=retry_errors,
     )
     wall = time.perf_counter() - start
-    if settings.multi_ego:
-        rows = multi_ego_rows(tasks, recorded)
-        summary = summarize_multi_ego(rows)
-    else:
-        rows = every_sigma(task_rows(tasks, recorded), settings.sigmas)
-        summary = summarize(rows)
-    summary["run"] = {
+    experiment = settings.experiment
+    rows = experiment.rows(tasks, recorded, settings.sigmas)
+    summary = experiment.summarize(rows)
+    record = {
         "command": command,
-        "episodes": len(recorded),
-        "episodes_run_now": len(ran),
-        "wall_time_s": wall,
-        "episodes_per_minute": 60.0 * len(ran) / wall if wall > 0 else None,
+        **invocation_record(recorded, ran, wall),
         "workers": workers,
         "backend": backend,
-        "peak_memory_mb_per_worker": peak_memory(ran),
-        "episode_time_s": {
-            name: float(sum(r.get(name) or 0.0 for r in recorded)) for name in TIMING_TOTALS
-        },
         "manifest_hash": manifest_hash(manifest),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if settings.multi_ego:
-        write_multi_ego_csv(rows, out / EPISODES_FILE)
-        table = format_multi_ego_table(summary)
-    else:
-        write_episodes_csv(rows, out / EPISODES_FILE)
-        table = format_table(summary)
-    (out / "table.md").write_text(table)
-    if figures and settings.multi_ego:
-        write_multi_ego_figures(settings, rows, out / "figures")
-    elif figures:
-        write_figures(settings, rows, out / "figures")
+    summary["run"], summary["invocations"] = run_record(out / "summary.json", record, overwrite)
+    table = write_outputs(settings, rows, summary, out, figures)
     return {**summary, "table": table}
+
+
+def write_outputs(
+    settings: SweepSettings, rows: Sequence[dict], summary: dict, out: Path, figures: bool
+) -> str:
+    """``summary.json``, ``episodes.csv``, ``table.md`` and, with ``figures``, the figures of
+    the sweep's experiment into ``out``; returns the table."""
+    experiment = settings.experiment
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    experiment.write_csv(rows, out / EPISODES_FILE)
+    table = experiment.format_table(summary)
+    (out / "table.md").write_text(table)
+    if figures:
+        experiment.write_figures(settings, rows, out / "figures")
+    return table
 
 
 def figure_tasks(rows: Sequence[dict]) -> tuple[SweepTask, SweepTask]:
@@ -382,3 +448,19 @@ def write_multi_ego_figures(settings: SweepSettings, rows: Sequence[dict], folde
     from coupling.experiment.figures import episode_gif
 
     episode_gif(folder / "trucks.gif", settings.episode, multi_ego_gif_task(rows), ("plan",))
+
+
+TABLE_I = Experiment(
+    "table-i", _table_i_rows, summarize, write_episodes_csv, format_table, write_figures
+)
+"""Table I: one truck, controllers by predictor noise."""
+
+MULTI_EGO = Experiment(
+    "multi-ego",
+    _multi_ego_rows,
+    summarize_multi_ego,
+    write_multi_ego_csv,
+    format_multi_ego_table,
+    write_multi_ego_figures,
+)
+"""Several trucks on one road, by the way each predicts the others."""

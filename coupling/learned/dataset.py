@@ -27,7 +27,6 @@ from coupling.predictors import ModelPredictor
 from marl_highway.evaluation import evaluate
 from marl_highway.runner import act_all, reset_policies
 from marl_highway.validation import check_integer
-from policies import Maneuver
 from policies.prediction import EgoPlan, keep_lane_plan
 
 PLAN_KINDS = ("chosen", "deeper", "shallower", "earlier", "later", "faster", "slower", "keep-lane")
@@ -122,9 +121,9 @@ def scenario_samples(seed: int, stride: int = 5, num_cars: int = 10) -> dict[str
     target_y = env.config.road.lane_centre(0)
     while env.agents:
         actions = act_all(policies, observations)
-        if step % stride == 0 and "truck" in observations and truck.plans:
+        if step % stride == 0 and "truck" in observations and truck.diagnostics is not None:
             observation = observations["truck"]
-            chosen = truck.plans[Maneuver(truck.diagnostics.decision)]
+            chosen = truck.diagnostics.plan
             x0 = env.world.state[0]
             plan = EgoPlan(chosen.states, chosen.inputs)
             for kind, candidate in enumerate(

@@ -61,6 +61,48 @@ def _neighbours(x_front, x_rear, lanes, speeds, candidates):
     )
 
 
+def plan_features(
+    everyone: np.ndarray,
+    rows: np.ndarray,
+    car_lanes: np.ndarray,
+    ego: np.ndarray,
+    stages: np.ndarray,
+    road: RoadConfig,
+    dt: float,
+) -> np.ndarray:
+    """``(S, M, 4)``: the plan ``ego (N + 1, 5)`` relative to each car's constant-speed path
+    at the sampled ``stages (S,)``: the gaps from the truck's rear to the car's front and
+    from the truck's front to the car's rear, the truck's edge beyond the car's lane, and
+    its speed towards it (scaled and clipped); ``everyone (M + 1, F)`` the present rows,
+    ego first, ``rows (M, F)`` the cars' and ``car_lanes (M,)`` their lanes."""
+    x, speed = everyone[1:, OBS["p_x"]], everyone[1:, OBS["v_x"]]
+    truck_front = everyone[0, OBS["front_length"]]
+    truck_rear = everyone[0, OBS["rear_length"]]
+    half_width = 0.5 * everyone[0, OBS["width"]]
+    time = dt * stages[:, None]
+    car_x = x[None, :] + speed[None, :] * time  # (S, M)
+    car_front = car_x + rows[:, OBS["front_length"]][None, :]
+    car_rear = car_x - rows[:, OBS["rear_length"]][None, :]
+    ego_x, ego_y = ego[stages, 0][:, None], ego[stages, 1][:, None]
+    car_lane = car_lanes[None, :]
+    lane_low = car_lane * road.lane_width
+    lane_high = lane_low + road.lane_width
+    from_left = ego_y > lane_high
+    edge = np.where(from_left, ego_y - half_width - lane_high, lane_low - (ego_y + half_width))
+    lateral = ego[stages, 2][:, None] * np.tan(ego[stages, 3])[:, None]
+    towards = np.where(from_left, -lateral, lateral)
+    plan = np.stack(
+        [
+            np.clip((ego_x - truck_rear - car_front) / GAP_SCALE, -3.0, 3.0),
+            np.clip((ego_x + truck_front - car_rear) / GAP_SCALE, -3.0, 3.0),
+            np.clip(edge / 2.0, -3.0, 3.0),
+            np.clip(towards, -3.0, 3.0),
+        ],
+        axis=-1,
+    )  # (S, M, 4)
+    return plan
+
+
 def car_features(
     observation: np.ndarray, plan: EgoPlan, road: RoadConfig, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -98,31 +140,7 @@ def car_features(
     features[:, 12] = np.clip(np.where(has_follower, gap_b[own], 0.0) / GAP_SCALE, 0.0, 3.0)
     features[:, 13] = (speed - speed_b[own]) / 5.0
     features[:, 14] = np.clip((ego[0, 0] - x[own]) / GAP_SCALE, -3.0, 3.0)
-    # the plan relative to each car's constant-speed path, at the sampled stages
-    truck_front = everyone[0, OBS["front_length"]]
-    truck_rear = everyone[0, OBS["rear_length"]]
-    half_width = 0.5 * everyone[0, OBS["width"]]
-    time = dt * stages[:, None]
-    car_x = x[own][None, :] + speed[None, :] * time  # (S, M)
-    car_front = car_x + rows[:, OBS["front_length"]][None, :]
-    car_rear = car_x - rows[:, OBS["rear_length"]][None, :]
-    ego_x, ego_y = ego[stages, 0][:, None], ego[stages, 1][:, None]
-    car_lane = lanes[own][None, :]
-    lane_low = car_lane * road.lane_width
-    lane_high = lane_low + road.lane_width
-    from_left = ego_y > lane_high
-    edge = np.where(from_left, ego_y - half_width - lane_high, lane_low - (ego_y + half_width))
-    lateral = ego[stages, 2][:, None] * np.tan(ego[stages, 3])[:, None]
-    towards = np.where(from_left, -lateral, lateral)
-    plan = np.stack(
-        [
-            np.clip((ego_x - truck_rear - car_front) / GAP_SCALE, -3.0, 3.0),
-            np.clip((ego_x + truck_front - car_rear) / GAP_SCALE, -3.0, 3.0),
-            np.clip(edge / 2.0, -3.0, 3.0),
-            np.clip(towards, -3.0, 3.0),
-        ],
-        axis=-1,
-    )  # (S, M, 4)
+    plan = plan_features(everyone, rows, lanes[own], ego, stages, road, dt)
     features[:, CAR_FEATURES:] = np.transpose(plan, (1, 0, 2)).reshape(m, -1)
     return features, rows
 

@@ -17,7 +17,7 @@ import numpy as np
 from coupling.learned.features import car_features, feature_size
 from coupling.learned.model import Network
 from marl_highway.config import EnvConfig
-from marl_highway.validation import check_integer, check_number
+from marl_highway.validation import check_integer, check_integers, check_number
 from policies.prediction import EgoPlan
 
 
@@ -38,8 +38,7 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "epochs", "batch"):
-            check_integer("TrainConfig", name, getattr(self, name), 1)
+        check_integers(self, ("hidden", "epochs", "batch"), 1)
         check_number("TrainConfig", "learning_rate", self.learning_rate, minimum=0, strict=True)
         check_number("TrainConfig", "position_weight", self.position_weight, minimum=0)
         check_number("TrainConfig", "validation_share", self.validation_share, minimum=0,
@@ -78,6 +77,8 @@ def train(
 ) -> tuple[Network, dict[str, Any]]:
     """Fit the network on ``data`` (``dataset.load_dataset``); returns it and the history
     (``train_loss``, ``validation_loss`` per epoch, the chosen ``epoch``)."""
+    # Long by design: one training run read top to bottom; the order of its random draws
+    # (initialisation, shuffles) is what makes it repeat bit for bit, so it stays in view.
     try:
         import torch
     except ImportError as error:

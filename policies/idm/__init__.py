@@ -7,7 +7,14 @@ Where things are: ``law`` (the formulas, ``IDMConfig`` and the law's numpy funct
 ``policy`` (``CooperativeIDMPolicy``, the keep-lane baseline truck).
 """
 
-from policies.idm.kernel import idm_kernel, kernel_parameters, rollout_kernel, world_idm_kernel
+from policies.idm.kernel import (
+    LAW,
+    LAW_FIELDS,
+    idm_kernel,
+    law_vector,
+    rollout_kernel,
+    world_idm_kernel,
+)
 from policies.idm.law import (
     YIELD_LAWS,
     IDMConfig,
@@ -27,6 +34,8 @@ from policies.idm.policy import (
 from policies.idm.reference import cooperative_idm_controls_reference
 
 __all__ = [
+    "LAW",
+    "LAW_FIELDS",
     "YIELD_LAWS",
     "CooperativeIDMPolicy",
     "IDMConfig",
@@ -39,7 +48,7 @@ __all__ = [
     "idm_kernel",
     "idm_terms",
     "keep_lane_truck_policy",
-    "kernel_parameters",
+    "law_vector",
     "rollout_kernel",
     "truck_intention",
     "world_controls",

@@ -7,6 +7,7 @@ rounding, about 1e-15 m/s^2).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numba
@@ -19,23 +20,38 @@ from marl_highway.geometry import footprint_extent
 from marl_highway.world import OBS, table_kernel
 from policies.idm.law import IDMConfig
 
+LAW_FIELDS = (
+    "lane_width",
+    "num_lanes",
+    "reaction_start",
+    "reaction_band",
+    "anticipation",
+    "split_ramp",
+    "min_gap",
+    "accel_limit",
+    "lateral_gain",
+    "heading_gain",
+    "graded",
+    "cooperative",
+)
+"""The entries of the kernels' law vector (``law_vector``): the road's lane width (m) and
+lane count, ``IDMConfig``'s numbers, and two flags (1.0 / 0.0): the graded yield law, and
+whether the cars yield at all."""
 
-def kernel_parameters(road: RoadConfig, config: IDMConfig) -> tuple[float, ...]:
-    """The scalar arguments of ``idm_kernel`` after ``scene, self_index, driver`` (the
-    trailing ``cooperative`` flag is the caller's)."""
-    return (
-        float(road.lane_width),
-        int(road.num_lanes),
-        float(config.reaction_start),
-        float(config.reaction_band),
-        float(config.anticipation),
-        float(config.split_ramp),
-        float(config.min_gap),
-        float(config.accel_limit),
-        float(config.lateral_gain),
-        float(config.heading_gain),
-        config.yield_law == "graded",
-    )
+LAW = {name: index for index, name in enumerate(LAW_FIELDS)}
+"""Index of each ``LAW_FIELDS`` entry in the law vector."""
+
+
+def law_vector(road: RoadConfig, config: IDMConfig, cooperative: bool = True) -> np.ndarray:
+    """``(len(LAW_FIELDS),)`` float64: the scalars of the compiled law, in ``LAW`` order."""
+    values = {
+        **dataclasses.asdict(config),
+        "lane_width": road.lane_width,
+        "num_lanes": road.num_lanes,
+        "graded": config.yield_law == "graded",
+        "cooperative": cooperative,
+    }
+    return np.array([float(values[name]) for name in LAW_FIELDS])
 
 
 _PRESENT, _IS_TRUCK = OBS["present"], OBS["is_truck"]
@@ -71,29 +87,27 @@ def _lane_of(p_y, lane_width, num_lanes):
     return min(max(math.floor(p_y / lane_width), 0.0), num_lanes - 1.0)
 
 
+_LANE_WIDTH, _NUM_LANES, _REACTION_START, _REACTION_BAND, _ANTICIPATION = (
+    LAW[n] for n in ("lane_width", "num_lanes", "reaction_start", "reaction_band", "anticipation")
+)
+_SPLIT_RAMP, _MIN_GAP, _ACCEL_LIMIT, _LATERAL_GAIN, _HEADING_GAIN, _GRADED, _COOPERATIVE = (
+    LAW[n]
+    for n in (
+        "split_ramp", "min_gap", "accel_limit", "lateral_gain", "heading_gain", "graded",
+        "cooperative",
+    )
+)  # fmt: skip
+
+
 @numba.njit(cache=True)
-def idm_kernel(
-    scene,
-    self_index,
-    driver,
-    lane_width,
-    num_lanes,
-    reaction_start,
-    reaction_band,
-    anticipation,
-    split_ramp,
-    min_gap,
-    accel_limit,
-    lateral_gain,
-    heading_gain,
-    graded,
-    cooperative,
-):
-    """The compiled cooperative IDM law: ``scene (S, V, F)``, ``self_index (B,)``, ``driver
-    (B, 6)`` -> controls ``(B, 2)``; scalars as returned by ``kernel_parameters``. Loops over
-    the acting vehicles and the rows of their scene."""
+def _scene_layout(scene):
+    """Per scene: every row's footprint extent ``(S, 4, V)`` (``x_min, x_max, y_min,
+    y_max``), the rows in the order of their rear ends and those rear ends ``(S, V)``, the
+    trucks' rows ``(S, V)`` (-1 past their count) and count ``(S,)``, and the longest
+    footprint ``(S,)``. A leader search then starts near the acting vehicle and stops once
+    no row can be nearer; the sort is stable, so that among equal gaps the first row wins,
+    as in a scan in row order."""
     num_scenes, num_rows = scene.shape[0], scene.shape[1]
-    batch = self_index.shape[0]
     extents = np.empty((num_scenes, 4, num_rows))
     for k in range(num_scenes):
         for j in range(num_rows):
@@ -103,9 +117,6 @@ def idm_kernel(
             )
             for side in range(4):
                 extents[k, side, j] = extent[side]
-    # Rows in the order of their rear ends, per scene, and the trucks' rows: a leader
-    # search then starts near the acting vehicle and stops once no row can be nearer.
-    # Stable, so that among equal gaps the first row wins, as in a scan in row order.
     order = np.empty((num_scenes, num_rows), dtype=np.int64)
     sorted_rear = np.empty((num_scenes, num_rows))
     trucks = np.full((num_scenes, num_rows), -1, dtype=np.int64)
@@ -120,45 +131,134 @@ def idm_kernel(
                 if scene[k, j, _IS_TRUCK] > 0.5:
                     trucks[k, num_trucks[k]] = j
                     num_trucks[k] += 1
-    controls = np.empty((batch, 2))
-    for b in range(batch):
-        k = 0 if num_scenes == 1 else b
+    return extents, order, sorted_rear, trucks, num_trucks, longest
+
+
+@numba.njit(cache=True)
+def _leader(scene_rows, extents, order, sorted_rear, longest, me, lane, law):
+    """``(gap, leader)``: the nearest row ahead of row ``me`` in its ``lane`` of one scene
+    (``law.py``'s leader: a truck only in its own lane or fully ahead); ``gap`` is inf and
+    ``leader`` 0 without one."""
+    lane_width, num_lanes = law[_LANE_WIDTH], law[_NUM_LANES]
+    x_min, x_max, y_min, y_max = extents[0], extents[1], extents[2], extents[3]
+    own_front = x_max[me]
+    own_middle = 0.5 * (x_min[me] + own_front)
+    lane_low = lane * lane_width
+    lane_high = lane_low + lane_width
+    gap = np.inf
+    leader = 0
+    # a row whose middle is ahead of ours has its rear beyond our middle less half the
+    # longest footprint (1 m of slack for rounding)
+    start = np.searchsorted(sorted_rear, own_middle - 0.5 * longest - 1.0)
+    for position in range(start, scene_rows.shape[0]):
+        j = order[position]
+        if x_min[j] - own_front >= gap:
+            break  # every later row starts at least as far ahead
+        other = scene_rows[j]
+        if j == me or not other[_PRESENT] > 0.5:
+            continue
+        if not (y_max[j] > lane_low and y_min[j] < lane_high):
+            continue
+        if other[_IS_TRUCK] > 0.5 and not (
+            _lane_of(other[_PY], lane_width, num_lanes) == lane or x_min[j] > own_front
+        ):
+            continue
+        if 0.5 * (x_min[j] + x_max[j]) > own_middle and x_min[j] - own_front < gap:
+            gap = x_min[j] - own_front
+            leader = j
+    return gap, leader
+
+
+@numba.njit(cache=True)
+def _graded_answer(scene_rows, extents, truck, me, lane, d, accel_idm, interaction, law):
+    """``(slowing, pull)`` of one truck in a neighbouring lane on the car ``me`` under the
+    graded law (``law.graded_answer``): the weighted slowing behind the truck's share (<= 0)
+    and the weighted pull to open a gap ahead of it (>= 0); zeros for a truck that is not
+    in a neighbouring lane or does not lean."""
+    lane_width = law[_LANE_WIDTH]
+    x_min, x_max, y_min, y_max = extents[0], extents[1], extents[2], extents[3]
+    own_front, own_rear = x_max[me], x_min[me]
+    speed = scene_rows[me, _VX]
+    truck_lane = _lane_of(scene_rows[truck, _PY], lane_width, law[_NUM_LANES])
+    from_left = truck_lane == lane + 1.0
+    if not (from_left or truck_lane == lane - 1.0):
+        return 0.0, 0.0
+    truck_speed = scene_rows[truck, _VX]
+    lateral_speed = truck_speed * math.tan(scene_rows[truck, _TH1])
+    lane_low = lane * lane_width
+    if from_left:
+        edge, approach = y_min[truck] - (lane_low + lane_width), -lateral_speed
+    else:
+        edge, approach = lane_low - y_max[truck], lateral_speed
+    anticipated = edge - law[_ANTICIPATION] * max(approach, 0.0)
+    intention = _clip((law[_REACTION_START] - anticipated) / law[_REACTION_BAND], 0.0, 1.0)
+    weight = d[_C] * intention
+    if weight <= 0.0:
+        return 0.0, 0.0
+    slowing, pull = 0.0, 0.0
+    share = _clip(0.5 - (own_front - x_max[truck]) / law[_SPLIT_RAMP], 0.0, 1.0)
+    if share > 0.0:
+        # alongside, the truck's rear counts as at the jam distance (law docstring)
+        jam_gap = max(x_min[truck] - own_front, d[_S0])
+        v_free, v_interaction = _idm_terms(
+            speed, jam_gap, truck_speed, True, d[_V0], d[_T], d[_S0], d[_A], d[_B]
+        )
+        limit = law[_ACCEL_LIMIT]
+        virtual = _clip(d[_A] * (v_free - v_interaction), -limit, limit)
+        slowing = weight * share * min(virtual - accel_idm, 0.0)
+    if share < 1.0:
+        needed = max(d[_S0] + max(truck_speed, 0.0) * d[_T], 1e-3)
+        closeness = _clip(1.0 - (own_rear - x_max[truck]) / needed, 0.0, 1.0)
+        accel_free = d[_A] * (1.0 - interaction)
+        pull = weight * (1.0 - share) * closeness * max(accel_free - accel_idm, 0.0)
+    return slowing, pull
+
+
+@numba.njit(cache=True)
+def _switch_answer(scene_rows, extents, truck, me, lane, d, accel, law):
+    """The previous (switch) law's answer to one truck in a neighbouring lane: the car
+    follows the truck as a leader once its lean exceeds ``1 - c`` and it is ahead; else
+    ``accel`` unchanged."""
+    lane_width = law[_LANE_WIDTH]
+    x_min, x_max, y_min, y_max = extents[0], extents[1], extents[2], extents[3]
+    own_front = x_max[me]
+    truck_lane = _lane_of(scene_rows[truck, _PY], lane_width, law[_NUM_LANES])
+    from_left = truck_lane == lane + 1.0
+    if not (from_left or truck_lane == lane - 1.0):
+        return accel
+    lane_low = lane * lane_width
+    edge = y_min[truck] - (lane_low + lane_width) if from_left else lane_low - y_max[truck]
+    intention = _clip((law[_REACTION_START] - edge) / law[_REACTION_BAND], 0.0, 1.0)
+    if x_max[truck] > own_front and intention > 1.0 - d[_C]:
+        virtual_gap = max(x_min[truck] - own_front, law[_MIN_GAP])
+        v_free, v_interaction = _idm_terms(
+            scene_rows[me, _VX], virtual_gap, scene_rows[truck, _VX], True,
+            d[_V0], d[_T], d[_S0], d[_A], d[_B],
+        )  # fmt: skip
+        accel = min(accel, d[_A] * (v_free - v_interaction))
+    return accel
+
+
+@numba.njit(cache=True)
+def idm_kernel(scene, self_index, driver, law):
+    """The compiled cooperative IDM law: ``scene (S, V, F)``, ``self_index (B,)``, ``driver
+    (B, 6)`` -> controls ``(B, 2)``; ``law`` is ``law_vector``'s. Loops over the acting
+    vehicles and the rows of their scene."""
+    extents, order, sorted_rear, trucks, num_trucks, longest = _scene_layout(scene)
+    lane_width, limit = law[_LANE_WIDTH], law[_ACCEL_LIMIT]
+    graded, cooperative = law[_GRADED] > 0.5, law[_COOPERATIVE] > 0.5
+    controls = np.empty((self_index.shape[0], 2))
+    for b in range(self_index.shape[0]):
+        k = 0 if scene.shape[0] == 1 else b
         me = self_index[b]
-        x_min, x_max, y_min, y_max = extents[k, 0], extents[k, 1], extents[k, 2], extents[k, 3]
-        own = scene[k, me]
+        rows = scene[k]
+        own = rows[me]
         speed = own[_VX]
-        own_front = x_max[me]
-        own_rear = x_min[me]
-        own_middle = 0.5 * (own_rear + own_front)
-        lane = _lane_of(own[_PY], lane_width, num_lanes)
-        lane_low = lane * lane_width
-        lane_high = lane_low + lane_width
-        gap = np.inf
-        leader = 0
-        # a row whose middle is ahead of ours has its rear beyond our middle less half the
-        # longest footprint (1 m of slack for rounding)
-        lowest = own_middle - 0.5 * longest[k] - 1.0
-        start = np.searchsorted(sorted_rear[k], lowest)
-        for position in range(start, num_rows):
-            j = order[k, position]
-            if x_min[j] - own_front >= gap:
-                break  # every later row starts at least as far ahead
-            other = scene[k, j]
-            if j == me or not other[_PRESENT] > 0.5:
-                continue
-            if not (y_max[j] > lane_low and y_min[j] < lane_high):
-                continue
-            if other[_IS_TRUCK] > 0.5 and not (
-                _lane_of(other[_PY], lane_width, num_lanes) == lane or x_min[j] > own_front
-            ):
-                continue
-            if 0.5 * (x_min[j] + x_max[j]) > own_middle and x_min[j] - own_front < gap:
-                gap = x_min[j] - own_front
-                leader = j
+        lane = _lane_of(own[_PY], lane_width, law[_NUM_LANES])
+        gap, leader = _leader(rows, extents[k], order[k], sorted_rear[k], longest[k], me, lane, law)
         d = driver[b]
-        has_leader = gap < np.inf
         free, interaction = _idm_terms(
-            speed, max(gap, min_gap), scene[k, leader, _VX], has_leader,
+            speed, max(gap, law[_MIN_GAP]), rows[leader, _VX], gap < np.inf,
             d[_V0], d[_T], d[_S0], d[_A], d[_B],
         )  # fmt: skip
         accel_idm = d[_A] * (free - interaction)
@@ -168,137 +268,51 @@ def idm_kernel(
             truck = trucks[k, t]
             if truck == me:
                 continue
-            truck_lane = _lane_of(scene[k, truck, _PY], lane_width, num_lanes)
-            from_left = truck_lane == lane + 1.0
-            from_right = truck_lane == lane - 1.0
-            if not (from_left or from_right):
+            if not graded:
+                accel = _switch_answer(rows, extents[k], truck, me, lane, d, accel, law)
                 continue
-            truck_speed = scene[k, truck, _VX]
-            lateral_speed = truck_speed * math.tan(scene[k, truck, _TH1])
-            if from_left:
-                edge = y_min[truck] - lane_high
-                approach = -lateral_speed
-            else:
-                edge = lane_low - y_max[truck]
-                approach = lateral_speed
-            virtual_gap = max(x_min[truck] - own_front, min_gap)
-            if not graded:  # the previous law: a threshold on the lean alone
-                intention = _clip((reaction_start - edge) / reaction_band, 0.0, 1.0)
-                if x_max[truck] > own_front and intention > 1.0 - d[_C]:
-                    v_free, v_interaction = _idm_terms(
-                        speed, virtual_gap, truck_speed, True,
-                        d[_V0], d[_T], d[_S0], d[_A], d[_B],
-                    )  # fmt: skip
-                    accel = min(accel, d[_A] * (v_free - v_interaction))
-                continue
-            anticipated = edge - anticipation * max(approach, 0.0)
-            intention = _clip((reaction_start - anticipated) / reaction_band, 0.0, 1.0)
-            weight = d[_C] * intention
-            if weight <= 0.0:
-                continue
-            share = _clip(0.5 - (own_front - x_max[truck]) / split_ramp, 0.0, 1.0)
-            if share > 0.0:
-                # alongside, the truck's rear counts as at the jam distance (law docstring)
-                jam_gap = max(x_min[truck] - own_front, d[_S0])
-                v_free, v_interaction = _idm_terms(
-                    speed, jam_gap, truck_speed, True, d[_V0], d[_T], d[_S0], d[_A], d[_B]
-                )
-                virtual = _clip(d[_A] * (v_free - v_interaction), -accel_limit, accel_limit)
-                slowest = min(slowest, weight * share * min(virtual - accel_idm, 0.0))
-            if share < 1.0:
-                needed = max(d[_S0] + max(truck_speed, 0.0) * d[_T], 1e-3)
-                closeness = _clip(1.0 - (own_rear - x_max[truck]) / needed, 0.0, 1.0)
-                accel_free = d[_A] * (1.0 - interaction)
-                pull = weight * (1.0 - share) * closeness * max(accel_free - accel_idm, 0.0)
-                strongest_pull = max(strongest_pull, pull)
+            slowing, pull = _graded_answer(
+                rows, extents[k], truck, me, lane, d, accel_idm, interaction, law
+            )
+            slowest = min(slowest, slowing)
+            strongest_pull = max(strongest_pull, pull)
         if graded:
             accel = accel_idm + slowest + strongest_pull
         lateral_error = own[_PY] - (lane + 0.5) * lane_width
-        heading_ref = -math.atan(lateral_gain * lateral_error / max(speed, 1.0))
-        controls[b, 0] = heading_gain * (heading_ref - own[_TH1])
-        controls[b, 1] = _clip(accel, -accel_limit, accel_limit)
+        heading_ref = -math.atan(law[_LATERAL_GAIN] * lateral_error / max(speed, 1.0))
+        controls[b, 0] = law[_HEADING_GAIN] * (heading_ref - own[_TH1])
+        controls[b, 1] = _clip(accel, -limit, limit)
     return controls
 
 
 @numba.njit(cache=True)
-def world_idm_kernel(
-    state,
-    front_length,
-    rear_length,
-    width,
-    wheelbase,
-    world_driver,
-    alive,
-    num_trucks,
-    slots,
-    driver,
-    lane_width,
-    num_lanes,
-    reaction_start,
-    reaction_band,
-    anticipation,
-    split_ramp,
-    min_gap,
-    accel_limit,
-    lateral_gain,
-    heading_gain,
-    graded,
-    cooperative,
-):
-    """``CooperativeIDMPolicy.act_world`` in one compiled call: the world's arrays to its
-    observation table (``table_kernel``, the same table as ``observation_table``) and
-    ``idm_kernel`` on it for the vehicles ``slots (B,)`` with ``driver (B, 6)``."""
-    table = table_kernel(
-        state, front_length, rear_length, width, wheelbase, world_driver, alive, num_trucks
-    )
-    return idm_kernel(
-        table.reshape((1, table.shape[0], table.shape[1])), slots, driver, lane_width,
-        num_lanes, reaction_start, reaction_band, anticipation, split_ramp, min_gap,
-        accel_limit, lateral_gain, heading_gain, graded, cooperative,
-    )  # fmt: skip
+def world_idm_kernel(world_arrays, slots, driver, law):
+    """``CooperativeIDMPolicy.act_world`` in one compiled call: the world's arrays
+    (``marl_highway.world.table_arguments``, a tuple) to its observation table
+    (``table_kernel``, the same table as ``observation_table``) and ``idm_kernel`` on it for
+    the vehicles ``slots (B,)`` with ``driver (B, 6)`` and ``law`` (``law_vector``)."""
+    table = table_kernel(*world_arrays)
+    return idm_kernel(table.reshape((1, table.shape[0], table.shape[1])), slots, driver, law)
 
 
 @numba.njit(cache=True)
-def rollout_kernel(
-    table,
-    state,
-    alive,
-    slots,
-    driver,
-    pinned_slots,
-    pinned_states,
-    noise,
-    max_steer,
-    max_accel,
-    wheelbase,
-    rear_length,
-    dt,
-    num_trucks,
-    lane_width,
-    num_lanes,
-    reaction_start,
-    reaction_band,
-    anticipation,
-    split_ramp,
-    min_gap,
-    accel_limit,
-    lateral_gain,
-    heading_gain,
-    graded,
-    cooperative,
-):
+def rollout_kernel(table, state, alive, slots, driver, pinned, noise, motion, law):
     """Cooperative-IDM traffic rolled forward in compiled code along given trajectories: at
     each of the ``N`` steps the vehicles ``pinned_slots (P,)`` (the ego truck first) are put
-    on ``pinned_states[k] (P, 5)``, the cars ``slots (M,)`` act by ``idm_kernel`` on the
-    world's table, ``noise[k] (M,)`` is added to their accelerations, which are then kept
-    within their ``max_accel``, and every vehicle moves by ``rk4_vehicles`` (controls
-    clipped to its limits; dead vehicles stay).
+    on ``pinned_states[k] (P, 5)`` (``pinned = (pinned_slots, pinned_states)``), the cars
+    ``slots (M,)`` act by ``idm_kernel`` on the world's table with ``driver (M, 6)`` and
+    ``law`` (``law_vector``), ``noise[k] (M,)`` is added to their accelerations, which are
+    then kept within their ``max_accel``, and every vehicle moves by ``rk4_vehicles``
+    (controls clipped to its limits; dead vehicles stay). ``motion = (max_steer (V,),
+    max_accel (V,), wheelbase (V,), rear_length (V,), dt (s), num_trucks)``.
 
     ``table (V, F)`` is ``observation_table(world)``, ``state (V, 5)``, ``alive (V,)`` the
     world's; both are updated in place. Returns the cars' states ``(N + 1, M, 4)`` and
     controls ``(N, M, 2)``: the same numbers as stepping ``step_world(..., detect=False)``
     with ``cooperative_idm_controls`` in Python (to rounding).
     """
+    pinned_slots, pinned_states = pinned
+    max_steer, max_accel, wheelbase, rear_length, dt, num_trucks = motion
     horizon, count = pinned_states.shape[0], slots.shape[0]
     num = state.shape[0]
     states = np.empty((horizon + 1, count, 4))
@@ -316,11 +330,7 @@ def rollout_kernel(
             if alive[i]:
                 for c in range(5):
                     scene[0, i, _PX + c] = state[i, c]
-        controls = idm_kernel(
-            scene, slots, driver, lane_width, num_lanes, reaction_start, reaction_band,
-            anticipation, split_ramp, min_gap, accel_limit, lateral_gain, heading_gain,
-            graded, cooperative,
-        )  # fmt: skip
+        controls = idm_kernel(scene, slots, driver, law)
         for m in range(count):
             i = slots[m]
             accel = controls[m, 1] + noise[k, m]

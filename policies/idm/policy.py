@@ -12,7 +12,7 @@ import numpy as np
 from marl_highway.config import RoadConfig
 from marl_highway.drivers import DRIVER_FIELDS, DriverParams
 from marl_highway.world import OBS, World, observation_table, table_arguments
-from policies.idm.kernel import idm_kernel, kernel_parameters, rollout_kernel, world_idm_kernel
+from policies.idm.kernel import idm_kernel, law_vector, rollout_kernel, world_idm_kernel
 from policies.idm.law import IDMConfig
 from policies.idm.reference import cooperative_idm_controls_reference
 
@@ -45,8 +45,7 @@ def cooperative_idm_controls(
         np.ascontiguousarray(scene, dtype=np.float64),
         np.ascontiguousarray(self_index, dtype=np.int64),
         np.ascontiguousarray(driver, dtype=np.float64),
-        *kernel_parameters(road, config),
-        cooperative,
+        law_vector(road, config, cooperative),
     )
 
 
@@ -68,9 +67,9 @@ class CooperativeIDMPolicy:
         """Nothing to forget: the policy is a pure function of the observation."""
 
     @cached_property
-    def kernel_parameters(self) -> tuple[float, ...]:
-        """``kernel_parameters(road, config)``, computed once (the fields are frozen)."""
-        return kernel_parameters(self.road, self.config)
+    def law(self) -> np.ndarray:
+        """``law_vector(road, config, cooperative)``, computed once (the fields are frozen)."""
+        return law_vector(self.road, self.config, self.cooperative)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         """``[delta (rad), a (m/s^2)]`` for one ``(K + 1, F)`` observation."""
@@ -101,27 +100,17 @@ class CooperativeIDMPolicy:
         elif driver is None:
             driver = np.broadcast_to(self.driver.as_array(), (slots.size, len(DRIVER_FIELDS)))
         return world_idm_kernel(
-            *table_arguments(world),
-            slots,
-            np.ascontiguousarray(driver, dtype=np.float64),
-            *self.kernel_parameters,
-            self.cooperative,
+            table_arguments(world), slots, np.ascontiguousarray(driver, dtype=np.float64), self.law
         )
 
     def rollout(
-        self,
-        world: World,
-        slots: np.ndarray,
-        pinned_slots: np.ndarray,
-        pinned_states: np.ndarray,
-        noise: np.ndarray,
-        dt: float,
+        self, world: World, slots: np.ndarray, pinned: tuple, noise: np.ndarray, dt: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """The vehicles ``slots (M,)`` driven by this policy for ``N`` steps of ``dt`` s in
-        compiled code (``rollout_kernel``), the vehicles ``pinned_slots (P,)`` (the ego truck,
-        other trucks) put on ``pinned_states (N, P, 5)``, with ``noise (N, M)`` added to the
-        accelerations. Returns states ``(N + 1, M, 4)`` and controls ``(N, M, 2)``; ``world``
-        is left unchanged."""
+        compiled code (``rollout_kernel``), the vehicles of ``pinned = (pinned_slots (P,),
+        pinned_states (N, P, 5))`` (the ego truck, other trucks) put on their states, with
+        ``noise (N, M)`` added to the accelerations. Returns states ``(N + 1, M, 4)`` and
+        controls ``(N, M, 2)``; ``world`` is left unchanged."""
         slots = np.ascontiguousarray(slots, dtype=np.int64)
         if self.driver is None:
             driver = world.driver[slots]
@@ -133,17 +122,20 @@ class CooperativeIDMPolicy:
             world.alive,
             slots,
             np.ascontiguousarray(driver, dtype=np.float64),
-            np.ascontiguousarray(pinned_slots, dtype=np.int64),
-            np.ascontiguousarray(pinned_states, dtype=np.float64),
+            (
+                np.ascontiguousarray(pinned[0], dtype=np.int64),
+                np.ascontiguousarray(pinned[1], dtype=np.float64),
+            ),
             np.ascontiguousarray(noise, dtype=np.float64),
-            world.max_steer,
-            world.max_accel,
-            world.wheelbase,
-            world.rear_length,
-            float(dt),
-            world.num_trucks,
-            *self.kernel_parameters,
-            self.cooperative,
+            (
+                world.max_steer,
+                world.max_accel,
+                world.wheelbase,
+                world.rear_length,
+                float(dt),
+                world.num_trucks,
+            ),
+            self.law,
         )
 
 

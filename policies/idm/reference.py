@@ -9,15 +9,8 @@ from marl_highway.config import RoadConfig
 from marl_highway.drivers import DRIVER
 from marl_highway.geometry import Footprint, vehicle_extents
 from marl_highway.world import OBS
-from policies.idm.law import (
-    IDMConfig,
-    ahead_closeness,
-    behind_share,
-    graded_answer,
-    idm_acceleration,
-    idm_terms,
-    truck_intention,
-)
+from policies.idm import law
+from policies.idm.law import IDMConfig
 
 
 def cooperative_idm_controls_reference(
@@ -30,6 +23,8 @@ def cooperative_idm_controls_reference(
 ) -> np.ndarray:
     """Controls ``(B, 2)`` ``[delta, a]``, as ``policies.idm.cooperative_idm_controls``:
     ``scene (S, V, F)`` with ``S`` 1 or ``B``, ``self_index (B,)``, ``driver (B, 6)``."""
+    # Long by design: the reference follows the law of ``law.py`` step by step, in one
+    # place, so that it can be read against the law and the compiled kernel it checks.
     batch = self_index.shape[0]
     rows = np.arange(batch)
     if scene.shape[0] == 1:
@@ -81,7 +76,7 @@ def cooperative_idm_controls_reference(
     has_leader = np.isfinite(gap)
     leader_speed = pick(speed_all, leader)
     a_max = driver[:, DRIVER["max_accel"]]
-    free, interaction = idm_terms(
+    free, interaction = law.idm_terms(
         speed, np.maximum(gap, config.min_gap), leader_speed, has_leader, driver
     )
     accel_idm = a_max * (free - interaction)
@@ -112,23 +107,23 @@ def cooperative_idm_controls_reference(
         approach = np.where(from_left, -lateral_speed, lateral_speed)
         virtual_gap = truck(x_min) - own_front
         if not graded:
-            accel_virtual = idm_acceleration(
+            accel_virtual = law.idm_acceleration(
                 speed, np.maximum(virtual_gap, config.min_gap), truck_speed, adjacent, driver
             )
-            intention = truck_intention(edge_distance, config)
+            intention = law.truck_intention(edge_distance, config)
             yields = adjacent & (truck(x_max) > own_front) & (intention > 1.0 - cooperativeness)
             accel = np.where(yields, np.minimum(accel, accel_virtual), accel)
             continue
         weight = np.where(
-            adjacent, cooperativeness * truck_intention(edge_distance, config, approach), 0.0
+            adjacent, cooperativeness * law.truck_intention(edge_distance, config, approach), 0.0
         )
         # alongside, the truck's rear counts as at the car's jam distance (law docstring)
         jam_gap = np.maximum(virtual_gap, driver[:, DRIVER["jam_distance"]])
-        accel_virtual = idm_acceleration(speed, jam_gap, truck_speed, adjacent, driver)
-        slow, pull = graded_answer(
+        accel_virtual = law.idm_acceleration(speed, jam_gap, truck_speed, adjacent, driver)
+        slow, pull = law.graded_answer(
             weight,
-            behind_share(own_front, truck(x_max), config),
-            ahead_closeness(own_rear, truck(x_max), truck_speed, driver),
+            law.behind_share(own_front, truck(x_max), config),
+            law.ahead_closeness(own_rear, truck(x_max), truck_speed, driver),
             accel_idm,
             accel_virtual,
             a_max * (1.0 - interaction),

@@ -1,9 +1,11 @@
 """The truck's nonlinear MPCs (paper Sec. IV): keep lane, change left, change right.
 
 Files: ``config`` (names, tuning, the shared layouts), ``formulation`` (the NLP in CasADi,
-the only CasADi code), ``parameters`` (a prediction turned into per-stage parameters),
-``warmstart`` (cold guess and ``shift``), ``terminal`` (the LQR terminal cost) and
-``controller`` (``LaneController``, which ties them).
+the only CasADi code besides ``codegen``, which compiles its functions to C once per
+machine), ``parameters`` (a prediction turned into per-stage parameters), ``gaps`` (the lane
+changes' speed reference from the cost of waiting for a gap), ``warmstart`` (cold guess and
+``shift``), ``terminal`` (the LQR terminal cost) and ``controller`` (``LaneController``,
+which ties them).
 
 One CasADi NLP per controller ``j in {nc, lc, rc}``, built once from SX expressions and
 solved with IPOPT (``nlpsol``; its linear solver MUMPS unless ``MPCConfig.linear_solver``
@@ -21,7 +23,8 @@ Objective (eq. 13)::
 
     sum_{k<N} stage_cost(x_k, u_k, u_{k-1}) + ||x_N - x_r||_P^2 + sum_k (q_s ||s_k||^2 + q_l 1's_k)
 
-``stage_cost`` is ``marl_highway.stage_cost``: ``Q = diag(0, q_y, q_v, 0, 0)``,
+``stage_cost`` is ``marl_highway.stage_cost``: ``Q = diag(0, q_y, q_v, q_h, q_h)`` (``q_h``
+the heading weight on both ``theta_1`` and ``theta_2``),
 ``R = diag(q_a, q_delta)`` and the comfort term ``R_d`` on ``u_k - u_{k-1}`` (``u_{-1}`` the
 previous applied input). ``P`` solves the discrete algebraic Riccati equation of the RK4 model
 linearised at the reference. The linear slack weight ``q_l`` makes the penalty exact: slacks

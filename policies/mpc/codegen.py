@@ -150,7 +150,8 @@ def compiled_library(solver: casadi.Function) -> Path | None:
                 )
                 os.replace(built, library)
     except (OSError, subprocess.CalledProcessError) as error:
-        detail = getattr(error, "stderr", "") or str(error)
+        failed = isinstance(error, subprocess.CalledProcessError)
+        detail = (error.stderr if failed else "") or str(error)
         warn_interpreted(f"compiling with {compiler} failed ({detail.strip()[:300]})")
         return None
     return library

@@ -8,7 +8,7 @@ vector that the solver, the warm start and the unpacking share.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
@@ -241,12 +241,21 @@ class DecisionLayout:
 @dataclass(frozen=True)
 class LaneProblem:
     """The fixed shape of one controller's NLP: maneuver, road, truck and tuning, and the
-    sizes derived from them."""
+    sizes derived from them. Two problems are equal (and share built solvers,
+    ``controller.cached_solvers``) when what shapes the NLP is: the maneuver, the tuning and
+    the env's road, truck, ``dt`` and cost weights (``nlp_env``), whatever the rest of the
+    env (its render mode, its number of cars)."""
 
     maneuver: Maneuver
-    env: EnvConfig
+    env: EnvConfig = field(compare=False)
     """The env's configuration: the road, the truck, ``dt`` and the cost weights."""
     config: MPCConfig
+    nlp_env: tuple = field(init=False, repr=False)
+    """``(road, truck, dt, cost)``: the part of ``env`` the NLP is built from."""
+
+    def __post_init__(self) -> None:
+        env = self.env
+        object.__setattr__(self, "nlp_env", (env.road, env.truck, env.dt, env.cost))
 
     @property
     def road(self) -> RoadConfig:

@@ -99,23 +99,27 @@ class LaneController:
         x0: np.ndarray,
         previous_input: np.ndarray,
         lane: int,
-        speed_reference: float,
         prediction: Prediction,
         guess: Solution | None = None,
     ) -> Solution:
         """Solve the NLP for one prediction; never raises on a failed solve.
+
+        The truck tracks its ``reference_speed`` (``EnvConfig.truck``), or in a lane change
+        the speed of the gap it aims for (``policies.mpc.gaps``).
 
         ``guess`` (e.g. ``shift`` of the last solution) warm starts primal and dual
         variables; without it the solve starts cold from ``initial_guess``. A failed solve
         returns ``success=False`` and ``cost=inf`` with IPOPT's iterate, for the caller to
         fall back on.
         """
+        # Long by design: one solve read top to bottom (checks, parameters, the call, every
+        # failure path), since each path must end in a Solution and never in an exception.
         x0 = np.asarray(x0, dtype=np.float64)
         if not np.all(np.isfinite(prediction.states[prediction.valid])):
             guess_primal = guess.primal if guess is not None else self.initial_guess(x0)
             return self._failure(guess_primal, NON_FINITE_PREDICTION, 0, 0.0)
         speed_reference = gap_speed_reference(
-            self.problem, x0, lane, prediction, float(speed_reference)
+            self.problem, x0, lane, prediction, float(self.problem.truck.reference_speed)
         )
         parameters = np.concatenate(
             [

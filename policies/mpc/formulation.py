@@ -65,6 +65,8 @@ def expressions(
     scalars ``y_ref``, ``v_ref`` and ``per_stage (P, N)``. Returns ``(objective,
     equalities, inequalities)``; equalities ``== 0``, inequalities ``<= 0``.
     """
+    # Long by design: the NLP written out in the paper's order (objective, dynamics, the
+    # constraints of each controller), so that it can be read against Sec. IV.
     cfg, truck, layout = problem.config, problem.truck, problem.stage_layout
     n = cfg.horizon
     ode = casadi_truck_ode(truck)

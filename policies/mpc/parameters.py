@@ -13,6 +13,23 @@ NO_LEADER_DISTANCE = 1e4
 """m ahead of the truck where ``nc`` puts a leader when there is none (never binds)."""
 
 
+def keep_lane_parameters(
+    problem: LaneProblem, x0: np.ndarray, lane: int, prediction: Prediction, in_lane: np.ndarray
+) -> np.ndarray:
+    """The keep-lane controller's per-stage parameters: the leader's rear (the nearest rear
+    ahead of the truck among the near vehicles ``in_lane``, through the headway funnel) and
+    the lane band."""
+    n = problem.config.horizon
+    states, valid = prediction.states[1 : n + 1], prediction.valid[1 : n + 1]
+    ahead = in_lane & (prediction.states[0, :, 0] > x0[0])
+    rear = states[:, :, 0] - prediction.rear_length[None, :]
+    rear = np.where(valid & ahead[None, :], rear, np.inf)
+    leader_rear = rear.min(axis=1) if rear.shape[1] else np.full(n, np.inf)
+    far = x0[0] + NO_LEADER_DISTANCE
+    leader_rear = np.where(np.isfinite(leader_rear), leader_rear, far)
+    return np.vstack([headway_funnel(problem, x0, leader_rear), *lane_band(problem, x0[1], lane)])
+
+
 def stage_parameters(
     problem: LaneProblem, x0: np.ndarray, lane: int, prediction: Prediction
 ) -> np.ndarray:
@@ -25,15 +42,7 @@ def stage_parameters(
     near &= prediction.valid[0]
     vehicle_front = prediction.states[0, :, 0] + prediction.front_length
     if problem.maneuver is Maneuver.KEEP:
-        ahead = near & (lanes == lane) & (prediction.states[0, :, 0] > x0[0])
-        rear = states[:, :, 0] - prediction.rear_length[None, :]
-        rear = np.where(valid & ahead[None, :], rear, np.inf)
-        leader_rear = rear.min(axis=1) if rear.shape[1] else np.full(n, np.inf)
-        far = x0[0] + NO_LEADER_DISTANCE
-        leader_rear = np.where(np.isfinite(leader_rear), leader_rear, far)
-        return np.vstack(
-            [headway_funnel(problem, x0, leader_rear), *lane_band(problem, x0[1], lane)]
-        )
+        return keep_lane_parameters(problem, x0, lane, prediction, near & (lanes == lane))
 
     layout = problem.stage_layout
     target = lane + problem.maneuver.lane_offset
