@@ -14,7 +14,6 @@ from coupling.experiment import (
     SweepTask,
     TableIEpisode,
     format_table,
-    read_episodes_csv,
     summarize,
     sweep_tasks,
     task_rows,
