@@ -95,22 +95,29 @@ def prediction_time(predictor, history: np.ndarray, plan: EgoPlan, repeats: int 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def measure_one(controller: str, seed: int, sigma: float) -> None:
+def measure_one(controller: str, seed: int, sigma: float, skip_losing: bool = False) -> None:
     """Print one episode's step and IPOPT times (s) as JSON, after an untimed step; only
-    the API every revision has (``make_policies``, ``run_episode``, the reports' times)."""
+    the API every revision has (``make_policies``, ``run_episode``, the reports' times),
+    and ``DecisionConfig.skip_losing`` when asked for."""
     env = marl_highway.parallel_env(num_cars=10)
-    truck = make_policies(env.config, controller, "model", sigma)["truck"]
+    options = {}
+    if skip_losing:
+        from policies import DecisionConfig
+
+        options["tuning"] = Tuning(decision=DecisionConfig(skip_losing=True))
+    truck = make_policies(env.config, controller, "model", sigma, **options)["truck"]
     observations, _ = env.reset(seed=0)
     truck.reset(seed=0)
     truck.act(observations["truck"])  # builds the solvers and compiles the kernels
-    policies = make_policies(env.config, controller, "model", sigma)
+    policies = make_policies(env.config, controller, "model", sigma, **options)
     result = marl_highway.run_episode(env, policies, seed=seed)
     steps = [d.step_time for d in result.diagnostics]
     print(json.dumps({"steps": steps, "solves": [d.solve_time for d in result.diagnostics]}))
 
 
-def against(revision: str, seeds: int, sigma: float) -> None:
-    """This tree's control steps beside ``revision``'s (module docstring)."""
+def against(revision: str, seeds: int, sigma: float, skip_losing: bool = False) -> None:
+    """This tree's control steps beside ``revision``'s (module docstring); with
+    ``skip_losing`` this tree skips the controllers that cannot win."""
     scratch = Path(tempfile.mkdtemp(prefix="marl-highway-against-"))
     archive = subprocess.run(
         ["git", "-C", str(ROOT), "archive", revision], check=True, capture_output=True
@@ -122,7 +129,7 @@ def against(revision: str, seeds: int, sigma: float) -> None:
         for controller in ("dc-mpc", "pp-dmpc"):
             for tree, folder in trees.items():
                 command = [sys.executable, __file__, "--measure", controller, str(seed),
-                           str(sigma)]  # fmt: skip
+                           str(sigma), str(skip_losing and folder == ROOT)]  # fmt: skip
                 environment = {**os.environ, "PYTHONPATH": str(folder)}
                 run = subprocess.run(
                     command, cwd=folder, env=environment, check=True, capture_output=True,
@@ -150,13 +157,18 @@ def main() -> None:
         "--reference", action="store_true", help="also run with interpreted NLP functions"
     )
     parser.add_argument("--against", metavar="REV", help="time this tree beside revision REV")
-    parser.add_argument("--measure", nargs=3, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--skip-losing",
+        action="store_true",
+        help="with --against: this tree skips the controllers that cannot win",
+    )
+    parser.add_argument("--measure", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.measure:
-        controller, seed, sigma = args.measure
-        return measure_one(controller, int(seed), float(sigma))
+        controller, seed, sigma, skip = args.measure
+        return measure_one(controller, int(seed), float(sigma), skip == "True")
     if args.against:
-        return against(args.against, args.seeds, args.sigma)
+        return against(args.against, args.seeds, args.sigma, args.skip_losing)
     header = f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}"
     if args.reference:
         header += f" {'interpreted median / p90':>25} {'ratio':>6} {'same actions':>13}"

@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from marl_highway.config import EnvConfig
-from marl_highway.validation import check_integers, check_number, check_numbers
+from marl_highway.validation import check_choice, check_integers, check_number, check_numbers
 from policies.mpc import LaneController, Maneuver
 
 
@@ -42,6 +42,10 @@ class DecisionConfig:
     """``d_max`` in m (larger than the initial distance to the exit)."""
     exit_exponent: float = 0.4
     """``gamma`` in [0, 1]."""
+    skip_losing: bool = False
+    """Leave a controller unsolved on a step when the terms of its decision cost known before
+    its solve (switching and exit, ``known_terms``) already exceed the best total found that
+    step: it cannot win, since its MPC cost is at least zero (the decision is the same)."""
 
     def __post_init__(self) -> None:
         weights = ("cost_weight", "switch_weight", "exit_horizon", "blocked_margin")
@@ -51,6 +55,7 @@ class DecisionConfig:
         check_integers(self, ("memory",), 0)
         check_number("DecisionConfig", "exit_exponent", self.exit_exponent, minimum=0, maximum=1)
         check_number("DecisionConfig", "forgetting", self.forgetting, minimum=0, maximum=1)
+        check_choice("DecisionConfig", "skip_losing", self.skip_losing, (True, False))
 
 
 def exit_cost(distance_to_exit: float, config: DecisionConfig) -> float:

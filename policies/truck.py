@@ -21,7 +21,7 @@ import numpy as np
 from marl_highway.config import EnvConfig
 from marl_highway.validation import check_integer
 from marl_highway.world import OBS
-from policies.decision import DecisionConfig, decide, derived_exit_weight
+from policies.decision import DecisionConfig, decide, derived_exit_weight, known_terms
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
 from policies.mpc.controller import NON_FINITE_PREDICTION
 from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
@@ -125,6 +125,24 @@ class PredictAlongPlan:
         return None
 
 
+NOT_SOLVED = "not solved"
+"""The status of a controller that was not solved on a step because it could not win."""
+
+
+def not_solved(
+    controller: LaneController, step: PlanningStep, guess: Solution | None
+) -> PlanOutcome:
+    """The outcome of a controller skipped on ``step``: no solve, no prediction; its plan is
+    its shifted previous one (``guess``), or the cold guess without one."""
+    primal = guess.primal if guess is not None else controller.initial_guess(step.x0)
+    states, inputs, slacks = controller.unpack(primal)
+    solution = Solution(
+        states=states, inputs=inputs, slacks=slacks, cost=np.inf, status=NOT_SOLVED,
+        iterations=0, success=False, solve_time=0.0, primal=primal,
+    )  # fmt: skip
+    return PlanOutcome(solution, None, 0.0)
+
+
 def available_maneuvers(lane: int, num_lanes: int) -> list[Maneuver]:
     """The controllers that make sense in ``lane``: keep lane, and a change towards each
     neighbouring lane that exists."""
@@ -216,7 +234,7 @@ class MPCTruckPolicy:
         self.coupling.begin_step(step)
         maneuvers = available_maneuvers(step.lane, self.road.num_lanes)
         guesses = {m: self._guess(m, step) for m in maneuvers}
-        outcomes = {m: self.coupling.plan(self.controllers[m], step, guesses[m]) for m in maneuvers}
+        outcomes = self._plan_what_can_win(step, guesses)
         reports, failures, bad_predictions = self._fall_back(outcomes, guesses)
         chosen, totals, fallback = self._decide(reports, step)
         plan = reports[chosen].plan
@@ -262,6 +280,35 @@ class MPCTruckPolicy:
             index=self.step_index,
         )
 
+    def _plan_what_can_win(
+        self, step: PlanningStep, guesses: dict[Maneuver, Solution | None]
+    ) -> dict[Maneuver, PlanOutcome]:
+        """Each controller's outcome, in the order of the last step's ranking (the best
+        first). With ``decision.skip_losing`` a controller whose terms known before its solve
+        (``decision.known_terms``: switching and exit) already exceed the best total decision
+        cost found this step is not solved: its MPC cost is at least zero, so it cannot win,
+        and its shifted plan stays its warm start (status ``NOT_SOLVED``)."""
+        distance = self.road.exit_position - step.x0[0]
+        previous = {} if self.diagnostics is None else self.diagnostics.decision_costs
+        order = sorted(
+            guesses, key=lambda m: (previous.get(m.value, np.inf), list(Maneuver).index(m))
+        )
+        outcomes: dict[Maneuver, PlanOutcome] = {}
+        best = np.inf
+        for maneuver in order:
+            switch_term, exit_term = known_terms(
+                maneuver, step.lane, distance, self.decisions, self.decision
+            )
+            known = switch_term + exit_term
+            if self.decision.skip_losing and known > best:
+                outcomes[maneuver] = not_solved(self.controllers[maneuver], step, guesses[maneuver])
+                continue
+            outcome = self.coupling.plan(self.controllers[maneuver], step, guesses[maneuver])
+            outcomes[maneuver] = outcome
+            cost = self._cost(outcome.solution) if outcome.solution.success else np.inf
+            best = min(best, self.decision.cost_weight * cost + switch_term + exit_term)
+        return {m: outcomes[m] for m in guesses}  # reported in the controllers' order
+
     def _guess(self, maneuver: Maneuver, step: PlanningStep) -> Solution | None:
         """The controller's warm start: its previous solution shifted one step on."""
         previous = self.solutions.get(maneuver)
@@ -292,12 +339,13 @@ class MPCTruckPolicy:
                         "prediction_failures; logged once per episode)",
                         maneuver.value,
                     )
-            elif not solution.success:
+            elif not solution.success and solution.status != NOT_SOLVED:
                 failures += 1
             guess = guesses[maneuver]
             plan = guess if not solution.success and guess is not None else solution
+            status = NOT_SOLVED if solution.status == NOT_SOLVED else plan.status
             reports[maneuver] = ControllerReport(
-                plan, outcome.prediction, plan.status, outcome.solve_time, outcome.iteration
+                plan, outcome.prediction, status, outcome.solve_time, outcome.iteration
             )
         return reports, failures, bad_predictions
 

@@ -246,3 +246,35 @@ def test_reports_and_results_print_short():
     assert len(repr(result)) < 1000
     assert len(repr(result.diagnostics[-1])) < 2000
     assert "controllers" not in repr(result.diagnostics[-1])
+
+
+def test_controllers_that_cannot_win_are_skipped_and_the_decision_is_the_same():
+    """On every step of a recorded episode (the same truck state before the step), the
+    truck that skips the controllers whose known terms exceed the best total decides and
+    acts exactly as the truck that solves all three."""
+    import copy
+
+    from coupling.tuning import Tuning
+    from policies import DecisionConfig
+
+    env = marl_highway.parallel_env(num_cars=10)
+    skipping = Tuning(decision=DecisionConfig(skip_losing=True))
+    policies = make_policies(env.config, "dc-mpc", "model", sigma=0.0, tuning=skipping)
+    truck = policies["truck"]
+    marl_highway.runner.reset_policies(env, policies, 3)
+    observations, _ = env.reset(seed=3)
+    skipped = 0
+    while env.agents and env.world.time < 12.0:
+        solving_all = copy.deepcopy(truck)
+        solving_all.decision = replace(solving_all.decision, skip_losing=False)
+        expected = solving_all.act(observations["truck"])
+        actions = act_all(policies, observations)
+        report = truck.diagnostics
+        assert report.decision == solving_all.diagnostics.decision
+        np.testing.assert_array_equal(actions["truck"], expected)
+        assert report.statuses[report.decision] != "not solved"
+        assert all(s != "not solved" for s in solving_all.diagnostics.statuses.values())
+        skipped += sum(s == "not solved" for s in report.statuses.values())
+        assert report.solver_failures == 0
+        observations, *_ = env.step(actions)
+    assert skipped > 10  # it did skip: the exit term makes keep-lane and change-left lose
