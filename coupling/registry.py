@@ -20,15 +20,24 @@ from marl_highway.validation import check_choice, require
 from marl_highway.world import agent_name, truck_agents
 from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
 
-CONTROLLERS = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan", "mpc", "keep-lane")
+CONTROLLERS = (
+    "pp-dmpc",
+    "dc-mpc",
+    "dc-mpc-previous-plan",
+    "dc-mpc-lane-centre",
+    "mpc",
+    "keep-lane",
+)
 """``pp-dmpc``: Algorithm 1 around the three MPCs; ``dc-mpc``: the same planner and
 predictor, decoupled: one prediction per step conditioned on a keep-lane extrapolation of
 the truck; ``dc-mpc-previous-plan``: DC-MPC with each controller's prediction conditioned on
-its shifted previous plan (Algorithm 1 stopped after its first plan); ``mpc``: the planner
+its shifted previous plan (Algorithm 1 stopped after its first plan);
+``dc-mpc-lane-centre``: DC-MPC with the truck predicted at its lane's centre, heading straight
+(no lean, no intention); ``mpc``: the planner
 with constant-velocity predictions; ``keep-lane``: IDM in the truck's lane (never changes
 lane)."""
 
-USES_PREDICTOR = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan")
+USES_PREDICTOR = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan", "dc-mpc-lane-centre")
 """The controllers that take ``predictor`` and ``sigma``."""
 
 PREDICTORS = ("model", "policy", "constant-velocity", "learned")
@@ -147,8 +156,9 @@ def make_truck_policy(
     shared = {"agent": agent, "exchange": exchange}
     if name == "dc-mpc":
         return DCMPCPolicy(chosen, config, mpc, decision, **shared)
-    if name == "dc-mpc-previous-plan":
-        return DCMPCPolicy(chosen, config, mpc, decision, conditioning="previous-plan", **shared)
+    if name in ("dc-mpc-previous-plan", "dc-mpc-lane-centre"):
+        conditioning = name.removeprefix("dc-mpc-")
+        return DCMPCPolicy(chosen, config, mpc, decision, conditioning=conditioning, **shared)
     return PPDMPCPolicy(
         chosen,
         config,

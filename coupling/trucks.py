@@ -50,11 +50,13 @@ from policies import (
 TWIN_STREAM = 0x4E4F495345
 """Mixed into the episode's seed for the noise-floor twin's stream ("NOISE")."""
 
-CONDITIONINGS = ("keep-lane", "previous-plan")
+CONDITIONINGS = ("keep-lane", "previous-plan", "lane-centre")
 """What DC-MPC conditions its prediction on: ``keep-lane``, a constant-velocity keep-lane
-extrapolation of the measured truck state (the default, decoupled as in the paper), or
+extrapolation of the measured truck state (the default, decoupled as in the paper);
 ``previous-plan``, each controller's shifted previous plan (Algorithm 1 stopped after its
-first plan)."""
+first plan); or ``lane-centre``, the keep-lane extrapolation with the truck at its lane's
+centre, heading straight: no lean and no intention (the classic predict-then-plan reading of
+"decoupled")."""
 
 
 def reset_predictor(predictor: Any, seed: int | None) -> None:
@@ -70,9 +72,15 @@ class DecoupledPrediction:
     controller plans once against that prediction."""
 
     def __init__(
-        self, predictor: Any, horizon: int, dt: float, conditioning: str = "keep-lane"
+        self,
+        predictor: Any,
+        horizon: int,
+        dt: float,
+        conditioning: str = "keep-lane",
+        lane_width: float = 3.75,
     ) -> None:
         check_choice("DecoupledPrediction", "conditioning", conditioning, CONDITIONINGS)
+        self.lane_width = lane_width
         self.predictor = predictor
         self.horizon = horizon
         self.dt = dt
@@ -85,9 +93,12 @@ class DecoupledPrediction:
         reset_predictor(self.predictor, seed)
 
     def begin_step(self, step: PlanningStep) -> None:
-        if self.conditioning == "keep-lane":
-            ego = keep_lane_plan(step.x0, self.horizon, self.dt)
-            self.step_prediction = self.predictor(step.history, ego)
+        if self.conditioning == "previous-plan":
+            return
+        ego = keep_lane_plan(step.x0, self.horizon, self.dt)
+        if self.conditioning == "lane-centre":
+            ego.states[:, 1] = (step.lane + 0.5) * self.lane_width
+        self.step_prediction = self.predictor(step.history, ego)
 
     def plan(
         self, controller: LaneController, step: PlanningStep, guess: Solution | None
@@ -222,7 +233,9 @@ class DCMPCPolicy(MPCTruckPolicy):
     ) -> None:
         self.predictor = as_predictor(predictor, env.dt)
         horizon = (MPCConfig() if config is None else config).horizon
-        coupling = DecoupledPrediction(self.predictor, horizon, env.dt, conditioning)
+        coupling = DecoupledPrediction(
+            self.predictor, horizon, env.dt, conditioning, env.road.lane_width
+        )
         coupling = among_trucks(coupling, self.predictor, agent, exchange)
         super().__init__(env, config, decision, coupling, history_length)
 

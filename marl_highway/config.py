@@ -64,6 +64,9 @@ class ScenarioConfig:
     """Share of the cars in the truck's own lane (rounded), alternately ahead and behind."""
     platoon_gap: tuple[float, float] = (6.0, 12.0)
     """Bumper-to-bumper gap in m between cars of a platoon; below the truck's length."""
+    platoon_headway: tuple[float, float] | None = None
+    """None: ``platoon_gap`` in m; a range in s: each platoon gap drawn as a time headway
+    instead, the gap in m being the headway times the car's speed (motorway traffic)."""
     own_lane_gap: tuple[float, float] = (15.0, 30.0)
     """Bumper-to-bumper gap in m between vehicles in the truck's lane."""
     platoon_offset: tuple[float, float] = (-8.0, 8.0)
@@ -91,6 +94,8 @@ class ScenarioConfig:
             "expected None or a lane index >= 0",
         )
         check_interval("ScenarioConfig", "platoon_gap", self.platoon_gap, 0.5, 1000)
+        if self.platoon_headway is not None:
+            check_interval("ScenarioConfig", "platoon_headway", self.platoon_headway, 0.05, 10)
         check_interval("ScenarioConfig", "own_lane_gap", self.own_lane_gap, 0.5, 1000)
         check_interval("ScenarioConfig", "platoon_offset", self.platoon_offset, -1000, 1000)
         check_interval("ScenarioConfig", "initial_speed_factor", self.initial_speed_factor, 0.0, 5)
@@ -155,6 +160,9 @@ class RewardConfig:
 TRUCK_START_GAP = 5.0
 """m of bumper gap, at least, between trucks that start in one lane."""
 
+FAMILY_NAMES = ("exit", "on-ramp", "two-lanes", "highway-speed", "two-trucks")
+"""The scenario families (``marl_highway.families.FAMILIES`` holds each one's settings)."""
+
 MAX_TRUCKS = 4
 """Most trucks an env holds (``EnvConfig.num_trucks``)."""
 
@@ -198,6 +206,9 @@ class EnvConfig:
     missing_actions: str = "raise"
     """What ``step`` does with live agents missing from its actions: ``"raise"`` names them;
     ``"zero"`` drives them with zero steering and acceleration."""
+    family: str = "exit"
+    """The scenario family (``marl_highway.families``): its name is recorded with the
+    configuration its defaults made; ``make_config(family=...)`` applies them."""
     num_trucks: int = 1
     """Trucks on the road, 1 to 4, each an agent that must take the exit; placed by
     ``marl_highway.scenario.truck_placement``. With one, its agent is ``"truck"``; with more,
@@ -227,6 +238,7 @@ class EnvConfig:
             "EnvConfig", "collision_ends_episode", self.collision_ends_episode, (False, True)
         )
         check_choice("EnvConfig", "missing_actions", self.missing_actions, MISSING_ACTIONS)
+        check_choice("EnvConfig", "family", self.family, FAMILY_NAMES)
         self._check_road_fits_the_vehicles()
         self._check_scenario_fits_the_road()
 
@@ -241,13 +253,25 @@ class EnvConfig:
             f"expected at least {narrowest:g} m: the widest vehicle ({widest:g} m) plus "
             f"{LANE_CLEARANCE:g} m on each side",
         )
+        scen = self.scenario
         require(
-            self.scenario.platoon_gap[1] < self.truck.length,
+            scen.platoon_gap[1] < self.truck.length,
             "ScenarioConfig",
             "platoon_gap",
-            self.scenario.platoon_gap,
+            scen.platoon_gap,
             f"expected gaps below the truck's length {self.truck.length:g} m (blocking traffic)",
         )
+        if scen.platoon_headway is not None:
+            fastest = self.truck.reference_speed * scen.initial_speed_factor[1]
+            require(
+                scen.platoon_headway[1] * fastest < self.truck.length,
+                "ScenarioConfig",
+                "platoon_headway",
+                scen.platoon_headway,
+                f"expected headways whose gaps at up to {fastest:.1f} m/s stay below the "
+                f"truck's length {self.truck.length:g} m (blocking traffic): at most "
+                f"{self.truck.length / fastest:.2f} s",
+            )
 
     def _check_scenario_fits_the_road(self) -> None:
         # the exit must leave room for one lane change from the start: the truck's front at
@@ -263,14 +287,15 @@ class EnvConfig:
             f"{self.truck.reference_speed:.2f} m/s",
         )
         lane = self.truck_lane
+        goal = self.road.goal_lane
         require(
-            1 <= lane < self.road.num_lanes,
+            0 <= lane < self.road.num_lanes and lane != goal,
             "ScenarioConfig",
             "truck_lane",
             self.scenario.truck_lane,
-            f"expected a lane from 1 to {self.road.num_lanes - 1} (num_lanes = "
-            f"{self.road.num_lanes}); lane 0 is the exit lane, where the forced lane change "
-            "would be over before it began",
+            f"expected a lane from 0 to {self.road.num_lanes - 1} (num_lanes = "
+            f"{self.road.num_lanes}) other than the goal lane {goal}, where the forced lane "
+            "change would be over before it began",
         )
         # Trucks that share a lane start ``lanes * truck_offset`` apart: they must not overlap.
         lanes_for_trucks = self.road.num_lanes - lane
@@ -311,20 +336,51 @@ FLAT_KEYWORDS: dict[str, tuple[str, str]] = {
     "num_lanes": ("road", "num_lanes"),
     "lane_width": ("road", "lane_width"),
     "exit_position": ("road", "exit_position"),
+    "goal_lane": ("road", "goal_lane"),
     "reference_speed": ("truck", "reference_speed"),
+    "platoon_gap": ("scenario", "platoon_gap"),
+    "target_lane_share": ("scenario", "target_lane_share"),
+    "own_lane_share": ("scenario", "own_lane_share"),
+    "truck_offset": ("scenario", "truck_offset"),
+    "platoon_headway": ("scenario", "platoon_headway"),
+    "cooperativeness_mean": ("drivers", "cooperativeness_mean"),
+    "never_yield_share": ("drivers", "never_yield_share"),
 }
+
+
+def family_keywords(settings: dict[str, object], keywords: dict[str, object]) -> dict:
+    """The family's ``settings`` that ``keywords`` leave to it: not a flat keyword of a
+    section passed whole, nor ``max_time`` when ``max_cycles`` sets the length."""
+    passed = {key for key in keywords if key in {f.name for f in fields(EnvConfig)}}
+    kept = {}
+    for key, value in settings.items():
+        if key in FLAT_KEYWORDS and FLAT_KEYWORDS[key][0] in passed:
+            continue
+        if key == "max_time" and "max_cycles" in keywords:
+            continue
+        kept[key] = value
+    return kept
 
 
 def make_config(**keywords: object) -> EnvConfig:
     """Build an ``EnvConfig`` from flat keywords.
 
     Accepts the fields of ``EnvConfig`` (``dt``, ``max_time``, ``render_mode``, ``road``, ...)
-    and the shortcuts ``num_cars``, ``truck_lane``, ``num_lanes``, ``lane_width``,
-    ``exit_position`` and ``reference_speed``, which set the nested field of the same name,
-    and PettingZoo's ``max_cycles`` (steps per episode: ``max_time = max_cycles * dt``; not
-    together with ``max_time``). Unknown keywords raise ``ValueError`` listing what is allowed.
+    and the shortcuts of ``FLAT_KEYWORDS`` (``num_cars``, ``truck_lane``, ``num_lanes``,
+    ``lane_width``, ``exit_position``, ``goal_lane``, ``reference_speed``, ``platoon_gap``,
+    ``platoon_headway``, ``cooperativeness_mean``, ``never_yield_share``), which set the
+    nested field of the same name, and PettingZoo's ``max_cycles`` (steps per episode:
+    ``max_time = max_cycles * dt``; not together with ``max_time``). ``family`` (default
+    ``"exit"``) starts from that scenario family's settings (``marl_highway.families``), which
+    every other keyword overrides. Unknown keywords raise ``ValueError`` listing what is
+    allowed.
     """
     keywords = dict(keywords)
+    family = keywords.get("family", "exit")
+    check_choice("make_config", "family", family, FAMILY_NAMES)
+    from marl_highway.families import FAMILIES  # the families' settings are config keywords
+
+    keywords = {**family_keywords(FAMILIES[family].settings, keywords), **keywords}
     top_level = {f.name for f in fields(EnvConfig)}
     unknown = sorted(set(keywords) - top_level - set(FLAT_KEYWORDS) - {"max_cycles"})
     if unknown:

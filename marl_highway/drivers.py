@@ -12,7 +12,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from marl_highway.validation import check_interval
+from marl_highway.validation import check_interval, check_number, require
 
 
 @dataclass(frozen=True)
@@ -73,6 +73,11 @@ class DriverDistribution:
     """IDM comfortable deceleration ``b`` in m/s^2."""
     cooperativeness: tuple[float, float] = (0.0, 1.0)
     """Cooperativeness ``c`` in [0, 1]: how early a car yields to the truck."""
+    cooperativeness_mean: float | None = None
+    """None: ``c`` uniform over ``cooperativeness``; a number in (0, 1): ``c`` from a Beta
+    law with that mean over the same range, of concentration 2 (the uniform's is 2 too)."""
+    never_yield_share: float = 0.0
+    """Share of the cars, drawn at random, whose ``c`` is 0: they never yield."""
 
     def __post_init__(self) -> None:
         limits = {
@@ -84,18 +89,45 @@ class DriverDistribution:
             "cooperativeness": (0.0, 1.0),
         }
         for name, (low, high) in limits.items():
-            check_interval("DriverDistribution", name, getattr(self, name), low, high)
+            check_interval("DriverDistribution", name, vars(self)[name], low, high)
+        if self.cooperativeness_mean is not None:
+            check_number(
+                "DriverDistribution", "cooperativeness_mean", self.cooperativeness_mean,
+                minimum=0, maximum=1,
+            )  # fmt: skip
+            require(
+                0.0 < self.cooperativeness_mean < 1.0,
+                "DriverDistribution",
+                "cooperativeness_mean",
+                self.cooperativeness_mean,
+                "expected None (uniform) or a mean strictly between 0 and 1",
+            )
+        check_number(
+            "DriverDistribution", "never_yield_share", self.never_yield_share, minimum=0, maximum=1
+        )
 
     def ranges(self) -> np.ndarray:
         """``(6, 2)`` low and high of each ``DRIVER_FIELDS`` column (``v0`` as a factor)."""
-        return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
+        names = [f.name for f in fields(self)][: len(DRIVER_FIELDS)]
+        return np.array([vars(self)[name] for name in names], dtype=np.float64)
 
 
 def sample_drivers(
     distribution: DriverDistribution, reference_speed: float, count: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """``(count, 6)`` driver parameters drawn uniformly from ``distribution``."""
+    """``(count, 6)`` driver parameters drawn from ``distribution``: uniformly, then (only
+    when asked for, so that the default draws stay as they were) the cooperativeness from
+    its Beta law and the cars that never yield."""
     ranges = distribution.ranges()
     drivers = rng.uniform(ranges[:, 0], ranges[:, 1], size=(count, len(DRIVER_FIELDS)))
     drivers[:, DRIVER["desired_speed"]] *= reference_speed
+    low, high = distribution.cooperativeness
+    if distribution.cooperativeness_mean is not None:
+        mean = distribution.cooperativeness_mean
+        drivers[:, DRIVER["cooperativeness"]] = low + (high - low) * rng.beta(
+            2.0 * mean, 2.0 * (1.0 - mean), size=count
+        )
+    if distribution.never_yield_share > 0:
+        never = rng.random(count) < distribution.never_yield_share
+        drivers[never, DRIVER["cooperativeness"]] = 0.0
     return drivers

@@ -68,8 +68,13 @@ def vehicle_colours(world: World) -> np.ndarray:
     return colours.astype(np.uint8)
 
 
-def lane_name(lane: int, num_lanes: int) -> str:
-    """A lane as a driver names it (lane 0 is the rightmost, the exit lane)."""
+def lane_name(lane: int, num_lanes: int, goal_lane: int = 0) -> str:
+    """A lane as a driver names it: lane 0 is the rightmost, the exit lane, or with a goal
+    lane above it (an on-ramp) the acceleration lane that ends."""
+    if goal_lane > 0 and lane == 0:
+        return "acceleration lane"
+    if goal_lane > 0 and lane == goal_lane:
+        return "main lane (goal)" if num_lanes == 2 else f"lane {lane + 1} (goal)"
     if lane == 0:
         return "right lane (exit)"
     if lane == num_lanes - 1:

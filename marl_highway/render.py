@@ -101,10 +101,14 @@ def _draw_road(draw: ImageDraw.ImageDraw, world: World, view: _View, verge: floa
         (0, round(view.row(road.width)), view.width - 1, round(view.row(0.0)) - 1), fill=ASPHALT
     )
     exit_strip = view.columns(road.exit_position, np.inf)
-    if exit_strip is not None:  # the exit lane beyond lane 0, from the exit on
+    if exit_strip is not None and road.goal_lane == 0:  # the exit beyond lane 0, from on
         draw.rectangle(
             (exit_strip[0], round(view.row(0.0)), exit_strip[1], view.height - 1), fill=EXIT
         )
+    elif exit_strip is not None:  # an acceleration lane 0 that ends there
+        top = round(view.row(road.lane_width))
+        draw.rectangle((exit_strip[0], top, exit_strip[1], view.height - 1), fill=VERGE)
+    if exit_strip is not None:
         exit_column = round(view.column(road.exit_position))
         if exit_column >= 0:
             draw.rectangle((exit_column - 1, 0, exit_column + 1, view.height - 1), fill=EXIT)
@@ -207,8 +211,9 @@ def _panel_lines(world: World) -> list[str]:
             lines.append(f"{name}: off the road (finished)")
             continue
         to_exit = road.exit_position - float(state[0])
-        place = f"exit in {to_exit:.0f} m" if to_exit > 0 else "past the exit"
-        lane = lane_name(int(road.lane_of(state[1])), road.num_lanes)
+        goal = "exit" if road.goal_lane == 0 else "lane's end"
+        place = f"{goal} in {to_exit:.0f} m" if to_exit > 0 else f"past the {goal}"
+        lane = lane_name(int(road.lane_of(state[1])), road.num_lanes, road.goal_lane)
         lines.append(f"{name}: {3.6 * state[2]:4.1f} km/h, {lane}, {place}")
     return lines
 
@@ -313,7 +318,7 @@ def render_frame(
     draw = ImageDraw.Draw(image)
     for lane in range(world.road.num_lanes):  # the lanes' names, level with each lane
         middle = view.row((lane + 0.5) * world.road.lane_width)
-        name = lane_name(lane, world.road.num_lanes)
+        name = lane_name(lane, world.road.num_lanes, world.road.goal_lane)
         draw.text((GUTTER - 6, middle), name, fill=TEXT, font=font(FONT_SIZE - 2), anchor="rm")
     if panel:
         _draw_panel(draw, world, view, overlays, extra, width)
@@ -331,12 +336,12 @@ def follow_camera(previous: float | None, target: float, dt: float, speed: float
 
 
 OUTCOME_WORDS = {
-    "success": "reached the exit lane",
+    "success": "reached the goal lane",
     "collision": "collided",
     "off_road": "left the road",
     "missed_exit": "missed the exit",
     "car_crash": "stopped: two cars crashed",
-    "timeout": "ran out of time short of the exit lane",
+    "timeout": "ran out of time short of the goal lane",
 }
 """How the last frame of an episode says why it ended, per outcome."""
 

@@ -23,7 +23,9 @@ class RoadConfig:
 
     Lanes are numbered from the right: lane 0 is the rightmost, ``y`` grows to the left and
     lane ``k`` spans ``[k * lane_width, (k + 1) * lane_width]`` with its centre at
-    ``(k + 0.5) * lane_width``. The exit leaves the road from lane 0 at ``x = exit_position``.
+    ``(k + 0.5) * lane_width``. The truck's task is to reach ``goal_lane`` before its front
+    passes ``exit_position``: the exit lane 0 before the exit (the paper's task), or the
+    main lane 1 before the end of an acceleration lane 0 (an on-ramp).
     """
 
     num_lanes: int = 3
@@ -31,11 +33,25 @@ class RoadConfig:
     lane_width: float = 3.75
     """Lane width in m."""
     exit_position: float = 250.0
-    """Longitudinal position of the exit in m (the truck starts at x = 0)."""
+    """Longitudinal position in m (the truck starts at x = 0) by which the truck must be in
+    ``goal_lane``: the exit, or the end of the acceleration lane."""
+    goal_lane: int = 0
+    """The lane the truck must reach: 0 (the exit lane, on the right), or above it (from an
+    acceleration lane 0 that ends at ``exit_position``, the main lane 1)."""
 
     def __post_init__(self) -> None:
         check_integer("RoadConfig", "num_lanes", self.num_lanes, 2, 6)
         check_numbers(self, ("lane_width", "exit_position"))
+        check_integer("RoadConfig", "goal_lane", self.goal_lane, 0, self.num_lanes - 1)
+
+    @property
+    def goal_centre(self) -> float:
+        """Lateral position in m of the goal lane's centre."""
+        return self.lane_centre(self.goal_lane)
+
+    def towards_goal(self, lane: int) -> int:
+        """+1 when the goal lane is left of ``lane``, -1 when right of it, 0 in it."""
+        return int(np.sign(self.goal_lane - lane))
 
     @property
     def width(self) -> float:

@@ -87,7 +87,7 @@ def truck_stage_costs(world: World, previous_controls: np.ndarray, config: EnvCo
         control[:, 1],
         previous[:, 0],
         previous[:, 1],
-        config.road.lane_centre(0),
+        config.road.goal_centre,
         config.truck.reference_speed,
         config.cost,
     )
@@ -192,7 +192,7 @@ def judge_step(
     crashed = world.collided | world.off_road
     truck_crashed = crashed[:num_trucks]
     fronts = truck_fronts(world)
-    lateral = np.abs(world.state[:num_trucks, 1] - road.lane_centre(0))
+    lateral = np.abs(world.state[:num_trucks, 1] - road.goal_centre)
     success = driving & ~truck_crashed & (lateral <= config.success_tolerance)
     success &= fronts <= road.exit_position
     missed_exit = driving & ~success & ~truck_crashed & (fronts > road.exit_position)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marl_highway.config import EnvConfig
+from marl_highway.config import EnvConfig, ScenarioConfig
 from marl_highway.drivers import DRIVER, DRIVER_FIELDS, sample_drivers
 from marl_highway.validation import check_integer, require
 from marl_highway.world import TRUCK, World
@@ -69,12 +69,12 @@ def truck_placement(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 def lane_counts(config: EnvConfig) -> np.ndarray:
-    """Cars per lane ``(L,)`` int: ``target_lane_share`` of them in the target lane (right of
-    the truck; its left when the truck starts in lane 0), ``own_lane_share`` in the truck's,
-    the rest spread as evenly as possible over the other lanes (nearest first)."""
+    """Cars per lane ``(L,)`` int: ``target_lane_share`` of them in the target lane (the next
+    lane towards the goal lane), ``own_lane_share`` in the truck's, the rest spread as
+    evenly as possible over the other lanes (nearest first)."""
     road, scen = config.road, config.scenario
     truck_lane = config.truck_lane
-    target = truck_lane - 1 if truck_lane > 0 else truck_lane + 1
+    target = truck_lane + road.towards_goal(truck_lane)
     counts = np.zeros(road.num_lanes, dtype=np.int64)
     counts[target] = round(scen.target_lane_share * scen.num_cars)
     counts[truck_lane] = min(
@@ -89,6 +89,48 @@ def lane_counts(config: EnvConfig) -> np.ndarray:
     for index in range(rest):
         counts[others[index % len(others)]] += 1
     return counts
+
+
+def lanes_to_cross(config: EnvConfig) -> list[int]:
+    """The lanes the truck must merge into, in order, from its start to the goal lane."""
+    road, lane = config.road, config.truck_lane
+    step = road.towards_goal(lane)
+    return list(range(lane + step, road.goal_lane + step, step))
+
+
+def platoon_gaps(
+    scenario: ScenarioConfig, speeds: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
+    """Bumper gaps in m ahead of the cars of a platoon with ``speeds (P,)`` m/s (all but its
+    front car): ``platoon_gap`` directly, or ``platoon_headway`` in s times each speed."""
+    if scenario.platoon_headway is None:
+        return rng.uniform(*scenario.platoon_gap, size=speeds.size)
+    return speeds * rng.uniform(*scenario.platoon_headway, size=speeds.size)
+
+
+def make_a_car_cooperative(
+    drivers: np.ndarray,
+    centres: np.ndarray,
+    in_lane: np.ndarray,
+    truck_middle: float,
+    scenario: ScenarioConfig,
+    rng: np.random.Generator,
+) -> None:
+    """The feasibility rule for one lane (``sample_scenario``): among the cars ``in_lane``
+    within ``reach`` of the truck's middle, less the one nearest it, one at least has
+    ``c >= feasible_cooperativeness``; if none has, one drawn at random gets
+    ``c ~ U(feasible_cooperativeness, 1)``. ``drivers (M, 6)`` is changed in place."""
+    members = np.flatnonzero(in_lane)
+    distance = np.abs(centres[members] - truck_middle)
+    within = members[distance <= scenario.reach]
+    if within.size <= 1:
+        return
+    beside = members[np.argmin(distance)]
+    candidates = within[within != beside]
+    cooperativeness = DRIVER["cooperativeness"]
+    if not np.any(drivers[candidates, cooperativeness] >= scenario.feasible_cooperativeness):
+        chosen = candidates[rng.integers(candidates.size)]
+        drivers[chosen, cooperativeness] = rng.uniform(scenario.feasible_cooperativeness, 1.0)
 
 
 def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
@@ -118,7 +160,6 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
     num_trucks = config.num_trucks
     num = num_trucks + num_cars
     v_ref = truck.reference_speed
-    truck_lane = config.truck_lane
     truck_lanes, truck_x = truck_placement(config)
 
     counts = lane_counts(config)
@@ -143,21 +184,12 @@ def sample_scenario(config: EnvConfig, rng: np.random.Generator) -> World:
             back_step = np.cumsum(gaps[ahead.size :] + car.length) - car.length
             centres[behind] = in_lane.min() + truck_rear - back_step - 0.5 * car.length
         else:
-            gaps = rng.uniform(*scen.platoon_gap, size=members.size - 1)
+            gaps = platoon_gaps(scen, speeds[members[1:]], rng)
             anchor = truck_middle + rng.uniform(*scen.platoon_offset)
             centres[members] = _platoon_centres(car.length, gaps, anchor, members.size // 2)
 
-    target_lane = truck_lane - 1 if truck_lane > 0 else truck_lane + 1
-    in_target = np.flatnonzero(car_lanes == target_lane)
-    distance = np.abs(centres[in_target] - truck_middle)
-    within = in_target[distance <= scen.reach]
-    if within.size > 1:
-        beside = in_target[np.argmin(distance)]
-        candidates = within[within != beside]
-        cooperativeness = DRIVER["cooperativeness"]
-        if not np.any(drivers[candidates, cooperativeness] >= scen.feasible_cooperativeness):
-            chosen = candidates[rng.integers(candidates.size)]
-            drivers[chosen, cooperativeness] = rng.uniform(scen.feasible_cooperativeness, 1.0)
+    for lane in lanes_to_cross(config):
+        make_a_car_cooperative(drivers, centres, car_lanes == lane, truck_middle, scen, rng)
 
     state = np.zeros((num, 5))
     trucks = slice(TRUCK, num_trucks)

@@ -90,11 +90,14 @@ def known_terms(
     distance_to_exit: float,
     history: Sequence[int],
     config: DecisionConfig,
+    goal_lane: int = 0,
 ) -> tuple[float, float]:
     """The terms of ``maneuver``'s decision cost that are known before its MPC is solved:
     ``(q_c f_c, q_s f_s)`` in the lane ``lane`` at ``distance_to_exit`` m from the exit, with
-    ``history`` the target lanes of the previous decisions, newest last."""
-    desired = Maneuver.RIGHT if lane > 0 else Maneuver.KEEP
+    ``history`` the target lanes of the previous decisions, newest last; ``f_s`` is zero for
+    the controller that leads towards ``goal_lane``."""
+    towards = (goal_lane > lane) - (goal_lane < lane)
+    desired = {1: Maneuver.LEFT, -1: Maneuver.RIGHT, 0: Maneuver.KEEP}[towards]
     remembered = list(history)[-config.memory :] if config.memory else []
     target = lane + maneuver.lane_offset
     switches = sum(
@@ -114,15 +117,19 @@ def decide(
     distance_to_exit: float,
     history: Sequence[int],
     config: DecisionConfig,
+    goal_lane: int = 0,
 ) -> tuple[Maneuver, dict[Maneuver, float]]:
     """The decision and every controller's total decision cost
     ``q_e f_e^j + q_c f_c^j + q_s f_s^j``.
 
     ``costs`` holds the optimal cost of each controller that was solved (inf if it failed);
-    ``history`` the target lanes of the previous decisions, newest last.
+    ``history`` the target lanes of the previous decisions, newest last; ``goal_lane`` the
+    lane the truck must reach (``RoadConfig.goal_lane``).
     """
     totals: dict[Maneuver, float] = {}
     for maneuver, cost in costs.items():
-        switch_term, exit_term = known_terms(maneuver, lane, distance_to_exit, history, config)
+        switch_term, exit_term = known_terms(
+            maneuver, lane, distance_to_exit, history, config, goal_lane
+        )
         totals[maneuver] = config.cost_weight * cost + switch_term + exit_term
     return min(totals, key=lambda m: (totals[m], list(Maneuver).index(m))), totals

@@ -61,13 +61,14 @@ class GapOracle:
         x, y, v, heading = (own[OBS[n]] for n in ("p_x", "p_y", "v_x", "theta_1"))
         lane = int(road.lane_of(y))
         lanes = road.lane_of(others[:, OBS["p_y"]])
-        target = max(lane - 1, 0)
+        towards = road.towards_goal(lane)
+        target = lane + towards
         in_target = others[lanes == target]
         set_point = road.lane_centre(target)
-        merging = lane > 0 and self.gap_alongside(x, v, in_target)
-        if lane > 0 and not merging:
+        merging = towards != 0 and self.gap_alongside(x, v, in_target)
+        if towards != 0 and not merging:  # lean: beside the target lane's cars, not in it
             span = 0.5 * truck.width + cfg.span_margin
-            set_point += self.car_half_width + cfg.lateral_margin + span
+            set_point -= towards * (self.car_half_width + cfg.lateral_margin + span)
         omega = self.lateral_frequency
         speed = max(v, 1.0)
         steer = truck.l1 * (omega**2 * (set_point - y) - 2.0 * omega * speed * heading) / speed**2
@@ -78,14 +79,16 @@ class GapOracle:
         return np.array([steer, float(np.clip(accel, -truck.max_accel, truck.max_accel))])
 
     def merging_allowed(self, observation: np.ndarray) -> bool:
-        """Whether a gap of the exit-side lane is alongside the truck of ``observation``."""
+        """Whether a gap of the next lane towards the goal is alongside the truck of
+        ``observation``."""
         rows = np.asarray(observation, dtype=np.float64)
         own, others = rows[0], rows[1:][rows[1:, OBS["present"]] > 0.5]
         road = self.env.road
         lane = int(road.lane_of(own[OBS["p_y"]]))
-        if lane == 0:
+        if lane == road.goal_lane:
             return True
-        in_target = others[road.lane_of(others[:, OBS["p_y"]]) == lane - 1]
+        target = lane + road.towards_goal(lane)
+        in_target = others[road.lane_of(others[:, OBS["p_y"]]) == target]
         return self.gap_alongside(own[OBS["p_x"]], own[OBS["v_x"]], in_target)
 
     def gap_alongside(self, x: float, v: float, cars: np.ndarray) -> bool:

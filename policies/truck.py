@@ -297,7 +297,7 @@ class MPCTruckPolicy:
         best = np.inf
         for maneuver in order:
             switch_term, exit_term = known_terms(
-                maneuver, step.lane, distance, self.decisions, self.decision
+                maneuver, step.lane, distance, self.decisions, self.decision, self.road.goal_lane
             )
             known = switch_term + exit_term
             if self.decision.skip_losing and known > best:
@@ -364,5 +364,7 @@ class MPCTruckPolicy:
             chosen = last if last in reports else Maneuver.KEEP
             return chosen, dict.fromkeys(costs, np.inf), True
         distance = self.road.exit_position - step.x0[0]
-        chosen, totals = decide(costs, step.lane, distance, self.decisions, self.decision)
+        chosen, totals = decide(
+            costs, step.lane, distance, self.decisions, self.decision, self.road.goal_lane
+        )
         return chosen, totals, False

@@ -130,12 +130,15 @@ def test_the_command_lines_defaults_are_the_settings_dataclasses():
             settings.max_time,
             settings.num_trucks,
         )
-        assert (settings.num_cars, settings.num_lanes, settings.max_time) == (
-            env.scenario.num_cars,
-            env.road.num_lanes,
-            env.max_time,
-        )
+    assert (sweep.num_cars, sweep.num_lanes, sweep.max_time) == (
+        env.scenario.num_cars,
+        env.road.num_lanes,
+        env.max_time,
+    )
+    # a run leaves the episode's size to its scenario family unless told
+    assert (run.num_cars, run.num_lanes, run.max_time, run.num_trucks) == (None,) * 4
     assert (run_args.seed, run_args.controller) == (run.seed, run.controller)
+    assert run_args.family == run.family == env.family
     assert (sweep_args.scenarios, sweep_args.first_seed) == (sweep.scenarios, sweep.first_seed)
     assert tuple(sweep_args.controllers) == sweep.controllers
     # flags left unset (None) take the settings' value when the command runs

@@ -185,6 +185,13 @@ def test_a_bad_seed_is_named(seed):
 
 
 def test_a_start_lane_that_makes_the_task_trivial_is_refused():
-    with pytest.raises(ValueError, match="truck_lane = 0 is not allowed; expected a lane from 1"):
+    with pytest.raises(
+        ValueError,
+        match=r"truck_lane = 0 is not allowed; expected a lane .* other than the goal lane 0",
+    ):
         marl_highway.parallel_env(truck_lane=0)
     assert marl_highway.parallel_env(truck_lane=2).config.truck_lane == 2
+    # from an on-ramp the goal is the main lane, and lane 0 is where the truck starts
+    with pytest.raises(ValueError, match="truck_lane = 1 is not allowed"):
+        marl_highway.parallel_env(family="on-ramp", truck_lane=1)
+    assert marl_highway.parallel_env(family="on-ramp").config.truck_lane == 0

@@ -249,9 +249,10 @@ def add_integer(
     maximum: int | None = None,
 ) -> None:
     """An integer flag from ``minimum`` (to ``maximum``) whose help names ``what`` it is and
-    its ``default``."""
+    its ``default`` (None: the scenario family's)."""
+    shown = "the family's" if default is None else default
     parser.add_argument(
-        flag, type=integer(minimum, maximum), default=default, help=f"{what} (default {default})"
+        flag, type=integer(minimum, maximum), default=default, help=f"{what} (default {shown})"
     )
 
 
@@ -277,7 +278,9 @@ def add_episode_arguments(parser: argparse.ArgumentParser, defaults: RunSettings
         "--max-time",
         type=positive_number,
         default=defaults.max_time,
-        help=f"episode length in s (default {defaults.max_time:g})",
+        help="episode length in s (default "
+        + ("the family's" if defaults.max_time is None else f"{defaults.max_time:g}")
+        + ")",
     )
     add_integer(
         parser,

@@ -31,6 +31,7 @@ from coupling.registry import (
     USES_PREDICTOR,
     USES_SIGMA,
 )
+from marl_highway.config import FAMILY_NAMES
 
 
 def _run(args: argparse.Namespace) -> Callable[[], int]:
@@ -45,10 +46,13 @@ def _run(args: argparse.Namespace) -> Callable[[], int]:
         sigma = RUN.sigma if args.sigma is None else args.sigma
     elif predictor is not None and args.sigma is not None:
         warn(f"predictor {predictor!r} adds no noise; --sigma ignored (recorded as null)")
-    options: dict = {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time}
-    exchange = None
-    if args.trucks > 1:
+    given = {"num_cars": args.cars, "num_lanes": args.lanes, "max_time": args.max_time}
+    options: dict = {"family": args.family, **{k: v for k, v in given.items() if v is not None}}
+    if args.trucks is not None:
         options["num_trucks"] = args.trucks
+    trucks = checked(lambda: marl_highway.make_config(**options)).num_trucks
+    exchange = None
+    if trucks > 1:
         exchange = args.exchange or RUN.exchange
     elif args.exchange is not None:
         warn("one truck has no other truck to predict; --exchange ignored")
@@ -93,6 +97,7 @@ def add_run_command(commands: argparse._SubParsersAction) -> None:
     """The ``run`` subcommand's arguments."""
     run = commands.add_parser("run", help="run one episode and print a summary")
     add_integer(run, "--seed", RUN.seed, "scenario seed", 0)
+    add_choice(run, "--family", FAMILY_NAMES, "the scenario family", RUN.family)
     add_episode_arguments(run, RUN)
     add_choice(run, "--controller", CONTROLLERS, "the truck's policy", RUN.controller)
     add_choice(run, "--predictor", PREDICTORS, "what the truck predicts with", None, RUN.predictor)

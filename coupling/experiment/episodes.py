@@ -35,17 +35,19 @@ DEFAULT_PREDICTOR = "model"
 @dataclass(frozen=True)
 class RunSettings:
     """One episode of ``marl-highway run``; the command line's defaults are these. ``sigma``
-    in m/s^2 (the model predictor's noise), ``max_time`` in s; with several trucks,
-    ``exchange`` says how each predicts the others."""
+    in m/s^2 (the model predictor's noise), ``max_time`` in s; ``family`` the scenario
+    family; with several trucks, ``exchange`` says how each predicts the others."""
 
     controller: str = "pp-dmpc"
     predictor: str = DEFAULT_PREDICTOR
     sigma: float = DEFAULT_SIGMA
     seed: int = 0
-    num_cars: int = ENV_DEFAULTS.scenario.num_cars
-    num_lanes: int = ENV_DEFAULTS.road.num_lanes
-    max_time: float = ENV_DEFAULTS.max_time
-    num_trucks: int = 1
+    family: str = "exit"
+    num_cars: int | None = None
+    """None: the family's (``marl_highway.families``); likewise the lanes, time and trucks."""
+    num_lanes: int | None = None
+    max_time: float | None = None
+    num_trucks: int | None = None
     exchange: str = "broadcast"
 
 
@@ -54,21 +56,26 @@ class SweepTask:
     """One episode of a sweep: a controller spec (``coupling.registry.split_controller``)
     on a scenario seed at a predictor noise level ``sigma`` (m/s^2; None where the
     episode does not depend on it: no predictor, or one without noise); with several trucks,
-    ``exchange`` says how each truck predicts the others (``coupling.TRUCK_PREDICTIONS``)."""
+    ``exchange`` says how each truck predicts the others (``coupling.TRUCK_PREDICTIONS``);
+    ``family`` names the scenario family (``marl_highway.families``; None: the sweep's env
+    options alone, Table I's)."""
 
     controller: str
     sigma: float | None
     seed: int
     exchange: str | None = None
+    family: str | None = None
 
     @property
     def key(self) -> str:
-        """``controller/sigma/seed`` (``controller/sigma/exchange/seed`` with an exchange),
-        with sigma written so that it reads back exactly (``-`` when there is none)."""
+        """``controller/sigma/seed`` (``controller/sigma/exchange/seed`` with an exchange;
+        ``family:`` before it in a suite), with sigma written so that it reads back exactly
+        (``-`` when there is none)."""
         sigma = "-" if self.sigma is None else repr(float(self.sigma))
-        if self.exchange is None:
-            return f"{self.controller}/{sigma}/{self.seed}"
-        return f"{self.controller}/{sigma}/{self.exchange}/{self.seed}"
+        key = f"{self.controller}/{sigma}/{self.seed}"
+        if self.exchange is not None:
+            key = f"{self.controller}/{sigma}/{self.exchange}/{self.seed}"
+        return key if self.family is None else f"{self.family}:{key}"
 
 
 def sweep_tasks(
@@ -127,8 +134,14 @@ class TableIEpisode:
             return None
         return verify_scenario(env.config, self.tuning.idm, self.tuning.mpc, seed)
 
-    def make_env(self, render_mode: str | None = None) -> marl_highway.HighwayEnv:
-        return marl_highway.parallel_env(**self.env_options, render_mode=render_mode)
+    def make_env(
+        self, render_mode: str | None = None, family: str | None = None
+    ) -> marl_highway.HighwayEnv:
+        """The env of the sweep's options, of scenario ``family`` when one is named."""
+        options = dict(self.env_options)
+        if family is not None:
+            options["family"] = family
+        return marl_highway.parallel_env(**options, render_mode=render_mode)
 
     def policies(
         self, env: marl_highway.HighwayEnv, task: SweepTask, keep_iterates: bool = False
@@ -157,7 +170,7 @@ class TableIEpisode:
         verification. With ``record_frames`` the frames carry the truck's ``overlays``
         (``coupling.overlays``)."""
         kinds = check_overlays(overlays)
-        env = self.make_env("rgb_array" if record_frames else None)
+        env = self.make_env("rgb_array" if record_frames else None, task.family)
         policies = self.policies(env, task, keep_iterates="iterates" in kinds)
         trucks = [policies[agent] for agent in env.truck_agents]
 
@@ -199,6 +212,8 @@ class TableIEpisode:
             row.update(
                 scenario_attempt=verification.attempt, scenario_rejected=verification.rejected
             )
+        if task.family is not None:
+            row["family"] = task.family
         row.update(planner_metrics(result))
         if result.trucks:
             metrics = [planner_metrics(result, a) for a in result.truck_diagnostics]

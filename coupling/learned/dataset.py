@@ -118,7 +118,7 @@ def scenario_samples(seed: int, stride: int = 5, num_cars: int = 10) -> dict[str
     observations, _ = env.reset(seed=seed, options=options)
     samples: dict[str, list] = {name: [] for name in SHARD_FIELDS}
     step = 0
-    target_y = env.config.road.lane_centre(0)
+    target_y = env.config.road.goal_centre
     while env.agents:
         actions = act_all(policies, observations)
         if step % stride == 0 and "truck" in observations and truck.diagnostics is not None:
