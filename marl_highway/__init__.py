@@ -4,6 +4,7 @@ The world layer: road, vehicles, dynamics, scenarios, observations, collisions, 
 PettingZoo env and the episode runner. It imports nothing from ``policies`` or ``coupling``.
 """
 
+from marl_highway.config import FAMILY_NAMES as FAMILIES
 from marl_highway.config import (
     CarConfig,
     CostWeights,
@@ -43,6 +44,7 @@ __version__ = "0.1.0"
 __all__ = [
     "DRIVER",
     "DRIVER_FIELDS",
+    "FAMILIES",
     "OBS",
     "OBSERVATION_FIELDS",
     "TRUCK",

@@ -22,6 +22,7 @@ from coupling.cli.arguments import PROGRESS_WIDTH, UsageError
 from coupling.cli.evaluate import Progress, add_evaluate_command
 from coupling.cli.learned import add_learned_commands
 from coupling.cli.run import add_run_command
+from coupling.cli.suite import add_suite_command
 
 __all__ = ["PROGRESS_WIDTH", "Progress", "UsageError", "build_parser", "main"]
 
@@ -39,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_evaluate_command(commands)
     add_ablation_command(commands)
     add_learned_commands(commands)
+    add_suite_command(commands)
     return parser
 
 

@@ -49,3 +49,39 @@ def paired_differences(ours: Sequence[float], theirs: Sequence[float]) -> dict:
         "ties": int(np.sum(a == b)),
         "losses": int(np.sum(a > b)),
     }
+
+
+def headroom_share(
+    decoupled: Sequence[float], coupled: Sequence[float], exact: Sequence[float]
+) -> dict:
+    """How much of the decoupled planner's headroom the coupled one takes, paired by
+    position (seeds): with ``d``, ``c`` the medians of ``100 (x - e) / e`` of the
+    ``decoupled`` and ``coupled`` costs against the ``exact`` predictor's, ``share = (d -
+    c) / d`` (1: all of it, 0: none; None when ``d`` is 0), with its 95 % percentile
+    bootstrap interval over the pairs (None under ``MIN_PAIRS_FOR_INTERVAL`` pairs)."""
+    d_costs, c_costs, e_costs = (
+        np.asarray(v, dtype=np.float64) for v in (decoupled, coupled, exact)
+    )
+    scale = np.maximum(np.abs(e_costs), 1e-12)
+    gap_d, gap_c = 100.0 * (d_costs - e_costs) / scale, 100.0 * (c_costs - e_costs) / scale
+
+    def share(rows: np.ndarray) -> float:
+        headroom = np.median(gap_d[rows])
+        return float((headroom - np.median(gap_c[rows])) / headroom) if headroom else np.nan
+
+    everyone = np.arange(len(gap_d))
+    interval = None
+    if len(gap_d) >= MIN_PAIRS_FOR_INTERVAL:
+        rng = np.random.default_rng(BOOTSTRAP_SEED)
+        resampled = rng.integers(0, len(gap_d), size=(BOOTSTRAP_RESAMPLES, len(gap_d)))
+        shares = np.array([share(rows) for rows in resampled])
+        shares = shares[np.isfinite(shares)]
+        if shares.size:
+            interval = [float(v) for v in np.percentile(shares, [2.5, 97.5])]
+    value = share(everyone)
+    return {
+        "pairs": len(gap_d),
+        "headroom_pct": float(np.median(gap_d)),
+        "share": None if not np.isfinite(value) else value,
+        "ci95": interval,
+    }

@@ -1,0 +1,96 @@
+"""``marl-highway suite``: the ladder of controllers on every scenario family (resumable)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from collections.abc import Callable
+
+from coupling.cli.arguments import (
+    UsageError,
+    add_integer,
+    add_settings_argument,
+    check_folder,
+    checked,
+    controller_specs,
+    name_list,
+    numbers,
+)
+from coupling.cli.evaluate import Progress
+from coupling.experiment.suite import SuiteSettings, run_suite
+from marl_highway.config import FAMILY_NAMES
+from marl_highway.evaluation import SettingsMismatch
+
+SUITE = SuiteSettings()
+"""``marl-highway suite``'s defaults: the settings dataclass's."""
+
+
+def _suite(args: argparse.Namespace) -> Callable[[], int]:
+    settings = checked(
+        lambda: SuiteSettings(
+            families=tuple(args.families),
+            controllers=tuple(args.controllers),
+            sigmas=tuple(args.sigmas),
+            scenarios=args.scenarios,
+            first_seed=args.first_seed,
+            settings=tuple(args.settings),
+        )
+    )
+    check_folder("--out", args.out)
+
+    def run() -> int:
+        progress = Progress(len(settings.tasks))
+        try:
+            summary = run_suite(
+                settings,
+                args.out,
+                workers=args.workers,
+                command=shlex.join(["marl-highway", *args.argv]),
+                progress=progress,
+                overwrite=args.overwrite,
+            )
+        except SettingsMismatch as error:
+            raise UsageError(
+                f"argument --out: {args.out} holds a run with other settings "
+                f"({'; '.join(error.differences)}); use a new --out, or add --overwrite"
+            ) from None
+        finally:
+            progress.close()
+        print(summary["table"], end="")
+        return 0
+
+    return run
+
+
+def add_suite_command(commands: argparse._SubParsersAction) -> None:
+    """The ``suite`` subcommand's arguments."""
+    suite = commands.add_parser(
+        "suite", help="the ladder of controllers on every scenario family (resumable)"
+    )
+    suite.add_argument(
+        "--families",
+        type=name_list(FAMILY_NAMES, "family"),
+        default=list(SUITE.families),
+        help=f"comma separated (default {','.join(SUITE.families)})",
+    )
+    suite.add_argument(
+        "--controllers",
+        type=controller_specs,
+        default=list(SUITE.controllers),
+        help=f"comma separated (default {','.join(SUITE.controllers)})",
+    )
+    suite.add_argument(
+        "--sigmas",
+        type=numbers,
+        default=list(SUITE.sigmas),
+        help="predictor noise, m/s^2 (default " + ",".join(f"{s:g}" for s in SUITE.sigmas) + ")",
+    )
+    add_integer(suite, "--scenarios", SUITE.scenarios, "scenario seeds per family", 1)
+    add_integer(suite, "--first-seed", SUITE.first_seed, "first scenario seed", 0)
+    add_integer(suite, "--workers", 1, "parallel episodes", 1)
+    suite.add_argument("--out", default="results/suite", help="output folder")
+    suite.add_argument(
+        "--overwrite", action="store_true", help="discard what --out holds and start afresh"
+    )
+    add_settings_argument(suite)
+    suite.set_defaults(handler=_suite)

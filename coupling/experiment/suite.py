@@ -1,0 +1,239 @@
+"""The scenario suite: the ladder of controllers on every scenario family, and what prediction
+and coupling are worth in each (``marl-highway suite``).
+
+Per family (``marl_highway.families``) the rows are Table I's (``summary.summarize``: success,
+collisions, times, costs) and the ladder's paired comparisons (``LADDER``) on the closed-loop
+cost, each the median over the seeds of ``100 (a - b) / b`` with its bootstrap interval: the
+value of an interaction model (the planner on constant-velocity predictions against DC-MPC),
+the value of coupling (each reading of "decoupled" against PP-DMPC), and the headroom the exact
+predictor leaves (DC-MPC and PP-DMPC against PP-DMPC on the cars' own policies), with
+PP-DMPC's share of DC-MPC's headroom (``statistics.headroom_share``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import marl_highway
+from coupling.experiment.episodes import DEFAULT_PREDICTOR, SweepTask, sweep_tasks
+from coupling.experiment.schema import TableIRow, write_csv
+from coupling.experiment.statistics import headroom_share
+from coupling.experiment.summary import (
+    display_name,
+    every_sigma,
+    format_median,
+    format_table,
+    paired_comparison,
+    summarize,
+    task_rows,
+)
+from coupling.experiment.sweep import (
+    code_defaults,
+    invocation_record,
+    run_record,
+    settings_episode,
+    settings_tuning,
+)
+from coupling.registry import CONTROLLERS, split_controller
+from marl_highway.config import FAMILY_NAMES
+from marl_highway.evaluation import evaluate, manifest_hash
+from marl_highway.validation import ConfigError, check_choices, check_integer, check_number
+
+SUITE_CONTROLLERS = (
+    "keep-lane",
+    "mpc",
+    "dc-mpc-lane-centre",
+    "dc-mpc",
+    "dc-mpc-previous-plan",
+    "pp-dmpc",
+    "pp-dmpc@policy",
+)
+"""The ladder, from no planner to the exact predictor."""
+
+LADDER = (
+    ("interaction model", "mpc", "dc-mpc"),
+    ("coupling vs DC-MPC, lane centre", "dc-mpc-lane-centre", "pp-dmpc"),
+    ("coupling vs DC-MPC", "dc-mpc", "pp-dmpc"),
+    ("coupling vs DC-MPC, previous plan", "dc-mpc-previous-plan", "pp-dmpc"),
+    ("headroom of DC-MPC", "dc-mpc", "pp-dmpc@policy"),
+    ("headroom of PP-DMPC", "pp-dmpc", "pp-dmpc@policy"),
+)
+"""``(what it measures, a, b)``: the paired comparisons of each family, ``100 (a - b) / b``."""
+
+
+@dataclass(frozen=True)
+class SuiteSettings:
+    """Everything that defines a suite (SI units); validated on construction. Each family
+    brings its own road, traffic and time budget; ``settings`` are tuning settings as
+    ``SweepSettings.settings``."""
+
+    families: tuple[str, ...] = FAMILY_NAMES[:4]
+    controllers: tuple[str, ...] = SUITE_CONTROLLERS
+    sigmas: tuple[float, ...] = (0.1, 0.5)
+    """Model predictor noise ``sigma_a`` in m/s^2."""
+    scenarios: int = 50
+    first_seed: int = 0
+    predictor: str = DEFAULT_PREDICTOR
+    settings: tuple[tuple[str, str], ...] = ()
+
+    def __post_init__(self) -> None:
+        check_choices("SuiteSettings", "families", self.families, FAMILY_NAMES)
+        for spec in self.controllers:
+            try:
+                split_controller(spec, self.predictor)
+            except ValueError as error:
+                allowed = f"expected one of {', '.join(CONTROLLERS)}, optionally with @PREDICTOR"
+                raise ConfigError(
+                    "SuiteSettings", "controllers", spec, f"{allowed} ({error})"
+                ) from None
+        for sigma in self.sigmas:
+            check_number("SuiteSettings", "sigmas", sigma, minimum=0.0)
+        check_integer("SuiteSettings", "scenarios", self.scenarios, 1)
+        check_integer("SuiteSettings", "first_seed", self.first_seed, 0)
+        _ = self.episode  # building it validates the tuning settings
+
+    @property
+    def episode(self):
+        return settings_episode({}, self.predictor, self.settings)
+
+    @property
+    def tasks(self) -> list[SweepTask]:
+        """Family by family, the paired design of ``sweep_tasks`` on the same seeds."""
+        seeds = range(self.first_seed, self.first_seed + self.scenarios)
+        tasks = []
+        for family in self.families:
+            for task in sweep_tasks(self.controllers, self.sigmas, seeds, (None,), self.predictor):
+                tasks.append(SweepTask(task.controller, task.sigma, task.seed, None, family))
+        return tasks
+
+
+def suite_manifest(settings: SuiteSettings) -> dict[str, Any]:
+    """Every setting that changes a row: the suite's, each family's full env configuration,
+    the code's configuration defaults and the package version."""
+    defaults = code_defaults(settings_tuning(settings.settings))
+    return {
+        "experiment": "suite",
+        "settings": asdict(settings),
+        "env": {f: asdict(marl_highway.make_config(family=f)) for f in settings.families},
+        "defaults": defaults,
+        "defaults_hash": manifest_hash(defaults),
+        "package_version": marl_highway.__version__,
+    }
+
+
+def ladder(rows: Sequence[dict], sigma: float) -> dict[str, Any]:
+    """The family's ``LADDER`` comparisons at ``sigma`` (None where a controller is missing)
+    and PP-DMPC's share of DC-MPC's headroom."""
+    compared = {name: paired_comparison(rows, a, b, sigma, "total_cost") for name, a, b in LADDER}
+
+    def costs(controller: str) -> dict[int, float]:
+        return {
+            r["seed"]: r["total_cost"]
+            for r in rows
+            if r["controller"] == controller and r["sigma"] == sigma and r["outcome"] != "error"
+        }
+
+    dc, pp, exact = costs("dc-mpc"), costs("pp-dmpc"), costs("pp-dmpc@policy")
+    seeds = sorted(set(dc) & set(pp) & set(exact))
+    compared["PP-DMPC's share of the headroom"] = (
+        headroom_share([dc[s] for s in seeds], [pp[s] for s in seeds], [exact[s] for s in seeds])
+        if seeds
+        else None
+    )
+    return compared
+
+
+def summarize_suite(rows: Sequence[dict]) -> dict[str, Any]:
+    """Per family: Table I's aggregates (``summarize``) and the ladder at every sigma."""
+    families = {}
+    for family in dict.fromkeys(r["family"] for r in rows):
+        mine = [r for r in rows if r["family"] == family]
+        summary = summarize(mine)
+        valid = [r for r in mine if r["outcome"] != "error"]
+        summary["ladder"] = {repr(s): ladder(valid, s) for s in summary["sigmas"]}
+        families[family] = summary
+    return {"experiment": "suite", "families": families}
+
+
+def format_suite(summary: dict[str, Any]) -> str:
+    """Per family: its Table I and its ladder as Markdown."""
+    lines = []
+    for family, result in summary["families"].items():
+        lines += [f"## {family}", "", format_table(result).rstrip(), ""]
+        lines += [
+            "| Comparison | a vs b | sigma_a | paired median (%) [95 % CI] | mean (%) "
+            "| W / T / L |",
+            "|---|---|---|---|---|---|",
+        ]
+        for sigma, compared in result["ladder"].items():
+            for name, a, b in LADDER:
+                cell = compared[name]
+                if cell is None:
+                    continue
+                pair = f"{display_name(a)} vs {display_name(b)}"
+                lines.append(
+                    f"| {name} | {pair} | {float(sigma):g} | {format_median(cell)} | "
+                    f"{cell['mean_pct']:+.1f} | {cell['wins']} / {cell['ties']} / "
+                    f"{cell['losses']} |"
+                )
+            share = compared["PP-DMPC's share of the headroom"]
+            if share is not None and share["share"] is not None:
+                interval = share["ci95"]
+                told = "" if interval is None else f" [{interval[0]:.2f}, {interval[1]:.2f}]"
+                lines.append(
+                    f"| PP-DMPC's share of DC-MPC's headroom | | {float(sigma):g} | "
+                    f"{share['share']:.2f}{told} | | |"
+                )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def run_suite(
+    settings: SuiteSettings,
+    out_dir: str | Path,
+    *,
+    workers: int = 1,
+    command: str | None = None,
+    progress: Callable[[dict], None] | None = None,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Run (or resume) the suite into ``out_dir``: ``rows.jsonl``, ``episodes.csv`` (with a
+    ``family`` column), ``summary.json`` and ``table.md``; returns the summary."""
+    out = Path(out_dir)
+    manifest = suite_manifest(settings)
+    tasks = settings.tasks
+    ran: list[dict] = []
+
+    def on_row(row: dict) -> None:
+        ran.append(row)
+        if progress is not None:
+            progress(row)
+
+    start = time.perf_counter()
+    recorded = evaluate(
+        tasks, settings.episode, out_dir=out, workers=workers, progress=on_row,
+        manifest=manifest, overwrite=overwrite,
+    )  # fmt: skip
+    wall = time.perf_counter() - start
+    rows = []
+    for row, task in zip(task_rows(tasks, recorded), tasks, strict=True):
+        rows += [{**r, "family": task.family} for r in every_sigma([row], settings.sigmas)]
+    summary = summarize_suite(rows)
+    record = {
+        "command": command,
+        **invocation_record(recorded, ran, wall),
+        "workers": workers,
+        "manifest_hash": manifest_hash(manifest),
+    }
+    summary["run"], summary["invocations"] = run_record(out / "summary.json", record, overwrite)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    ordered = sorted(rows, key=lambda r: (r["family"], r["controller"], r["sigma"], r["seed"]))
+    write_csv(ordered, out / "episodes.csv", TableIRow, [("family", lambda r: r["family"])])
+    table = format_suite(summary)
+    (out / "table.md").write_text(table)
+    return {**summary, "table": table}

@@ -1,0 +1,108 @@
+"""The scenario families: each builds, blocks its truck at the start, is solved by a scripted
+truck, and is told apart by its goal; the suite's statistics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import marl_highway
+from coupling.experiment.feasibility import verify_scenario
+from coupling.experiment.statistics import headroom_share
+from marl_highway.families import FAMILIES
+from policies import IDMConfig, MPCConfig
+from policies.oracle import GapOracle
+
+
+def test_the_families_are_named_and_the_exit_family_is_the_default_env():
+    assert marl_highway.FAMILIES == tuple(FAMILIES) == (
+        "exit", "on-ramp", "two-lanes", "highway-speed", "two-trucks",
+    )  # fmt: skip
+    assert marl_highway.make_config(family="exit") == marl_highway.make_config()
+    with pytest.raises(ValueError, match=r"family = 'ring-road' is not allowed"):
+        marl_highway.parallel_env(family="ring-road")
+
+
+@pytest.mark.parametrize("family", [f for f in FAMILIES if f != "two-trucks"])
+def test_each_family_blocks_the_truck_and_a_scripted_truck_solves_it(family):
+    config = marl_highway.make_config(family=family)
+    verification = verify_scenario(config, IDMConfig(), MPCConfig(), 0)
+    assert verification.solved_by is not None and verification.not_blocking == 0
+    env = marl_highway.parallel_env(family=family)
+    observations, _ = env.reset(seed=0, options={"scenario_attempt": verification.attempt})
+    # blocking: no gap of the next lane towards the goal alongside the truck at t = 0
+    assert not GapOracle(config).merging_allowed(observations["truck"])
+    lane = int(config.road.lane_of(env.world.state[0, 1]))
+    assert lane == config.truck_lane != config.road.goal_lane
+
+
+def test_the_families_pose_their_own_tasks():
+    ramp = marl_highway.make_config(family="on-ramp")
+    assert (ramp.road.num_lanes, ramp.road.goal_lane, ramp.truck_lane) == (2, 1, 0)
+    two = marl_highway.make_config(family="two-lanes")
+    assert abs(two.truck_lane - two.road.goal_lane) == 2
+    fast = marl_highway.make_config(family="highway-speed")
+    assert fast.truck.reference_speed == pytest.approx(80 / 3.6)
+    # the exit where the truck arrives at t_max at its reference speed, as the paper's
+    assert fast.road.exit_position == pytest.approx(fast.max_time * fast.truck.reference_speed)
+    env = marl_highway.parallel_env(family="highway-speed")
+    env.reset(seed=1)
+    world = env.world
+    lanes = world.road.lane_of(world.state[:, 1])
+    platoon = np.flatnonzero(lanes == 0)
+    order = platoon[np.argsort(world.state[platoon, 0])]
+    gaps = (
+        np.diff(world.state[order, 0])
+        - world.front_length[order[1:]]
+        - world.rear_length[order[:-1]]
+    )
+    assert np.all(gaps < fast.truck.length) and np.all(gaps > 0)  # the paper's density
+    trucks = marl_highway.make_config(family="two-trucks")
+    assert trucks.num_trucks == 2 and trucks.road.num_lanes == 2
+
+
+def test_the_on_ramp_goal_is_the_main_lane():
+    """Success there is the main lane's centre; staying on the ramp to its end misses it."""
+    from marl_highway.rules import judge_step
+
+    env = marl_highway.parallel_env(family="on-ramp", num_cars=0)
+    env.reset(seed=0)
+    world = env.world
+    from dataclasses import replace
+
+    state = world.state.copy()
+    state[0, 1] = world.road.lane_centre(1)
+    moved = replace(world, state=state)
+    assert judge_step(moved, world, 1, env.config).truck_success[0]
+    state[0, 1], state[0, 0] = world.road.lane_centre(0), 260.0
+    assert judge_step(replace(world, state=state), world, 1, env.config).truck_missed_exit[0]
+
+
+def test_the_traffic_parameters_change_only_the_cars_they_name():
+    base = marl_highway.parallel_env()
+    base.reset(seed=3)
+    never = marl_highway.parallel_env(never_yield_share=0.5)
+    never.reset(seed=3)
+    c = marl_highway.DRIVER["cooperativeness"]
+    zeroed = never.world.driver[1:, c] == 0.0
+    assert zeroed.sum() >= 2
+    # the same drivers otherwise: the share only zeroes the cooperativeness of some cars
+    others = [k for k in range(never.world.driver.shape[1]) if k != c]
+    np.testing.assert_array_equal(never.world.driver[1:, others], base.world.driver[1:, others])
+    kept = ~zeroed
+    changed = never.world.driver[1:, c][kept] != base.world.driver[1:, c][kept]
+    assert changed.sum() <= 1  # the feasibility rule may redraw one car of the target lane
+    shy = marl_highway.parallel_env(cooperativeness_mean=0.2, num_cars=200, num_lanes=6)
+    shy.reset(seed=0)
+    assert 0.1 < float(np.mean(shy.world.driver[1:, c])) < 0.3
+
+
+def test_the_headroom_share_is_what_the_coupled_planner_takes_of_the_decoupled_ones():
+    exact = [100.0] * 12
+    decoupled = [110.0] * 12  # 10 % of headroom
+    coupled = [104.0] * 12  # 4 % left: 60 % of it taken
+    result = headroom_share(decoupled, coupled, exact)
+    assert result["headroom_pct"] == pytest.approx(10.0)
+    assert result["share"] == pytest.approx(0.6)
+    assert result["ci95"] == pytest.approx([0.6, 0.6])
+    assert headroom_share(decoupled[:5], coupled[:5], exact[:5])["ci95"] is None
