@@ -12,6 +12,7 @@ from marl_highway.drivers import DRIVER
 from marl_highway.env import HighwayEnv
 from marl_highway.policy import BatchPolicy, Policy, ReportingPolicy
 from marl_highway.render import outcome_caption, with_caption
+from marl_highway.safety import episode_safety
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +39,8 @@ class EpisodeResult:
             ``time_s``, ``steps``, ``total_cost``); empty with one.
         truck_diagnostics: per truck agent whose policy is a ``ReportingPolicy``, its
             reports of every step it acted on.
+        safety: per truck agent, its safety and comfort figures over the episode
+            (``marl_highway.safety.SAFETY_FIELDS``).
     """
 
     seed: int | None
@@ -54,6 +57,7 @@ class EpisodeResult:
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
     trucks: list[dict[str, Any]] = field(default_factory=list)
     truck_diagnostics: dict[str, list[Any]] = field(default_factory=dict, repr=False)
+    safety: dict[str, dict[str, Any]] = field(default_factory=dict, repr=False)
 
     @property
     def success(self) -> bool:
@@ -174,6 +178,10 @@ def run_episode(
     if record and summary:
         frames[-1] = with_caption(frames[-1], outcome_caption(summary))
     world = env.world
+    states, alive_steps = np.stack(trace.states), np.stack(trace.alive)
+    actions = np.stack(trace.actions) if trace.actions else np.zeros((0, world.num_vehicles, 2))
+    sizes = (world.front_length, world.rear_length, world.width)
+    safety = episode_safety(states, alive_steps, actions, sizes, world.driver, env.config)
     return EpisodeResult(
         seed=seed,
         outcome=summary.get("outcome", "timeout"),
@@ -181,14 +189,13 @@ def run_episode(
         steps=len(trace.actions),
         total_cost=float(summary.get("total_cost", 0.0)),
         returns=returns,
-        states=np.stack(trace.states),
-        actions=(
-            np.stack(trace.actions) if trace.actions else np.zeros((0, world.num_vehicles, 2))
-        ),
-        alive=np.stack(trace.alive),
+        states=states,
+        actions=actions,
+        alive=alive_steps,
         cooperativeness=world.driver[:, DRIVER["cooperativeness"]].copy(),
         diagnostics=truck_diagnostics.get(env.truck_agents[0], []),
         frames=frames,
         trucks=list(summary.get("trucks", [])),
         truck_diagnostics=truck_diagnostics,
+        safety=dict(zip(env.truck_agents, safety, strict=True)),
     )

@@ -283,16 +283,19 @@ class MPCTruckPolicy:
     def _plan_what_can_win(
         self, step: PlanningStep, guesses: dict[Maneuver, Solution | None]
     ) -> dict[Maneuver, PlanOutcome]:
-        """Each controller's outcome, in the order of the last step's ranking (the best
-        first). With ``decision.skip_losing`` a controller whose terms known before its solve
+        """Each controller's outcome. With ``decision.skip_losing`` the controllers are
+        planned in the order of the last step's ranking (the best first; otherwise in their
+        own order, so that a predictor's draws come in the same order), and a controller
+        whose terms known before its solve
         (``decision.known_terms``: switching and exit) already exceed the best total decision
         cost found this step is not solved: its MPC cost is at least zero, so it cannot win,
         and its shifted plan stays its warm start (status ``NOT_SOLVED``)."""
         distance = self.road.exit_position - step.x0[0]
-        previous = {} if self.diagnostics is None else self.diagnostics.decision_costs
-        order = sorted(
-            guesses, key=lambda m: (previous.get(m.value, np.inf), list(Maneuver).index(m))
-        )
+        order = list(guesses)  # keep lane, change left, change right
+        if self.decision.skip_losing and self.diagnostics is not None:
+            # the likely winner first, so that the bound it sets skips the most
+            previous = self.diagnostics.decision_costs
+            order.sort(key=lambda m: (previous.get(m.value, np.inf), list(Maneuver).index(m)))
         outcomes: dict[Maneuver, PlanOutcome] = {}
         best = np.inf
         for maneuver in order:

@@ -156,9 +156,10 @@ def test_the_committed_table_one_run_is_reproduced_by_this_code(task):
     assert len(read_rows(results)) == summary["run"]["episodes"] and summary["errors"] == 0
     recorded = {row["key"]: row for row in read_rows(results)}
     row = task_rows([task], [run_task(task, TableIEpisode())])[0]
-    old = task_rows([task], [recorded[task.key]])[0]
+    old = recorded[task.key]
     harness = ("manifest_hash", "traceback", "wall_s")  # the harness's, not the episode's
-    differing = {k for k in set(row) | set(old) if k not in harness and row.get(k) != old.get(k)}
+    # every column the committed run recorded (columns added since are new measurements)
+    differing = {k for k in old if k not in harness and row.get(k) != old.get(k)}
     assert differing <= set(MEASURED_FIELDS), {k: (old.get(k), row.get(k)) for k in differing}
 
 

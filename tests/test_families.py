@@ -106,3 +106,39 @@ def test_the_headroom_share_is_what_the_coupled_planner_takes_of_the_decoupled_o
     assert result["share"] == pytest.approx(0.6)
     assert result["ci95"] == pytest.approx([0.6, 0.6])
     assert headroom_share(decoupled[:5], coupled[:5], exact[:5])["ci95"] is None
+
+
+def test_the_safety_figures_measure_what_they_say():
+    """A truck behind a slower car in its lane, beside a car that never yields: the time to
+    collision, the headway, the clearance, the jerk and the time beside it are as computed
+    by hand."""
+    from dataclasses import replace
+
+    from marl_highway.safety import episode_safety
+
+    config = marl_highway.make_config(num_cars=2)
+    env = marl_highway.parallel_env(config=config)
+    env.reset(seed=0)
+    world = env.world
+    road = config.road
+    truck_front = config.truck.l1
+    state = world.state.copy()
+    state[0] = [0.0, road.lane_centre(1), 10.0, 0.0, 0.0]
+    state[1] = [truck_front + 20.0 + 2.4, road.lane_centre(1), 6.0, 0.0, 0.0]  # 20 m ahead
+    state[2] = [0.0, road.lane_centre(2), 10.0, 0.0, 0.0]  # alongside, to the left
+    driver = world.driver.copy()
+    driver[2, marl_highway.DRIVER["cooperativeness"]] = 0.0
+    world = replace(world, state=state, driver=driver)
+    states = np.stack([state, state])
+    alive = np.ones((2, 3), dtype=bool)
+    controls = np.zeros((1, 3, 2))
+    controls[0, 0, 1] = 1.0  # the truck accelerates at 1 m/s^2 from rest: jerk 5 m/s^3
+    sizes = (world.front_length, world.rear_length, world.width)
+    (figures,) = episode_safety(states, alive, controls, sizes, world.driver, config)
+    assert figures["min_ttc_s"] == pytest.approx(20.0 / 4.0)
+    assert figures["min_thw_s"] == pytest.approx(20.0 / 10.0)
+    lateral = road.lane_width - 0.5 * (config.truck.width + config.car.width)
+    assert figures["min_clearance_m"] == pytest.approx(lateral)
+    assert figures["near_miss_steps"] == 0
+    assert figures["max_abs_jerk"] == pytest.approx(1.0 / config.dt)
+    assert figures["time_beside_unyielding_s"] == pytest.approx(config.dt)

@@ -214,6 +214,7 @@ class TableIEpisode:
             )
         if task.family is not None:
             row["family"] = task.family
+        row.update(result.safety[env_first_truck(result)])
         row.update(planner_metrics(result))
         if result.trucks:
             metrics = [planner_metrics(result, a) for a in result.truck_diagnostics]
@@ -238,6 +239,11 @@ RUN_METRICS = (
     "convergence_rate",
 )
 """The planner metrics that ``marl-highway run --json`` reports."""
+
+
+def env_first_truck(result: marl_highway.EpisodeResult) -> str:
+    """The agent whose figures a row's headline columns are: the first truck."""
+    return next(iter(result.safety))
 
 
 def run_summary(

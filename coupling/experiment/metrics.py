@@ -108,6 +108,7 @@ def truck_results(result: marl_highway.EpisodeResult) -> list[dict[str, Any]]:
     for recorded in result.trucks:
         truck = dict.fromkeys(TRUCK_FIELDS)
         truck.update(recorded)
+        truck.update(result.safety.get(recorded["agent"], {}))
         metrics = planner_metrics(result, recorded["agent"])
         truck.update({k: v for k, v in metrics.items() if k in TRUCK_FIELDS})
         trucks.append({k: truck[k] for k in TRUCK_FIELDS})

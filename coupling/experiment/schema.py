@@ -56,6 +56,13 @@ class TableIRow:
     step_compute_ms_median: float | None
     step_compute_ms_p90: float | None
     error: str | None
+    min_ttc_s: float | None = None
+    min_thw_s: float | None = None
+    min_clearance_m: float | None = None
+    near_miss_steps: int | None = None
+    max_abs_jerk: float | None = None
+    max_abs_steer_rate: float | None = None
+    time_beside_unyielding_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,13 @@ class TruckRow:
     step_compute_ms_p90: float | None
     exchange_fallbacks: int | None
     other_truck_policy_s: float | None
+    min_ttc_s: float | None = None
+    min_thw_s: float | None = None
+    min_clearance_m: float | None = None
+    near_miss_steps: int | None = None
+    max_abs_jerk: float | None = None
+    max_abs_steer_rate: float | None = None
+    time_beside_unyielding_s: float | None = None
 
 
 @dataclass(frozen=True)
