@@ -142,3 +142,43 @@ def test_the_safety_figures_measure_what_they_say():
     assert figures["near_miss_steps"] == 0
     assert figures["max_abs_jerk"] == pytest.approx(1.0 / config.dt)
     assert figures["time_beside_unyielding_s"] == pytest.approx(config.dt)
+
+
+SUITE = __import__("pathlib").Path(__file__).resolve().parent.parent / "docs" / "results" / "suite"
+needs_committed_suite = pytest.mark.skipif(
+    not (SUITE / "manifest.json").exists(), reason="no committed suite in docs/results/suite"
+)
+
+
+@needs_committed_suite
+def test_the_committed_suite_was_made_with_the_codes_settings():
+    import json
+
+    from coupling.experiment.suite import SuiteSettings, suite_manifest
+    from marl_highway.evaluation import manifest_differences, manifest_hash, read_rows
+
+    stored = json.loads((SUITE / "manifest.json").read_text())
+    settings = SuiteSettings(
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in stored["settings"].items()}
+    )
+    assert manifest_differences(stored, suite_manifest(settings)) == []
+    assert {row["manifest_hash"] for row in read_rows(SUITE)} == {manifest_hash(stored)}
+
+
+@needs_committed_suite
+@pytest.mark.parametrize("key", ["on-ramp:pp-dmpc/0.1/1", "highway-speed:dc-mpc/0.1/2"])
+def test_the_committed_suite_is_reproduced_by_this_code(key):
+    """One row of a family other than the exit (whose rows are Table I's), rerun."""
+    from coupling.experiment.episodes import SweepTask
+    from coupling.experiment.metrics import MEASURED_FIELDS
+    from coupling.experiment.suite import SuiteSettings
+    from marl_highway.evaluation import read_rows, run_task
+
+    recorded = {row["key"]: row for row in read_rows(SUITE)}[key]
+    family, _, rest = key.partition(":")
+    controller, sigma, seed = rest.split("/")
+    task = SweepTask(controller, None if sigma == "-" else float(sigma), int(seed), None, family)
+    row = run_task(task, SuiteSettings().episode)
+    harness = ("manifest_hash", "traceback", "wall_s", "key")
+    differing = {k for k in recorded if k not in harness and row.get(k) != recorded[k]}
+    assert differing <= set(MEASURED_FIELDS), {k: (recorded[k], row.get(k)) for k in differing}
