@@ -16,7 +16,7 @@ from coupling.predictors import (
 from coupling.trucks import DCMPCPolicy, PPDMPCPolicy
 from coupling.tuning import Tuning
 from marl_highway.config import EnvConfig
-from marl_highway.validation import check_choice, require
+from marl_highway.validation import ConfigError, check_choice, require
 from marl_highway.world import agent_name, truck_agents
 from policies import CooperativeIDMPolicy, MPCTruckPolicy, keep_lane_truck_policy
 
@@ -61,6 +61,25 @@ def split_controller(spec: str, default_predictor: str) -> tuple[str, str | None
     predictor = predictor or default_predictor
     check_choice("", "predictor", predictor, PREDICTORS)
     return controller, predictor
+
+
+def check_controller_specs(owner: str, specs: tuple[str, ...], predictor: str) -> None:
+    """Every spec of ``specs`` names a controller (``split_controller``), each once; a
+    ``ConfigError`` of ``owner.controllers`` otherwise."""
+    require(
+        isinstance(specs, tuple) and len(specs) > 0,
+        owner,
+        "controllers",
+        specs,
+        "expected one or more controller specs",
+    )
+    for spec in specs:
+        try:
+            split_controller(spec, predictor)
+        except ValueError as error:
+            allowed = f"expected one of {', '.join(CONTROLLERS)}, optionally with @PREDICTOR"
+            raise ConfigError(owner, "controllers", spec, f"{allowed} ({error})") from None
+    require(len(set(specs)) == len(specs), owner, "controllers", specs, "expected each one once")
 
 
 def uses_sigma(spec: str, default_predictor: str) -> bool:

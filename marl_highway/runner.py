@@ -132,6 +132,11 @@ class _Trace:
         self.states.append(env.world.state)
         self.alive.append(env.world.alive)
 
+    def arrays(self, num_vehicles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(states (T + 1, V, 5), alive (T + 1, V), actions (T, V, 2))``."""
+        actions = np.stack(self.actions) if self.actions else np.zeros((0, num_vehicles, 2))
+        return np.stack(self.states), np.stack(self.alive), actions
+
 
 def run_episode(
     env: HighwayEnv,
@@ -155,10 +160,7 @@ def run_episode(
     observations, infos = env.reset(seed=seed, options=options)
     trace = _Trace([env.world.state], [env.world.alive], [])
     returns = dict.fromkeys(env.possible_agents, 0.0)
-    # the trucks whose policies report what they did (the MPC trucks' StepReport)
-    reporting = {
-        a: policies[a] for a in env.truck_agents if isinstance(policies[a], ReportingPolicy)
-    }
+    reporting = _reporting_trucks(env, policies)
     truck_diagnostics: dict[str, list[Any]] = {agent: [] for agent in reporting}
     record = record_frames and env.render_mode == "rgb_array"
     frames = [env.render()] if record else []
@@ -178,10 +180,7 @@ def run_episode(
     if record and summary:
         frames[-1] = with_caption(frames[-1], outcome_caption(summary))
     world = env.world
-    states, alive_steps = np.stack(trace.states), np.stack(trace.alive)
-    actions = np.stack(trace.actions) if trace.actions else np.zeros((0, world.num_vehicles, 2))
-    sizes = (world.front_length, world.rear_length, world.width)
-    safety = episode_safety(states, alive_steps, actions, sizes, world.driver, env.config)
+    states, alive_steps, actions = trace.arrays(world.num_vehicles)
     return EpisodeResult(
         seed=seed,
         outcome=summary.get("outcome", "timeout"),
@@ -197,5 +196,18 @@ def run_episode(
         frames=frames,
         trucks=list(summary.get("trucks", [])),
         truck_diagnostics=truck_diagnostics,
-        safety=dict(zip(env.truck_agents, safety, strict=True)),
+        safety=_safety(env, states, alive_steps, actions),
     )
+
+
+def _reporting_trucks(env: HighwayEnv, policies: Mapping[str, Policy]) -> dict[str, Any]:
+    """The trucks whose policies report what they did (the MPC trucks' ``StepReport``)."""
+    return {a: policies[a] for a in env.truck_agents if isinstance(policies[a], ReportingPolicy)}
+
+
+def _safety(env: HighwayEnv, states, alive, actions) -> dict[str, dict[str, Any]]:
+    """Each truck's ``episode_safety`` figures, by agent."""
+    world = env.world
+    sizes = (world.front_length, world.rear_length, world.width)
+    figures = episode_safety(states, alive, actions, sizes, world.driver, env.config)
+    return dict(zip(env.truck_agents, figures, strict=True))

@@ -7,11 +7,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from coupling.cli.arguments import (
-    UsageError,
     add_integer,
     check_folder,
     name_list,
     numbers,
+    settings_differ,
 )
 from coupling.cli.evaluate import Progress
 from coupling.experiment.ablation import VARIANTS, run_ablation, variant_settings
@@ -36,10 +36,7 @@ def _ablation(args: argparse.Namespace) -> Callable[[], int]:
                 overwrite=args.overwrite,
             )
         except SettingsMismatch as error:
-            raise UsageError(
-                f"argument --out: {args.out} holds a run with other settings "
-                f"({'; '.join(error.differences)}); use a new --out, or add --overwrite"
-            ) from None
+            raise settings_differ(args.out, error.differences) from None
         finally:
             progress.close()
         print((Path(args.out) / "ablation.md").read_text(), end="")

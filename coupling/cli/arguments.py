@@ -216,6 +216,14 @@ FLAGS = {
 """The flag behind each configuration field that a command-line value sets."""
 
 
+def settings_differ(out: str, differences: Sequence[str]) -> UsageError:
+    """The usage error of an ``--out`` folder that holds a run with other settings."""
+    return UsageError(
+        f"argument --out: {out} holds a run with other settings "
+        f"({'; '.join(differences)}); use a new --out, or add --overwrite to discard it"
+    )
+
+
 def counted(count: int, noun: str) -> str:
     """``"1 episode"``, ``"2 episodes"``."""
     return f"{count} {noun}{'' if count == 1 else 's'}"

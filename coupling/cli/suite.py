@@ -7,7 +7,6 @@ import shlex
 from collections.abc import Callable
 
 from coupling.cli.arguments import (
-    UsageError,
     add_integer,
     add_settings_argument,
     check_folder,
@@ -15,6 +14,7 @@ from coupling.cli.arguments import (
     controller_specs,
     name_list,
     numbers,
+    settings_differ,
 )
 from coupling.cli.evaluate import Progress
 from coupling.experiment.suite import SuiteSettings, run_suite
@@ -50,10 +50,7 @@ def _suite(args: argparse.Namespace) -> Callable[[], int]:
                 overwrite=args.overwrite,
             )
         except SettingsMismatch as error:
-            raise UsageError(
-                f"argument --out: {args.out} holds a run with other settings "
-                f"({'; '.join(error.differences)}); use a new --out, or add --overwrite"
-            ) from None
+            raise settings_differ(args.out, error.differences) from None
         finally:
             progress.close()
         print(summary["table"], end="")

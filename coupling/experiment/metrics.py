@@ -15,6 +15,7 @@ import numpy as np
 import marl_highway
 from coupling.dmpc import LOSS_COMPONENTS
 from coupling.experiment.schema import MultiEgoRow, TableIRow, TruckRow, columns
+from marl_highway.safety import SAFETY_FIELDS
 from policies import IterationReport, StepReport
 
 TIMING_FIELDS = (
@@ -96,7 +97,7 @@ def iteration_metrics(runs: Sequence[IterationReport]) -> dict[str, Any]:
     return metrics
 
 
-TRUCK_FIELDS = columns(TruckRow)
+TRUCK_FIELDS = (*columns(TruckRow), *SAFETY_FIELDS)
 """What a multi-truck row records per truck (its list ``trucks``)."""
 
 

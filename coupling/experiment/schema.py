@@ -67,7 +67,8 @@ class TableIRow:
 
 @dataclass(frozen=True)
 class TruckRow:
-    """One truck of an episode with several (its list ``trucks``)."""
+    """One truck of an episode with several (its list ``trucks``); its safety columns,
+    ``marl_highway.safety.SAFETY_FIELDS``, follow (``metrics.TRUCK_FIELDS``)."""
 
     agent: str
     outcome: str
@@ -84,13 +85,6 @@ class TruckRow:
     step_compute_ms_p90: float | None
     exchange_fallbacks: int | None
     other_truck_policy_s: float | None
-    min_ttc_s: float | None = None
-    min_thw_s: float | None = None
-    min_clearance_m: float | None = None
-    near_miss_steps: int | None = None
-    max_abs_jerk: float | None = None
-    max_abs_steer_rate: float | None = None
-    time_beside_unyielding_s: float | None = None
 
 
 @dataclass(frozen=True)

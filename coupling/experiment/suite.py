@@ -13,7 +13,6 @@ PP-DMPC's share of DC-MPC's headroom (``statistics.headroom_share``).
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -35,14 +34,15 @@ from coupling.experiment.summary import (
 from coupling.experiment.sweep import (
     code_defaults,
     invocation_record,
+    run_counted,
     run_record,
     settings_episode,
     settings_tuning,
 )
-from coupling.registry import CONTROLLERS, split_controller
+from coupling.registry import check_controller_specs
 from marl_highway.config import FAMILY_NAMES
-from marl_highway.evaluation import evaluate, manifest_hash
-from marl_highway.validation import ConfigError, check_choices, check_integer, check_number
+from marl_highway.evaluation import manifest_hash
+from marl_highway.validation import check_choices, check_integer, check_number
 
 SUITE_CONTROLLERS = (
     "keep-lane",
@@ -83,14 +83,7 @@ class SuiteSettings:
 
     def __post_init__(self) -> None:
         check_choices("SuiteSettings", "families", self.families, FAMILY_NAMES)
-        for spec in self.controllers:
-            try:
-                split_controller(spec, self.predictor)
-            except ValueError as error:
-                allowed = f"expected one of {', '.join(CONTROLLERS)}, optionally with @PREDICTOR"
-                raise ConfigError(
-                    "SuiteSettings", "controllers", spec, f"{allowed} ({error})"
-                ) from None
+        check_controller_specs("SuiteSettings", self.controllers, self.predictor)
         for sigma in self.sigmas:
             check_number("SuiteSettings", "sigmas", sigma, minimum=0.0)
         check_integer("SuiteSettings", "scenarios", self.scenarios, 1)
@@ -207,19 +200,9 @@ def run_suite(
     out = Path(out_dir)
     manifest = suite_manifest(settings)
     tasks = settings.tasks
-    ran: list[dict] = []
-
-    def on_row(row: dict) -> None:
-        ran.append(row)
-        if progress is not None:
-            progress(row)
-
-    start = time.perf_counter()
-    recorded = evaluate(
-        tasks, settings.episode, out_dir=out, workers=workers, progress=on_row,
-        manifest=manifest, overwrite=overwrite,
-    )  # fmt: skip
-    wall = time.perf_counter() - start
+    recorded, ran, wall = run_counted(
+        tasks, settings.episode, out, manifest, progress, workers=workers, overwrite=overwrite
+    )
     rows = []
     for row, task in zip(task_rows(tasks, recorded), tasks, strict=True):
         rows += [{**r, "family": task.family} for r in every_sigma([row], settings.sigmas)]

@@ -37,12 +37,11 @@ from coupling.experiment.summary import (
     task_rows,
     write_episodes_csv,
 )
-from coupling.registry import CONTROLLERS, PREDICTORS, split_controller
+from coupling.registry import PREDICTORS, check_controller_specs
 from coupling.tuning import Tuning, tuning_dict
 from marl_highway.config import MAX_TRUCKS, CostWeights, make_config
 from marl_highway.evaluation import evaluate, manifest_hash, read_rows
 from marl_highway.validation import (
-    ConfigError,
     check_choice,
     check_choices,
     check_integer,
@@ -104,28 +103,7 @@ class SweepSettings:
     (``coupling.tuning``; ``cost.FIELD`` sets the env's ``CostWeights``)."""
 
     def __post_init__(self) -> None:
-        require(
-            isinstance(self.controllers, tuple) and len(self.controllers) > 0,
-            "SweepSettings",
-            "controllers",
-            self.controllers,
-            "expected one or more controller specs",
-        )
-        for spec in self.controllers:
-            try:
-                split_controller(spec, self.predictor)
-            except ValueError as error:
-                allowed = f"expected one of {', '.join(CONTROLLERS)}, optionally with @PREDICTOR"
-                raise ConfigError(
-                    "SweepSettings", "controllers", spec, f"{allowed} ({error})"
-                ) from None
-        require(
-            len(set(self.controllers)) == len(self.controllers),
-            "SweepSettings",
-            "controllers",
-            self.controllers,
-            "expected each one once",
-        )
+        check_controller_specs("SweepSettings", self.controllers, self.predictor)
         require(
             len(self.sigmas) > 0,
             "SweepSettings",
@@ -295,6 +273,28 @@ def invocation_record(recorded: Sequence[dict], ran: Sequence[dict], wall: float
     }
 
 
+def run_counted(
+    tasks: Sequence[Any],
+    episode: Any,
+    out: Path,
+    manifest: dict[str, Any],
+    progress: Callable[[dict], None] | None,
+    **harness: Any,
+) -> tuple[list[dict], list[dict], float]:
+    """``evaluate`` the tasks into ``out`` (``harness``: its workers, backend, ...): every
+    task's row, the rows run now, and the wall time in s."""
+    ran: list[dict] = []
+
+    def on_row(row: dict) -> None:
+        ran.append(row)
+        if progress is not None:
+            progress(row)
+
+    start = time.perf_counter()
+    recorded = evaluate(tasks, episode, out_dir=out, progress=on_row, manifest=manifest, **harness)
+    return recorded, ran, time.perf_counter() - start
+
+
 def run_record(
     path: Path, record: dict[str, Any], overwrite: bool
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -337,27 +337,18 @@ def run_sweep(
     out = Path(out_dir)
     manifest = sweep_manifest(settings)
     tasks = settings.tasks
-    ran: list[dict] = []
-
-    def on_row(row: dict) -> None:
-        ran.append(row)
-        if progress is not None:
-            progress(row)
-
-    start = time.perf_counter()
-    recorded = evaluate(
+    recorded, ran, wall = run_counted(
         tasks,
         settings.episode,
-        out_dir=out,
+        out,
+        manifest,
+        progress,
         workers=workers,
         backend=backend,
         address=address,
-        progress=on_row,
-        manifest=manifest,
         overwrite=overwrite,
         retry_errors=retry_errors,
     )
-    wall = time.perf_counter() - start
     experiment = settings.experiment
     rows = experiment.rows(tasks, recorded, settings.sigmas)
     summary = experiment.summarize(rows)
