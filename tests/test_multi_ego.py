@@ -619,11 +619,16 @@ def test_a_committed_multi_ego_row_is_reproduced_by_this_code():
     recorded = {row["key"]: row for row in read_rows(RESULTS)}[task.key]
     rerun = run_task(task, settings.episode)
 
-    def comparable(row):
-        kept = {k: v for k, v in row.items() if k not in (*MEASURED_FIELDS, *HARNESS_FIELDS)}
+    def comparable(row, columns, truck_columns):
+        """The columns the committed run recorded (columns added since are new
+        measurements), without the wall-clock ones."""
+        kept = {k: row.get(k) for k in columns if k not in (*MEASURED_FIELDS, *HARNESS_FIELDS)}
         kept["trucks"] = [
-            {k: v for k, v in truck.items() if k not in TRUCK_TIMING} for truck in row["trucks"]
+            {k: truck.get(k) for k in truck_columns if k not in TRUCK_TIMING}
+            for truck in row["trucks"]
         ]
         return kept
 
-    assert comparable(json.loads(json.dumps(rerun))) == comparable(recorded)
+    columns, truck_columns = set(recorded), set(recorded["trucks"][0])
+    rerun = json.loads(json.dumps(rerun))
+    assert comparable(rerun, columns, truck_columns) == comparable(recorded, columns, truck_columns)
