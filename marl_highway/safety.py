@@ -37,7 +37,7 @@ SAFETY_FIELDS = (
 
 
 def _per_step_footprint(states: np.ndarray, sizes: tuple[np.ndarray, ...]) -> Footprint:
-    """One ``Footprint`` of ``(T + 1) V`` rectangles pairs: every vehicle at every step."""
+    """One ``Footprint`` of ``(T + 1) V`` vehicles: every vehicle at every step."""
     steps = states.shape[0]
     front, rear, width = (np.tile(size, steps) for size in sizes)
     flat = states.reshape(-1, 5)
@@ -87,7 +87,6 @@ def episode_safety(
     num_trucks, num = config.num_trucks, states.shape[1]
     front_length, rear_length, _ = sizes
     footprint = _per_step_footprint(states, sizes)
-    steps = np.arange(states.shape[0])
     lanes = config.road.lane_of(states[:, :, 1])
     unyielding = np.zeros(num, dtype=bool)
     unyielding[num_trucks:] = driver[num_trucks:, DRIVER["cooperativeness"]] == 0.0
@@ -120,7 +119,7 @@ def episode_safety(
                 "near_miss_steps": int(np.sum(driving & (clearance < NEAR_MISS_M))),
                 "max_abs_jerk": float(np.abs(rates[acted, truck, 1]).max(initial=0.0)),
                 "max_abs_steer_rate": float(np.abs(rates[acted, truck, 0]).max(initial=0.0)),
-                "time_beside_unyielding_s": float(config.dt * np.sum(beside[steps > 0])),
+                "time_beside_unyielding_s": float(config.dt * np.sum(beside[1:])),
             }
         )
     return results
