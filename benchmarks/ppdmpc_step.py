@@ -95,16 +95,16 @@ def prediction_time(predictor, history: np.ndarray, plan: EgoPlan, repeats: int 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def measure_one(controller: str, seed: int, sigma: float, skip_losing: bool = False) -> None:
+def measure_one(controller: str, seed: int, sigma: float, solve_all: bool = False) -> None:
     """Print one episode's step and IPOPT times (s) as JSON, after an untimed step; only
     the API every revision has (``make_policies``, ``run_episode``, the reports' times),
-    and ``DecisionConfig.skip_losing`` when asked for."""
+    and ``DecisionConfig(skip_losing=False)`` when ``solve_all``."""
     env = marl_highway.parallel_env(num_cars=10)
     options = {}
-    if skip_losing:
+    if solve_all:
         from policies import DecisionConfig
 
-        options["tuning"] = Tuning(decision=DecisionConfig(skip_losing=True))
+        options["tuning"] = Tuning(decision=DecisionConfig(skip_losing=False))
     truck = make_policies(env.config, controller, "model", sigma, **options)["truck"]
     observations, _ = env.reset(seed=0)
     truck.reset(seed=0)
@@ -115,9 +115,10 @@ def measure_one(controller: str, seed: int, sigma: float, skip_losing: bool = Fa
     print(json.dumps({"steps": steps, "solves": [d.solve_time for d in result.diagnostics]}))
 
 
-def against(revision: str, seeds: int, sigma: float, skip_losing: bool = False) -> None:
+def against(revision: str, seeds: int, sigma: float, solve_all: bool = False) -> None:
     """This tree's control steps beside ``revision``'s (module docstring); with
-    ``skip_losing`` this tree skips the controllers that cannot win."""
+    ``solve_all`` this tree solves every controller on every step (no skipping of the
+    controllers that cannot win, ``DecisionConfig.skip_losing``)."""
     scratch = Path(tempfile.mkdtemp(prefix="marl-highway-against-"))
     archive = subprocess.run(
         ["git", "-C", str(ROOT), "archive", revision], check=True, capture_output=True
@@ -129,7 +130,7 @@ def against(revision: str, seeds: int, sigma: float, skip_losing: bool = False) 
         for controller in ("dc-mpc", "pp-dmpc"):
             for tree, folder in trees.items():
                 command = [sys.executable, __file__, "--measure", controller, str(seed),
-                           str(sigma), str(skip_losing and folder == ROOT)]  # fmt: skip
+                           str(sigma), str(solve_all and folder == ROOT)]  # fmt: skip
                 environment = {**os.environ, "PYTHONPATH": str(folder)}
                 run = subprocess.run(
                     command, cwd=folder, env=environment, check=True, capture_output=True,
@@ -158,9 +159,9 @@ def main() -> None:
     )
     parser.add_argument("--against", metavar="REV", help="time this tree beside revision REV")
     parser.add_argument(
-        "--skip-losing",
+        "--solve-all",
         action="store_true",
-        help="with --against: this tree skips the controllers that cannot win",
+        help="with --against: this tree solves every controller, also those that cannot win",
     )
     parser.add_argument("--measure", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -168,7 +169,7 @@ def main() -> None:
         controller, seed, sigma, skip = args.measure
         return measure_one(controller, int(seed), float(sigma), skip == "True")
     if args.against:
-        return against(args.against, args.seeds, args.sigma, args.skip_losing)
+        return against(args.against, args.seeds, args.sigma, args.solve_all)
     header = f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}"
     if args.reference:
         header += f" {'interpreted median / p90':>25} {'ratio':>6} {'same actions':>13}"

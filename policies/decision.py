@@ -42,10 +42,11 @@ class DecisionConfig:
     """``d_max`` in m (larger than the initial distance to the exit)."""
     exit_exponent: float = 0.4
     """``gamma`` in [0, 1]."""
-    skip_losing: bool = False
+    skip_losing: bool = True
     """Leave a controller unsolved on a step when the terms of its decision cost known before
     its solve (switching and exit, ``known_terms``) already exceed the best total found that
-    step: it cannot win, since its MPC cost is at least zero (the decision is the same)."""
+    step: it cannot win, since its MPC cost is at least zero (the decision is the same; a
+    skipped controller's warm start is its shifted plan, so later steps may differ)."""
 
     def __post_init__(self) -> None:
         weights = ("cost_weight", "switch_weight", "exit_horizon", "blocked_margin")

@@ -136,6 +136,58 @@ def test_free_gap_in_target_lane_changes_lane(controllers, maneuver):
     assert np.all(solution.slacks < 1e-6)
 
 
+@pytest.mark.parametrize("maneuver", [Maneuver.RIGHT, Maneuver.LEFT])
+def test_a_lane_change_from_behind_a_car_at_the_keep_lane_headway_needs_no_slack(
+    controllers, maneuver
+):
+    """A truck that follows a car of its own lane at ``nc``'s headway (or closer, just after
+    merging) is inside that car's lane-change window; the plan must start where the truck is
+    and change lanes into the free target lane, not pay the first stages in slack (which
+    made every second merge of the two-lanes family cost more than staying)."""
+    config = controllers[maneuver].config
+    for headway in (1.0, 0.6):  # the full keep-lane headway, and closer
+        gap = headway * (TRUCK.l1 + config.distance_margin + config.time_headway * V_REF)
+        ahead = constant_speed(gap + 2.4, ROAD.lane_centre(1), V_REF)
+        solution = controllers[maneuver].solve(
+            truck_state(), np.zeros(2), 1, prediction(ahead[:, None])
+        )
+        assert solution.success, solution.status
+        assert np.all(solution.slacks < 1e-6), (headway, solution.slacks.max())
+        towards = maneuver.lane_offset
+        assert towards * (solution.states[-1, 1] - ROAD.lane_centre(1)) > 1.0
+
+
+def test_the_gap_speed_reference_lines_up_with_the_constraints_own_windows(controllers):
+    """A car of the target lane a little ahead, slower than the truck, whose lane-change
+    window (its smoothing shift included) already holds the joint: the speed reference drops
+    below the truck's so that the truck falls back behind it, as the constraints require
+    (with windows shorter than the constraints' it stayed at ``v_ref`` and the truck rode
+    the marker beside the car for the whole episode)."""
+    from policies.mpc.gaps import gap_speed_reference, target_lane_windows
+    from policies.mpc.parameters import vehicle_window
+
+    controller = controllers[Maneuver.LEFT]
+    problem, config = controller.problem, controller.config
+    x0 = truck_state(y=ROAD.lane_centre(1) + 1.5, v=V_REF - 1.0)
+    headway = TRUCK.l1 + 2.4 + config.distance_margin + config.time_headway * x0[2]
+    car_speed = V_REF - 1.5
+    car = constant_speed(headway + 1.0, ROAD.lane_centre(2), car_speed)[:, None]
+    cars = prediction(car)
+    low, _ = target_lane_windows(problem, x0, 1, cars, np.array([0.2]))
+    window = vehicle_window(problem, x0, 1, cars, 0, -1.0)
+    assert low[0, 0] == pytest.approx(car[1, 0, 0] - window.a1[0])
+    assert low[0, 0] < x0[0] < car[0, 0, 0]  # the joint is inside the shifted window
+    assert gap_speed_reference(problem, x0, 1, cars, V_REF) < car_speed
+
+
+def test_a_gap_counts_from_when_the_joint_stays_clear_through_the_crossing():
+    from policies.mpc.gaps import clear_through
+
+    clear = np.array([[1, 0, 1, 1, 1, 0], [0, 1, 1, 1, 1, 1]], dtype=bool)
+    expected = np.array([[0, 0, 1, 0, 0, 0], [0, 1, 1, 1, 1, 1]], dtype=bool)
+    np.testing.assert_array_equal(clear_through(clear, 2), expected)
+
+
 def test_invalid_predictions_are_ignored(controllers):
     beside = constant_speed(-3.0, ROAD.lane_centre(0), V_REF)[:, None]
     controller = controllers[Maneuver.RIGHT]
@@ -213,7 +265,9 @@ def test_nan_prediction_falls_back_without_raising_and_is_counted():
         return prediction(np.full((N + 1, rows.shape[0], 4), np.nan))
 
     coupling = PredictAlongPlan(env.config.dt, breaks_on_the_second_step)
-    truck = MPCTruckPolicy(env.config, coupling=coupling)
+    # every controller solved on the first step, so that each has a plan to fall back on
+    solve_all = DecisionConfig(skip_losing=False)
+    truck = MPCTruckPolicy(env.config, decision=solve_all, coupling=coupling)
     first = truck.act(observations["truck"])
     assert truck.solver_failures == 0
     broken["now"] = True

@@ -11,7 +11,7 @@ import pytest
 import marl_highway
 from coupling import DCMPCPolicy, ModelPredictor, PPDMPCPolicy, make_policies
 from marl_highway.runner import act_all
-from policies import CooperativeIDMPolicy, keep_lane_plan
+from policies import CooperativeIDMPolicy, DecisionConfig, keep_lane_plan
 from tests.helpers import idm_policies, steps_with
 
 
@@ -38,7 +38,11 @@ def test_pp_dmpc_reports_its_iterations_per_controller():
     steps_with(policies, env, seed=0, steps=5)
     diagnostics = policies["truck"].diagnostics
     assert set(diagnostics.controllers) == {"nc", "lc", "rc"}
+    assert diagnostics.controllers[diagnostics.decision].status != "not solved"
     for report in diagnostics.controllers.values():
+        if report.status == "not solved":  # it could not win (DecisionConfig.skip_losing)
+            assert report.iteration is None
+            continue
         run = report.iteration
         assert 1 <= run.iterations <= 16
         assert len(run.losses) == run.iterations
@@ -47,7 +51,7 @@ def test_pp_dmpc_reports_its_iterations_per_controller():
         assert report.prediction is not None and report.plan.success
 
 
-def counting_dc_mpc(env, conditioning="keep-lane"):
+def counting_dc_mpc(env, conditioning="keep-lane", decision=None):
     calls = []
     model = ModelPredictor(env.config, sigma=0.0)
 
@@ -55,7 +59,8 @@ def counting_dc_mpc(env, conditioning="keep-lane"):
         calls.append(plan)
         return model(history, plan)
 
-    return DCMPCPolicy(counting, env.config, conditioning=conditioning), calls
+    options = {} if decision is None else {"decision": decision}
+    return DCMPCPolicy(counting, env.config, conditioning=conditioning, **options), calls
 
 
 def test_dc_mpc_predicts_once_per_step_along_a_keep_lane_extrapolation():
@@ -68,10 +73,12 @@ def test_dc_mpc_predicts_once_per_step_along_a_keep_lane_extrapolation():
     expected = keep_lane_plan(x0, truck.config.horizon, env.config.dt)
     np.testing.assert_allclose(calls[0].states, expected.states, atol=1e-5)  # float32 obs
     assert truck.diagnostics.iteration_reports() == []
-    # every controller planned against the step's one prediction
+    # every controller solved planned against the step's one prediction
     step_prediction = truck.coupling.step_prediction
-    assert all(c.prediction is step_prediction for c in truck.diagnostics.controllers.values())
-    previous, previous_calls = counting_dc_mpc(env, "previous-plan")
+    solved = [c for c in truck.diagnostics.controllers.values() if c.status != "not solved"]
+    assert solved and all(c.prediction is step_prediction for c in solved)
+    solve_all = DecisionConfig(skip_losing=False)
+    previous, previous_calls = counting_dc_mpc(env, "previous-plan", solve_all)
     previous.act(observations["truck"])
     assert len(previous_calls) == 3  # one per controller, along its own plan
 

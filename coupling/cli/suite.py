@@ -48,6 +48,7 @@ def _suite(args: argparse.Namespace) -> Callable[[], int]:
                 command=shlex.join(["marl-highway", *args.argv]),
                 progress=progress,
                 overwrite=args.overwrite,
+                figures=args.figures,
             )
         except SettingsMismatch as error:
             raise settings_differ(args.out, error.differences) from None
@@ -88,6 +89,11 @@ def add_suite_command(commands: argparse._SubParsersAction) -> None:
     suite.add_argument("--out", default="results/suite", help="output folder")
     suite.add_argument(
         "--overwrite", action="store_true", help="discard what --out holds and start afresh"
+    )
+    suite.add_argument(
+        "--figures",
+        action="store_true",
+        help="also draw each family's ladder to OUT/figures/ladder-FAMILY.png (needs matplotlib)",
     )
     add_settings_argument(suite)
     suite.set_defaults(handler=_suite)

@@ -76,6 +76,51 @@ def loss_figure(rows: Sequence[dict], path: str | Path) -> Path:
     return _save(figure, path)
 
 
+def ladder_figure(family: str, result: dict, ladder: Sequence[tuple[str, str, str]], path) -> Path:
+    """One family's ladder (``coupling.experiment.suite``): per comparison ``a vs b`` a bar of
+    the paired median of ``100 (a - b) / b`` on the closed-loop cost with its 95 % bootstrap
+    interval, one colour per sigma; beside it each controller's success. ``result`` is the
+    family's summary (``summarize_suite``), ``ladder`` the ``(name, a, b)`` comparisons."""
+    from coupling.experiment.summary import display_name
+
+    sigmas = list(result["ladder"])
+    figure = _figure(figsize=(9.6, 0.55 * len(ladder) + 1.8))
+    bars, success = figure.subplots(1, 2, gridspec_kw={"width_ratios": [3, 1]})
+    height = 0.8 / max(len(sigmas), 1)
+    for k, sigma in enumerate(sigmas):
+        for row, (name, _, _) in enumerate(ladder):
+            cell = result["ladder"][sigma][name]
+            if cell is None:
+                continue
+            y = row + (k - (len(sigmas) - 1) / 2) * height
+            low, high = cell["ci95_pct"] or (cell["median_pct"], cell["median_pct"])
+            bars.barh(y, cell["median_pct"], height=height * 0.9, color=f"C{k}",
+                      label=rf"$\sigma_a$ = {float(sigma):g}" if row == 0 else None)  # fmt: skip
+            bars.plot([low, high], [y, y], color="black", linewidth=1.2)
+    bars.axvline(0.0, color="grey", linewidth=0.8)
+    bars.set_yticks(range(len(ladder)))
+    bars.set_yticklabels(
+        [f"{name}\n{display_name(a)} vs {display_name(b)}" for name, a, b in ladder], fontsize=7
+    )
+    bars.invert_yaxis()
+    bars.set_xlabel("paired median of 100 (a - b) / b, closed-loop cost (%) [95 % CI]")
+    bars.set_title(f"{family}: what prediction and coupling are worth (> 0: a costs more)")
+    bars.legend(fontsize=8, loc="lower right")
+    from coupling.experiment.suite import SUITE_CONTROLLERS
+
+    controllers = [c for c in SUITE_CONTROLLERS if c in result["results"]]
+    controllers += [c for c in result["controllers"] if c not in controllers]
+    first = str(result["sigmas"][0])
+    rates = [result["results"][c][first]["success_pct"] for c in controllers]
+    success.barh(range(len(controllers)), rates, color="C2")
+    success.set_yticks(range(len(controllers)))
+    success.set_yticklabels([display_name(c) for c in controllers], fontsize=7)
+    success.invert_yaxis()
+    success.set_xlim(0, 100)
+    success.set_xlabel(rf"success (%), $\sigma_a$ = {result['sigmas'][0]:g}")
+    return _save(figure, path)
+
+
 def largest_first_loss_run(
     episode: TableIEpisode, task: SweepTask
 ) -> tuple[IterationReport, float, np.ndarray, marl_highway.HighwayEnv]:

@@ -96,12 +96,16 @@ class SuiteSettings:
 
     @property
     def tasks(self) -> list[SweepTask]:
-        """Family by family, the paired design of ``sweep_tasks`` on the same seeds."""
-        seeds = range(self.first_seed, self.first_seed + self.scenarios)
+        """The paired design of ``sweep_tasks`` on the same seeds in every family, seed by
+        seed across the families: any prefix of the suite (an interrupted run) is a complete
+        paired design over its first seeds in every family alike."""
         tasks = []
-        for family in self.families:
-            for task in sweep_tasks(self.controllers, self.sigmas, seeds, (None,), self.predictor):
-                tasks.append(SweepTask(task.controller, task.sigma, task.seed, None, family))
+        for seed in range(self.first_seed, self.first_seed + self.scenarios):
+            for family in self.families:
+                for task in sweep_tasks(
+                    self.controllers, self.sigmas, [seed], (None,), self.predictor
+                ):
+                    tasks.append(SweepTask(task.controller, task.sigma, task.seed, None, family))
         return tasks
 
 
@@ -194,9 +198,12 @@ def run_suite(
     command: str | None = None,
     progress: Callable[[dict], None] | None = None,
     overwrite: bool = False,
+    figures: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) the suite into ``out_dir``: ``rows.jsonl``, ``episodes.csv`` (with a
-    ``family`` column), ``summary.json`` and ``table.md``; returns the summary."""
+    ``family`` column), ``summary.json`` and ``table.md``, with ``figures`` also each
+    family's ladder as ``figures/ladder-FAMILY.png`` (``figures.ladder_figure``; needs
+    matplotlib); returns the summary."""
     out = Path(out_dir)
     manifest = suite_manifest(settings)
     tasks = settings.tasks
@@ -219,4 +226,9 @@ def run_suite(
     write_csv(ordered, out / "episodes.csv", TableIRow, [("family", lambda r: r["family"])])
     table = format_suite(summary)
     (out / "table.md").write_text(table)
+    if figures:
+        from coupling.experiment.figures import ladder_figure
+
+        for family, result in summary["families"].items():
+            ladder_figure(family, result, LADDER, out / "figures" / f"ladder-{family}.png")
     return {**summary, "table": table}

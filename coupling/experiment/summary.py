@@ -221,6 +221,7 @@ TABLE_COLUMNS = (
 CONTROLLER_NAMES = {
     "dc-mpc": "DC-MPC",
     "dc-mpc-previous-plan": "DC-MPC, previous plan",
+    "dc-mpc-lane-centre": "DC-MPC, lane centre",
     "pp-dmpc": "PP-DMPC",
     "pp-dmpc@policy": "PP-DMPC, cars' own policies",
     "mpc": "MPC",

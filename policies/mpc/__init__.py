@@ -61,7 +61,12 @@ Constraints at stages ``k = 1 .. N``:
   the sign that asks the truck to be in the target lane while it overlaps them; target-lane
   vehicles the sign that keeps it in its own. Our ``d_w`` stands outside ``beta`` (the paper
   writes it inside), so that it widens the gap for either sign. Invalid predictions get
-  ``a0 = 0``.
+  ``a0 = 0``. Ours beyond the paper (``parameters.vehicle_window``): ``a1`` and ``a2`` grow
+  by the shift that makes the smoothed boundary meet the marker at the nominal window's
+  edge; ``d_y`` is ``truck_lateral_margin`` beside another truck; and a current-lane
+  vehicle's window is shortened where the truck starts inside it (following it at the
+  keep-lane headway, or just merged in front of it) and lengthened back over
+  ``funnel_steps``, as ``nc``'s headway is (``parameters.opened_at_start``).
 * Everywhere: ``p_y`` within the road's edges shrunk by ``d_w``; ``0 <= v_x <= v_ref +
   speed_margin``;
   ``|theta_1|, |theta_2| <= max_heading``; steering and

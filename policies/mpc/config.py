@@ -75,7 +75,11 @@ class MPCConfig:
     rear_margin: float = 2.0
     """``d_rear`` in m between the trailer's rear and a vehicle behind it in the target lane."""
     lateral_margin: float = 0.3
-    """``d_y`` in m kept laterally from a vehicle alongside."""
+    """``d_y`` in m kept laterally from a car alongside."""
+    truck_lateral_margin: float = 0.8
+    """``d_y`` in m kept laterally from another truck alongside (an articulated vehicle of
+    the prediction): beside a truck centred in its lane the truck's edge stays 0.3 m inside
+    its own lane, 0.9 m from the other's, so that neither trailer leans over the marker."""
     funnel_steps: int = 30
     """Stages over which ``nc``'s lane band narrows from the truck's position to the lane
     (and its headway constraint from the current gap to the full headway): no faster than
@@ -153,6 +157,7 @@ class MPCConfig:
             "time_headway",
             "rear_margin",
             "lateral_margin",
+            "truck_lateral_margin",
             "speed_margin",
         )
         check_numbers(self, (*margins, "span_margin"), positive=False)

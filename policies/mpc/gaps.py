@@ -9,10 +9,11 @@ free. The speed reference tells the horizon's end what the rest of the manoeuvre
 For constant speeds ``v`` from ``(1 - gap_slowdown) v_ref`` to ``v_ref + speed_margin``
 (steps of ``gap_speed_step``), each reached from the current speed at ``gap_ramp_accel``:
 
-* ``t_v``, the first time at which the joint is outside the window ``[x_i - a1, x_i + a2]``
-  of every predicted target-lane vehicle (the lane-change constraints' windows, see
-  ``policies.mpc``); past the horizon each vehicle drives on at its predicted speed of the
-  last stage;
+* ``t_v``, the first time from which the joint stays outside the window ``[x_i - a1, x_i +
+  a2]`` of every predicted target-lane vehicle for half a lane change (until it is across
+  the marker): the lane-change constraints' own windows, their smoothing shift included
+  (``policies.mpc.parameters.vehicle_window``); past the horizon each vehicle drives on at
+  its predicted speed of the last stage;
 * the estimated cost of getting into the lane that way, in stage-cost units::
 
       J(v) = [q_y e^2 t_v + q_v (v - v_ref)^2 (t_v + T_lc / 2)] / dt
@@ -35,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from policies.mpc.config import LaneProblem, Maneuver
+from policies.mpc.parameters import vehicle_window
 from policies.prediction import Prediction
 
 
@@ -69,24 +71,40 @@ def target_lane_windows(
     problem: LaneProblem, x0: np.ndarray, lane: int, prediction: Prediction, times: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` ``(T, W)`` in m: at each of ``times`` s, the windows of the joint's
-    ``p_x`` that overlap a predicted target-lane vehicle (with the lane-change constraints'
-    margins); past the horizon a vehicle drives on at its speed of the last stage."""
-    cfg, road, truck = problem.config, problem.road, problem.truck
+    ``p_x`` that overlap a predicted target-lane vehicle: the lane-change constraints' own
+    windows (``policies.mpc.parameters.vehicle_window``, their shift included); past the
+    horizon a vehicle drives on at its speed of the last stage, its window that stage's."""
+    cfg, road = problem.config, problem.road
     target = lane + problem.maneuver.lane_offset
     start = prediction.states[0]
     in_target = prediction.valid[0] & prediction.valid[-1]
     in_target &= road.lane_of(start[:, 1]) == target
     in_target &= np.abs(start[:, 0] - x0[0]) <= cfg.consider_range
-    states = prediction.states[:, in_target]
+    vehicles = np.flatnonzero(in_target)
+    states = prediction.states[:, vehicles]
     horizon = prediction.horizon
     stage = np.minimum(np.round(times / problem.dt).astype(int), horizon)
     beyond = np.maximum(times - horizon * problem.dt, 0.0)
     last = states[-1]
     x = states[stage, :, 0] + beyond[:, None] * (last[:, 2] * np.cos(last[:, 3]))[None, :]
-    front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
-    low = x - (truck.l1 + prediction.rear_length[in_target] + front_margin)
-    high = x + (truck.l2 + prediction.front_length[in_target] + cfg.rear_margin)
-    return low, high
+    beta = 1.0 if problem.maneuver is Maneuver.RIGHT else -1.0
+    windows = [vehicle_window(problem, x0, lane, prediction, i, beta) for i in vehicles]
+    # the window of stage k >= 1 is row k - 1; the current state's is the first stage's
+    row = np.clip(stage - 1, 0, cfg.horizon - 1)
+    ahead = np.stack([w.a1[row] for w in windows], axis=1) if windows else x[:, :0]
+    behind = np.stack([w.a2[row] for w in windows], axis=1) if windows else x[:, :0]
+    return x - ahead, x + behind
+
+
+def clear_through(clear: np.ndarray, steps: int) -> np.ndarray:
+    """``(C, T)`` bool: ``clear`` ``(C, T)`` holds at each time and the ``steps`` after it
+    (up to the last time)."""
+    blocked = np.concatenate(
+        [np.zeros((clear.shape[0], 1), int), np.cumsum(~clear, axis=1)], axis=1
+    )
+    start = np.arange(clear.shape[1])
+    end = np.minimum(start + steps + 1, clear.shape[1])
+    return blocked[:, end] == blocked[:, start]
 
 
 def gap_speed_reference(
@@ -121,11 +139,12 @@ def gap_speed_reference(
     speed = float(x0[2])
     joint = x0[0] + distance_at_speed(speed, candidates[:, None], cfg.gap_ramp_accel, times)
     inside = (joint[:, :, None] > low[None]) & (joint[:, :, None] < high[None])
-    clear = ~inside.any(axis=2)  # (C, T)
+    change = lane_change_time(problem)
+    # clear from the start of the crossing until the truck is across the marker
+    clear = clear_through(~inside.any(axis=2), int(np.ceil(0.5 * change / dt)))  # (C, T)
     first = np.where(clear.any(axis=1), clear.argmax(axis=1), -1)
     if first[0] == 0:
         return speed_reference  # a gap alongside now: nothing to line up with
-    change = lane_change_time(problem)
     wait = np.where(first >= 0, times[np.maximum(first, 0)], np.inf)
     finished = np.where(np.isfinite(wait), wait + change, 0.0)
     done = x0[0] + distance_at_speed(speed, candidates, cfg.gap_ramp_accel, finished)

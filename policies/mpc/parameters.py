@@ -3,6 +3,8 @@ and the variable bounds."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from marl_highway.geometry import Footprint, vehicle_extents
@@ -36,7 +38,7 @@ def stage_parameters(
     """``(P, N)`` per-stage parameters from the prediction (see ``policies.mpc``)."""
     cfg, road, truck = problem.config, problem.road, problem.truck
     n = cfg.horizon
-    states, valid = prediction.states[1 : n + 1], prediction.valid[1 : n + 1]
+    states = prediction.states[1 : n + 1]
     lanes = road.lane_of(prediction.states[0, :, 1])
     near = np.abs(prediction.states[0, :, 0] - x0[0]) <= cfg.consider_range
     near &= prediction.valid[0]
@@ -46,7 +48,6 @@ def stage_parameters(
 
     layout = problem.stage_layout
     target = lane + problem.maneuver.lane_offset
-    low, high = 0.0, road.width  # outside the window: the road's edges, never binding
     current = np.flatnonzero(near & (lanes == lane) & (vehicle_front > x0[0] - truck.l2))
     current = current[np.argsort(prediction.states[0, current, 0])][: cfg.current_lane_vehicles]
     in_target = np.flatnonzero(near & (lanes == target))
@@ -63,31 +64,102 @@ def stage_parameters(
     chosen += [(i, 1.0 if to_right else -1.0) for i in in_target]
     params = np.zeros((layout.num_rows, n))
     params[layout.rows("p_x")] = x0[0] - NO_LEADER_DISTANCE  # unused slots: far behind, a0 = 0
-    params[layout.rows("a3")] = low - problem.span
+    params[layout.rows("a3")] = -problem.span  # outside a window: the road's edge, never binding
     params[layout.rows("beta")] = 1.0
-    front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
-    marker = (lane + (0 if to_right else 1)) * road.lane_width  # between lane and target
     for slot, (i, beta) in enumerate(chosen):
-        y_low, y_high = lateral_extent(prediction, i)
-        if beta > 0:
-            a3 = low - problem.span
-            edge = y_high + cfg.lateral_margin
-        else:
-            a3 = high + problem.span
-            edge = y_low - cfg.lateral_margin
-        a0 = np.where(valid[:, i], edge - a3, 0.0)
-        shift = window_shift(a0, a3, beta, marker - beta * problem.span, cfg.window_sharpness)
-        values = {
-            "p_x": states[:, i, 0],
-            "a0": a0,
-            "a1": truck.l1 + prediction.rear_length[i] + front_margin + shift,
-            "a2": truck.l2 + prediction.front_length[i] + cfg.rear_margin + shift,
-            "a3": a3,
-            "beta": beta,
-        }
+        window = vehicle_window(problem, x0, lane, prediction, i, beta)
+        if slot < len(current):
+            window = opened_at_start(problem, x0, window, states[:, i, 0], beta)
+        values = {"p_x": states[:, i, 0], **window._asdict(), "beta": beta}
         for name, value in values.items():
             params[layout.row(name, slot)] = value
     return params
+
+
+class Window(NamedTuple):
+    """The lane-change constraint of one vehicle at stages 1..N (``policies.mpc``): where the
+    joint's ``p_x`` lies within ``[x_i - a1, x_i + a2]`` its ``p_y`` is bounded at the
+    vehicle's edge less the lateral margin, ``a3 + a0`` (``(N,)`` m each; ``a0 = 0`` where
+    the vehicle's prediction does not hold); ``a3`` is the unbounded side, the road's edge
+    beyond the span."""
+
+    a0: np.ndarray
+    a1: np.ndarray
+    a2: np.ndarray
+    a3: float
+
+
+def vehicle_window(
+    problem: LaneProblem,
+    x0: np.ndarray,
+    lane: int,
+    prediction: Prediction,
+    vehicle: int,
+    beta: float,
+) -> Window:
+    """The ``Window`` of predicted ``vehicle`` for a truck at ``x0`` in ``lane``; ``beta``
+    ``+1`` keeps the truck below (right of) it, ``-1`` above. The windows' lengths include
+    the shift (``window_shift``) that makes the smoothed boundary meet the nominal window."""
+    cfg, road, truck = problem.config, problem.road, problem.truck
+    to_right = problem.maneuver is Maneuver.RIGHT
+    marker = (lane + (0 if to_right else 1)) * road.lane_width  # between lane and target
+    y_low, y_high = lateral_extent(prediction, vehicle)
+    truck_beside = prediction.articulated is not None and prediction.articulated[vehicle]
+    margin = cfg.truck_lateral_margin if truck_beside else cfg.lateral_margin
+    if beta > 0:
+        a3 = -problem.span
+        edge = y_high + margin
+    else:
+        a3 = road.width + problem.span
+        edge = y_low - margin
+    valid = prediction.valid[1 : cfg.horizon + 1, vehicle]
+    a0 = np.where(valid, edge[: cfg.horizon] - a3, 0.0)
+    shift = window_shift(a0, a3, beta, marker - beta * problem.span, cfg.window_sharpness)
+    front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
+    return Window(
+        a0=a0,
+        a1=truck.l1 + prediction.rear_length[vehicle] + front_margin + shift,
+        a2=truck.l2 + prediction.front_length[vehicle] + cfg.rear_margin + shift,
+        a3=a3,
+    )
+
+
+def opened_at_start(
+    problem: LaneProblem, x0: np.ndarray, window: Window, vehicle_x: np.ndarray, beta: float
+) -> Window:
+    """A current-lane vehicle's ``window`` shortened where the truck starts inside it, so
+    that the plan's first stage admits the truck where it is, and lengthened back linearly
+    over ``funnel_steps`` (as ``headway_funnel`` does for ``nc``'s leader).
+
+    A truck that follows a car at ``nc``'s headway, or has just merged in front of one, is
+    inside that car's window (the window adds the smoothing's shift to the headway): without
+    this, every lane change from there starts with a constraint the truck cannot meet, is
+    paid in slack, and the truck stays in its lane. ``vehicle_x`` ``(N,)`` is the vehicle's
+    predicted ``p_x`` at stages 1..N."""
+    cfg, truck = problem.config, problem.truck
+    sharp, span = cfg.window_sharpness, problem.span
+    a0 = float(window.a0[0])
+    if beta * a0 <= 0.0:
+        return window  # no prediction at the first stage: nothing binds
+    front_y = x0[1] + truck.l1 * np.sin(x0[3])
+    lateral = min(x0[1], front_y) if beta > 0 else max(x0[1], front_y)
+    # the largest value of the tanh pair at which the first stage's row holds at ``lateral``
+    allowed = 2.0 * (beta * (lateral - window.a3) - span) / (beta * a0)
+    joint = x0[0] + max(float(x0[2]), 0.0) * problem.dt  # at stage 1 at the current speed
+    gap = float(vehicle_x[0]) - joint  # > 0: the vehicle is ahead
+    a1, a2 = float(window.a1[0]), float(window.a2[0])
+    if gap >= 0.0:  # the near edge is the window's front end, a1 behind the vehicle
+        room = allowed - np.tanh(sharp * (gap + a2))
+        longest = gap + np.arctanh(np.clip(room, -0.995, 0.995)) / sharp
+        cut_front, cut_rear = max(a1 - longest, 0.0), 0.0
+    else:
+        room = allowed - np.tanh(sharp * (a1 - gap))
+        longest = -gap + np.arctanh(np.clip(room, -0.995, 0.995)) / sharp
+        cut_front, cut_rear = 0.0, max(a2 - longest, 0.0)
+    if cut_front == 0.0 and cut_rear == 0.0:
+        return window
+    fade = 1.0 - np.minimum(np.arange(cfg.horizon) / cfg.funnel_steps, 1.0)
+    return window._replace(a1=window.a1 - cut_front * fade, a2=window.a2 - cut_rear * fade)
 
 
 def window_shift(
