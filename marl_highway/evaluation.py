@@ -57,6 +57,7 @@ __all__ = [
     "RowFunction",
     "SettingsMismatch",
     "Task",
+    "add_rows",
     "evaluate",
     "manifest_differences",
     "manifest_hash",
@@ -198,6 +199,24 @@ def _prepare(
         out_dir.mkdir(parents=True, exist_ok=True)
         _write_json(manifest_path, manifest)
     return {row["key"]: row for row in rows}, wanted_hash
+
+
+def add_rows(out_dir: str | Path, manifest: dict, rows: Sequence[dict]) -> int:
+    """Record ``rows`` (each with its ``key``) in ``out_dir`` under ``manifest`` as if they
+    had been run there (rows computed elsewhere under the same settings: the suite takes
+    the exit family's from a Table I run); a key already recorded is left alone. Checks
+    ``out_dir`` as a resume does (``SettingsMismatch``). Returns the rows added."""
+    out = Path(out_dir)
+    recorded, run_hash = _prepare(out, manifest, overwrite=False)
+    fresh = [row for row in rows if row["key"] not in recorded]
+    if fresh:
+        handle = _RowFile(out / ROWS_FILE)
+        try:
+            for row in fresh:
+                handle.append({**row, "manifest_hash": run_hash})
+        finally:
+            handle.close()
+    return len(fresh)
 
 
 def _checked_keys(

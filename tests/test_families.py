@@ -182,3 +182,34 @@ def test_the_committed_suite_is_reproduced_by_this_code(key):
     harness = ("manifest_hash", "traceback", "wall_s", "key")
     differing = {k for k in recorded if k not in harness and row.get(k) != recorded[k]}
     assert differing <= set(MEASURED_FIELDS), {k: (recorded[k], row.get(k)) for k in differing}
+
+
+def test_the_suite_takes_the_exit_familys_rows_from_a_table_i_run_of_this_code(tmp_path):
+    """``--reuse``: the exit family's rows are a Table I run's, key for key; a Table I run of
+    other settings is refused with what differs, before anything runs."""
+    from coupling.experiment.suite import SuiteSettings, run_suite, table_i_rows
+    from coupling.experiment.sweep import SweepSettings, run_sweep
+    from marl_highway.evaluation import read_rows
+
+    table_i = tmp_path / "table-i"
+    run_sweep(SweepSettings(controllers=("keep-lane",), sigmas=(0.1,), scenarios=1), table_i)
+    suite = SuiteSettings(
+        families=("exit",), controllers=("keep-lane",), sigmas=(0.1,), scenarios=1
+    )
+    summary = run_suite(suite, tmp_path / "suite", reuse=table_i)
+    assert summary["run"]["reused_from_table_i"] == 1 and summary["run"]["episodes_run_now"] == 0
+    (theirs,), (ours,) = read_rows(table_i), read_rows(tmp_path / "suite")
+    assert ours["key"] == "exit:" + theirs["key"]
+    harness = {"key", "manifest_hash", "family"}
+    assert {k: v for k, v in ours.items() if k not in harness} == {
+        k: v for k, v in theirs.items() if k not in harness
+    }
+    other = tmp_path / "other"
+    run_sweep(
+        SweepSettings(
+            controllers=("keep-lane",), sigmas=(0.1,), scenarios=1, settings=(("cost.speed", "30"),)
+        ),
+        other,
+    )
+    with pytest.raises(ValueError, match="settings differ"):
+        table_i_rows(other, suite)

@@ -7,6 +7,7 @@ import shlex
 from collections.abc import Callable
 
 from coupling.cli.arguments import (
+    UsageError,
     add_integer,
     add_settings_argument,
     check_folder,
@@ -17,7 +18,7 @@ from coupling.cli.arguments import (
     settings_differ,
 )
 from coupling.cli.evaluate import Progress
-from coupling.experiment.suite import SuiteSettings, run_suite
+from coupling.experiment.suite import SuiteSettings, run_suite, table_i_rows
 from marl_highway.config import FAMILY_NAMES
 from marl_highway.evaluation import SettingsMismatch
 
@@ -37,6 +38,11 @@ def _suite(args: argparse.Namespace) -> Callable[[], int]:
         )
     )
     check_folder("--out", args.out)
+    if args.reuse is not None:
+        try:  # refused before anything runs
+            table_i_rows(args.reuse, settings)
+        except ValueError as error:
+            raise UsageError(str(error)) from None
 
     def run() -> int:
         progress = Progress(len(settings.tasks))
@@ -49,6 +55,7 @@ def _suite(args: argparse.Namespace) -> Callable[[], int]:
                 progress=progress,
                 overwrite=args.overwrite,
                 figures=args.figures,
+                reuse=args.reuse,
             )
         except SettingsMismatch as error:
             raise settings_differ(args.out, error.differences) from None
@@ -94,6 +101,12 @@ def add_suite_command(commands: argparse._SubParsersAction) -> None:
         "--figures",
         action="store_true",
         help="also draw each family's ladder to OUT/figures/ladder-FAMILY.png (needs matplotlib)",
+    )
+    suite.add_argument(
+        "--reuse",
+        metavar="DIR",
+        help="take the exit family's rows from the Table I run in DIR (marl-highway "
+        "evaluate, the same code and settings) instead of running them again",
     )
     add_settings_argument(suite)
     suite.set_defaults(handler=_suite)

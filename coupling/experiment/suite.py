@@ -32,6 +32,7 @@ from coupling.experiment.summary import (
     task_rows,
 )
 from coupling.experiment.sweep import (
+    TABLE_I,
     code_defaults,
     invocation_record,
     run_counted,
@@ -41,7 +42,14 @@ from coupling.experiment.sweep import (
 )
 from coupling.registry import check_controller_specs
 from marl_highway.config import FAMILY_NAMES
-from marl_highway.evaluation import manifest_hash
+from marl_highway.evaluation import (
+    MANIFEST_FILE,
+    ROWS_FILE,
+    add_rows,
+    manifest_differences,
+    manifest_hash,
+    read_rows,
+)
 from marl_highway.validation import check_choices, check_integer, check_number
 
 SUITE_CONTROLLERS = (
@@ -190,6 +198,49 @@ def format_suite(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def table_i_rows(source: str | Path, settings: SuiteSettings) -> list[dict]:
+    """The exit family's rows of the suite taken from a Table I run in ``source`` (the same
+    scenario, controllers and code: its rows are the exit family's, key for key), keyed as
+    the suite keys them. Raises ``ValueError`` naming what differs when ``source`` was run
+    under other settings (its env, its code defaults, its predictor or tuning settings)."""
+    folder = Path(source)
+    manifest_path = folder / MANIFEST_FILE
+    if not manifest_path.exists():
+        raise ValueError(f"--reuse {str(folder)!r}: no Table I run there (no {MANIFEST_FILE})")
+    recorded = json.loads(manifest_path.read_text())
+    exit_env = asdict(marl_highway.make_config(family="exit"))
+    theirs = {**recorded.get("env", {}), "family": "exit"}
+    wanted = {
+        "experiment": (TABLE_I.name, recorded.get("experiment")),
+        "env": (exit_env, theirs),
+        "defaults": (suite_manifest(settings)["defaults"], recorded.get("defaults")),
+        "predictor": (settings.predictor, recorded.get("settings", {}).get("predictor")),
+        "settings": (
+            [list(s) for s in settings.settings],
+            [list(s) for s in recorded.get("settings", {}).get("settings", [])],
+        ),
+    }
+    differing = [
+        name
+        for name, (ours, its) in wanted.items()
+        if manifest_differences({name: its}, {name: ours})
+    ]
+    if differing:
+        raise ValueError(
+            f"--reuse {str(folder)!r}: its {', '.join(differing)} differ from the suite's; "
+            "expected a Table I run of this code (marl-highway evaluate)"
+        )
+    by_key = {row["key"]: row for row in read_rows(folder) if row.get("error") is None}
+    rows = []
+    for task in settings.tasks:
+        if task.family != "exit":
+            continue
+        plain = SweepTask(task.controller, task.sigma, task.seed, task.exchange)
+        if plain.key in by_key:
+            rows.append({**by_key[plain.key], "key": task.key, "family": "exit"})
+    return rows
+
+
 def run_suite(
     settings: SuiteSettings,
     out_dir: str | Path,
@@ -199,14 +250,24 @@ def run_suite(
     progress: Callable[[dict], None] | None = None,
     overwrite: bool = False,
     figures: bool = False,
+    reuse: str | Path | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the suite into ``out_dir``: ``rows.jsonl``, ``episodes.csv`` (with a
     ``family`` column), ``summary.json`` and ``table.md``, with ``figures`` also each
     family's ladder as ``figures/ladder-FAMILY.png`` (``figures.ladder_figure``; needs
-    matplotlib); returns the summary."""
+    matplotlib); with ``reuse`` the exit family's rows that a Table I run in that folder
+    holds are taken from it (``table_i_rows``) instead of run again. Returns the summary."""
     out = Path(out_dir)
     manifest = suite_manifest(settings)
     tasks = settings.tasks
+    reused = 0
+    if reuse is not None:
+        taken = table_i_rows(reuse, settings)
+        if overwrite:
+            for name in (ROWS_FILE, MANIFEST_FILE):
+                (out / name).unlink(missing_ok=True)
+            overwrite = False
+        reused = add_rows(out, manifest, taken)
     recorded, ran, wall = run_counted(
         tasks, settings.episode, out, manifest, progress, workers=workers, overwrite=overwrite
     )
@@ -218,6 +279,7 @@ def run_suite(
         "command": command,
         **invocation_record(recorded, ran, wall),
         "workers": workers,
+        "reused_from_table_i": reused,
         "manifest_hash": manifest_hash(manifest),
     }
     summary["run"], summary["invocations"] = run_record(out / "summary.json", record, overwrite)
