@@ -213,3 +213,27 @@ def test_the_suite_takes_the_exit_familys_rows_from_a_table_i_run_of_this_code(t
     )
     with pytest.raises(ValueError, match="settings differ"):
         table_i_rows(other, suite)
+
+
+def test_the_headline_table_gives_each_familys_ladder_in_one_row():
+    """Hand-made costs on 12 seeds: MPC 20 % dearer than DC-MPC, DC-MPC 10 % dearer than the
+    exact predictor and PP-DMPC 4 %: the headline row says +20.0, +5.8 (110 / 104), +10.0
+    and a share of 0.60; keep-lane never succeeds."""
+    from coupling.experiment.suite import format_headline, summarize_suite
+    from tests.test_experiment import hand_row
+
+    costs = {"keep-lane": 500.0, "mpc": 132.0, "dc-mpc": 110.0, "pp-dmpc": 104.0}
+    costs["pp-dmpc@policy"] = 100.0
+    rows = []
+    for seed in range(12):
+        for controller, cost in costs.items():
+            sigma = None if controller in {"keep-lane", "mpc", "pp-dmpc@policy"} else 0.1
+            row = hand_row(controller, sigma, seed, controller != "keep-lane", cost)
+            rows.append({**row, "family": "on-ramp"})
+    # a sigma-free controller counts under every sigma (suite.run_suite's every_sigma)
+    rows = [{**r, "sigma": 0.1} for r in rows]
+    line = format_headline(summarize_suite(rows)).splitlines()[2]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[:5] == ["on-ramp", "0.1", "12", "0", "100"]
+    assert cells[5].startswith("+20.0 [") and cells[6].startswith("+5.8 [")
+    assert cells[7].startswith("+10.0 [") and cells[8].startswith("0.60 [")

@@ -165,6 +165,41 @@ def summarize_suite(rows: Sequence[dict]) -> dict[str, Any]:
     return {"experiment": "suite", "families": families}
 
 
+HEADLINE = ("interaction model", "coupling vs DC-MPC", "headroom of DC-MPC")
+"""The ladder's comparisons the headline table shows, beside PP-DMPC's share."""
+
+
+def format_headline(summary: dict[str, Any]) -> str:
+    """One Markdown row per family and sigma: keep-lane's and the exact predictor's success,
+    the paired medians [95 % CI] of ``HEADLINE`` and PP-DMPC's share of DC-MPC's headroom
+    [95 % CI] (``--`` where a controller did not run)."""
+    names = {name: (a, b) for name, a, b in LADDER}
+    header = ["Family", "sigma_a", "seeds", "keep-lane success (%)", "exact success (%)"]
+    header += [f"{n}: {display_name(names[n][0])} vs {display_name(names[n][1])}" for n in HEADLINE]
+    header.append("PP-DMPC's share of the headroom")
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for family, result in summary["families"].items():
+        for sigma, compared in result["ladder"].items():
+            successes = {
+                c: result["results"].get(c, {}).get(sigma) for c in ("keep-lane", "pp-dmpc@policy")
+            }
+            cells = [family, f"{float(sigma):g}"]
+            pairs = [compared[n]["pairs"] for n in HEADLINE if compared[n] is not None]
+            cells.append(str(max(pairs)) if pairs else "--")
+            cells += ["--" if c is None else f"{c['success_pct']:.0f}" for c in successes.values()]
+            cells += ["--" if compared[n] is None else format_median(compared[n]) for n in HEADLINE]
+            share = compared["PP-DMPC's share of the headroom"]
+            if share is None or share["share"] is None:
+                cells.append("--")
+            elif share["ci95"] is None:
+                cells.append(f"{share['share']:.2f} ({share['pairs']} pairs: no interval)")
+            else:
+                low, high = share["ci95"]
+                cells.append(f"{share['share']:.2f} [{low:.2f}, {high:.2f}]")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def format_suite(summary: dict[str, Any]) -> str:
     """Per family: its Table I and its ladder as Markdown."""
     lines = []
@@ -286,7 +321,7 @@ def run_suite(
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     ordered = sorted(rows, key=lambda r: (r["family"], r["controller"], r["sigma"], r["seed"]))
     write_csv(ordered, out / "episodes.csv", TableIRow, [("family", lambda r: r["family"])])
-    table = format_suite(summary)
+    table = format_headline(summary) + "\n" + format_suite(summary)
     (out / "table.md").write_text(table)
     if figures:
         from coupling.experiment.figures import ladder_figure
