@@ -1,0 +1,152 @@
+"""Reading levelX (highD) recordings: synthetic recordings of the published format round-trip
+into the world's frame, and malformed ones are refused with the file, column and row."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from marl_highway.recordings import RecordingError, read_recording
+from tests.synthetic_recordings import LOWER, UPPER, Vehicle, write_highd
+
+LANE = 3.75
+
+VEHICLES = [
+    # the lower lanes, towards +x: a truck in the middle lane, a car changing lanes
+    Vehicle(1, "Truck", 2, 16.5, 2.55, x0=50.0, y0=LOWER[0] + 1.5 * LANE, vx=22.0),
+    Vehicle(2, "Car", 2, 4.6, 1.9, x0=80.0, y0=LOWER[0] + 0.5 * LANE, vx=30.0, vy=0.8),
+    # the upper lanes, towards -x: a truck and a car that appears later
+    Vehicle(3, "Truck", 1, 18.0, 2.5, x0=300.0, y0=UPPER[0] + 0.5 * LANE, vx=-21.0),
+    Vehicle(4, "Car", 1, 4.2, 1.8, x0=350.0, y0=UPPER[2] + 0.5 * LANE, vx=-33.0, first=10),
+]
+
+
+@pytest.fixture(params=[1, 0], ids=["frames from 1", "frames from 0"])
+def recording(request, tmp_path):
+    return write_highd(tmp_path, "01", VEHICLES, first_frame=request.param)
+
+
+def test_the_lower_lanes_read_into_the_worlds_frame(recording):
+    lower = read_recording(recording)  # the first truck's direction: 2
+    assert lower.direction == 2 and lower.dataset == "highD" and lower.frame_rate == 25.0
+    np.testing.assert_array_equal(lower.track_ids, [1, 2])
+    np.testing.assert_allclose(lower.lane_markings, [0.0, LANE, 2 * LANE, 3 * LANE])
+    # highD's width is the length, its height the width
+    np.testing.assert_allclose(lower.length, [16.5, 4.6])
+    np.testing.assert_allclose(lower.width, [2.55, 1.9])
+    np.testing.assert_array_equal(lower.is_truck, [True, False])
+    present = lower.present[:, 0]
+    assert present[:50].all() and not present[50:].any()  # the recording runs on 10 frames
+    truck, time = lower.states[:50, 0], lower.time[:50]
+    np.testing.assert_allclose(truck[:, 0], 50.0 + 22.0 * time)  # centres, +x on
+    # image y grows down and to the right of travel: the middle lane is lane 1
+    np.testing.assert_allclose(truck[:, 1], 1.5 * LANE)
+    np.testing.assert_array_equal(lower.lane_of(truck[:, 1]), 1)
+    car = lower.states[:50, 1]
+    assert lower.lane_of(car[0, 1]) == 2  # the image's top lane of the pair is the left one
+    # image +y is to the right: a car moving down the image moves right, heading < 0
+    assert np.all(car[:, 3] < 0) and np.all(np.diff(car[:, 1]) < 0)
+    np.testing.assert_allclose(car[:, 2], np.hypot(30.0, 0.8))
+
+
+def test_the_upper_lanes_are_turned_to_travel_along_plus_x(recording):
+    upper = read_recording(recording, direction=1)
+    np.testing.assert_array_equal(upper.track_ids, [3, 4])
+    truck, car = upper.states[:50, 0], upper.states[:, 1]
+    np.testing.assert_allclose(truck[:, 0], -(300.0 - 21.0 * upper.time[:50]))
+    np.testing.assert_allclose(truck[:, 2], 21.0) and np.testing.assert_allclose(truck[:, 3], 0)
+    # towards -x the right of travel is the image's top: the top lane is lane 0
+    np.testing.assert_array_equal(upper.lane_of(truck[:, 1]), 0)
+    assert upper.lane_of(car[10, 1]) == 2
+    # the car appears 10 frames in: absent (NaN) before
+    assert not upper.present[:10, 1].any() and upper.present[10:, 1].all()
+    assert np.isnan(car[:10]).all() and np.isfinite(car[10:]).all()
+
+
+def test_speeds_from_position_deltas_match_the_velocity_columns(tmp_path):
+    rng = np.random.default_rng(7)
+    vehicles = []
+    for k in range(12):
+        direction = int(rng.integers(1, 3))
+        sign = 1.0 if direction == 2 else -1.0
+        markings = LOWER if direction == 2 else UPPER
+        y0 = markings[0] + LANE * rng.uniform(0.3, 2.7)
+        speed = sign * rng.uniform(15, 40)
+        vehicle = Vehicle(k + 1, "Car", direction, 4.5, 1.8, rng.uniform(0, 400), y0, speed)
+        vehicles.append(replace(vehicle, vy=rng.uniform(-1, 1)))
+    prefix = write_highd(tmp_path, "02", vehicles)
+    for direction in (1, 2):
+        recording = read_recording(prefix, direction=direction)
+        dt = 1.0 / recording.frame_rate
+        states = recording.states
+        velocity = np.diff(states[:, :, :2], axis=0) / dt
+        speed = np.hypot(velocity[..., 0], velocity[..., 1])
+        heading = np.arctan2(velocity[..., 1], velocity[..., 0])
+        both = recording.present[1:] & recording.present[:-1]
+        np.testing.assert_allclose(speed[both], states[1:, :, 2][both], rtol=1e-9)
+        np.testing.assert_allclose(heading[both], states[1:, :, 3][both], atol=1e-9)
+
+
+def test_resampling_to_the_envs_step_keeps_every_fifth_frame_and_interpolates_between(tmp_path):
+    prefix = write_highd(tmp_path, "03", VEHICLES)
+    recording = read_recording(prefix)
+    at_env_rate = recording.resampled(0.2)
+    assert at_env_rate.frame_rate == pytest.approx(5.0)
+    np.testing.assert_allclose(at_env_rate.time, 0.2 * np.arange(12))  # 60 frames, 2.36 s
+    np.testing.assert_array_equal(at_env_rate.present, recording.present[::5])
+    np.testing.assert_allclose(at_env_rate.states, recording.states[::5], atol=1e-9)
+    between = recording.resampled(0.1)  # 2.5 frames a step: halfway samples interpolated
+    np.testing.assert_allclose(between.states[1, 0, 0], 50.0 + 22.0 * 0.1)
+    with pytest.raises(ValueError, match="dt = 0"):
+        recording.resampled(0)
+
+
+@pytest.mark.parametrize(
+    ("file", "column", "change", "message"),
+    [
+        ("tracks", "xVelocity", None, "column 'xVelocity': missing"),
+        ("tracks", "y", "fast", "column 'y', row 3: 'fast' is not a number"),
+        ("tracksMeta", "drivingDirection", "3", "row 3: 3 is not a driving direction"),
+        ("tracksMeta", "id", "2.5", "column 'id', row 3: '2.5' is not an integer"),
+        ("recordingMeta", "lowerLaneMarkings", "1;x", "is not ';'-separated numbers"),
+    ],
+)
+def test_a_malformed_recording_names_the_file_the_column_and_the_row(
+    tmp_path, file, column, change, message
+):
+    prefix = write_highd(tmp_path, "04", VEHICLES)
+    path = tmp_path / f"04_{file}.csv"
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    index = header.index(column)
+    if change is None:
+        rows = [line.split(",") for line in lines]
+        lines = [",".join(r[:index] + r[index + 1 :]) for r in rows]
+    else:
+        row = min(3, len(lines) - 1)
+        cells = lines[row].split(",")
+        cells[index] = change
+        lines[row] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingError, match=message) as raised:
+        read_recording(prefix)
+    assert raised.value.path == path and str(path) in str(raised.value)
+
+
+def test_a_missing_file_or_direction_is_named(tmp_path):
+    prefix = write_highd(tmp_path, "05", VEHICLES[:2])
+    with pytest.raises(RecordingError, match="direction 1 has no vehicle"):
+        read_recording(prefix, direction=1)
+    with pytest.raises(RecordingError, match=r"06_recordingMeta\.csv: no such file"):
+        read_recording(tmp_path / "06")
+
+
+def test_a_vehicle_the_meta_file_does_not_list_is_named(tmp_path):
+    prefix = write_highd(tmp_path, "07", VEHICLES)
+    meta = tmp_path / "07_tracksMeta.csv"
+    lines = meta.read_text().splitlines()
+    meta.write_text("\n".join(line for line in lines if not line.startswith("4,")) + "\n")
+    with pytest.raises(RecordingError, match=r"column 'id', row \d+: vehicle 4 is not in"):
+        read_recording(prefix)
