@@ -100,7 +100,8 @@ def add_suite_command(commands: argparse._SubParsersAction) -> None:
     suite.add_argument(
         "--figures",
         action="store_true",
-        help="also draw each family's ladder to OUT/figures/ladder-FAMILY.png (needs matplotlib)",
+        help="also draw each family's ladder (OUT/figures/ladder-FAMILY.png) and a GIF of its "
+        "typical PP-DMPC episode (OUT/figures/FAMILY.gif); needs matplotlib",
     )
     suite.add_argument(
         "--reuse",

@@ -276,6 +276,25 @@ def table_i_rows(source: str | Path, settings: SuiteSettings) -> list[dict]:
     return rows
 
 
+def family_gif_task(rows: Sequence[dict], family: str) -> SweepTask | None:
+    """The PP-DMPC episode a family's GIF reruns: at the smallest sigma, among the successful
+    ones, the one of median closed-loop cost (a typical merge; the lower of the two middle
+    ones, ties to the smaller seed); None without a successful PP-DMPC episode."""
+    mine = [
+        r
+        for r in rows
+        if r["family"] == family and r["controller"] == "pp-dmpc" and r["outcome"] == "success"
+    ]
+    if not mine:
+        return None
+    smallest = min(r["sigma"] for r in mine)
+    ranked = sorted(
+        (r for r in mine if r["sigma"] == smallest), key=lambda r: (r["total_cost"], r["seed"])
+    )
+    row = ranked[(len(ranked) - 1) // 2]
+    return SweepTask("pp-dmpc", smallest, row["seed"], None, family)
+
+
 def run_suite(
     settings: SuiteSettings,
     out_dir: str | Path,
@@ -290,8 +309,9 @@ def run_suite(
     """Run (or resume) the suite into ``out_dir``: ``rows.jsonl``, ``episodes.csv`` (with a
     ``family`` column), ``summary.json`` and ``table.md``, with ``figures`` also each
     family's ladder as ``figures/ladder-FAMILY.png`` (``figures.ladder_figure``; needs
-    matplotlib); with ``reuse`` the exit family's rows that a Table I run in that folder
-    holds are taken from it (``table_i_rows``) instead of run again. Returns the summary."""
+    matplotlib) and ``figures/FAMILY.gif``, its typical PP-DMPC episode (``family_gif_task``);
+    with ``reuse`` the exit family's rows that a Table I run in that folder holds are taken
+    from it (``table_i_rows``) instead of run again. Returns the summary."""
     out = Path(out_dir)
     manifest = suite_manifest(settings)
     tasks = settings.tasks
@@ -324,8 +344,11 @@ def run_suite(
     table = format_headline(summary) + "\n" + format_suite(summary)
     (out / "table.md").write_text(table)
     if figures:
-        from coupling.experiment.figures import ladder_figure
+        from coupling.experiment.figures import episode_gif, ladder_figure
 
         for family, result in summary["families"].items():
             ladder_figure(family, result, LADDER, out / "figures" / f"ladder-{family}.png")
+            task = family_gif_task(rows, family)
+            if task is not None:
+                episode_gif(out / "figures" / f"{family}.gif", settings.episode, task)
     return {**summary, "table": table}
