@@ -157,12 +157,12 @@ def test_a_lane_change_from_behind_a_car_at_the_keep_lane_headway_needs_no_slack
         assert towards * (solution.states[-1, 1] - ROAD.lane_centre(1)) > 1.0
 
 
-def test_the_gap_speed_reference_lines_up_with_the_constraints_own_windows(controllers):
-    """A car of the target lane a little ahead, slower than the truck, whose lane-change
-    window (its smoothing shift included) already holds the joint: the speed reference drops
-    below the truck's so that the truck falls back behind it, as the constraints require
-    (with windows shorter than the constraints' it stayed at ``v_ref`` and the truck rode
-    the marker beside the car for the whole episode)."""
+def test_a_gap_the_truck_would_leave_before_it_is_across_is_no_gap(controllers):
+    """A car of the target lane a little ahead, slower than the truck, whose window the joint
+    is just behind: clear now, but not for the half lane change it takes to get across. The
+    speed reference drops to the car's or below, so that the truck stays behind it (with
+    "clear now" taken for a gap it stayed at ``v_ref`` and rode the marker beside the car
+    for the whole episode)."""
     from policies.mpc.gaps import gap_speed_reference, target_lane_windows
     from policies.mpc.parameters import vehicle_window
 
@@ -173,11 +173,11 @@ def test_the_gap_speed_reference_lines_up_with_the_constraints_own_windows(contr
     car_speed = V_REF - 1.5
     car = constant_speed(headway + 1.0, ROAD.lane_centre(2), car_speed)[:, None]
     cars = prediction(car)
-    low, _ = target_lane_windows(problem, x0, 1, cars, np.array([0.2]))
-    window = vehicle_window(problem, x0, 1, cars, 0, -1.0)
-    assert low[0, 0] == pytest.approx(car[1, 0, 0] - window.a1[0])
-    assert low[0, 0] < x0[0] < car[0, 0, 0]  # the joint is inside the shifted window
-    assert gap_speed_reference(problem, x0, 1, cars, V_REF) < car_speed
+    low, _ = target_lane_windows(problem, x0, 1, cars, np.array([0.0, 0.2]))
+    nominal = vehicle_window(problem, x0, 1, cars, 0, -1.0, shifted=False)
+    assert low[1, 0] == pytest.approx(car[1, 0, 0] - nominal.a1[0])
+    assert x0[0] < low[0, 0]  # the joint is outside the window now
+    assert gap_speed_reference(problem, x0, 1, cars, V_REF) <= car_speed
 
 
 def test_a_gap_counts_from_when_the_joint_stays_clear_through_the_crossing():

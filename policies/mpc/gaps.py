@@ -11,9 +11,11 @@ For constant speeds ``v`` from ``(1 - gap_slowdown) v_ref`` to ``v_ref + speed_m
 
 * ``t_v``, the first time from which the joint stays outside the window ``[x_i - a1, x_i +
   a2]`` of every predicted target-lane vehicle for half a lane change (until it is across
-  the marker): the lane-change constraints' own windows, their smoothing shift included
-  (``policies.mpc.parameters.vehicle_window``); past the horizon each vehicle drives on at
-  its predicted speed of the last stage;
+  the marker): the lane-change constraints' nominal windows
+  (``policies.mpc.parameters.vehicle_window``); a gap "alongside now" that the truck, faster
+  than the car ahead of it, would leave within that time is no gap (without this the truck
+  rode the marker beside a 52 m gap of the on-ramp for 20 s); past the horizon each vehicle
+  drives on at its predicted speed of the last stage;
 * the estimated cost of getting into the lane that way, in stage-cost units::
 
       J(v) = [q_y e^2 t_v + q_v (v - v_ref)^2 (t_v + T_lc / 2)] / dt
@@ -71,9 +73,12 @@ def target_lane_windows(
     problem: LaneProblem, x0: np.ndarray, lane: int, prediction: Prediction, times: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` ``(T, W)`` in m: at each of ``times`` s, the windows of the joint's
-    ``p_x`` that overlap a predicted target-lane vehicle: the lane-change constraints' own
-    windows (``policies.mpc.parameters.vehicle_window``, their shift included); past the
-    horizon a vehicle drives on at its speed of the last stage, its window that stage's."""
+    ``p_x`` that overlap a predicted target-lane vehicle: the lane-change constraints'
+    nominal windows (``policies.mpc.parameters.vehicle_window`` without the smoothing's
+    shift: the cars the truck leans towards make room beyond their prediction, and a
+    reference that waited for the shifted windows dropped back from gaps the truck could
+    take); past the horizon a vehicle drives on at its speed of the last stage, its window
+    that stage's."""
     cfg, road = problem.config, problem.road
     target = lane + problem.maneuver.lane_offset
     start = prediction.states[0]
@@ -88,7 +93,7 @@ def target_lane_windows(
     last = states[-1]
     x = states[stage, :, 0] + beyond[:, None] * (last[:, 2] * np.cos(last[:, 3]))[None, :]
     beta = 1.0 if problem.maneuver is Maneuver.RIGHT else -1.0
-    windows = [vehicle_window(problem, x0, lane, prediction, i, beta) for i in vehicles]
+    windows = [vehicle_window(problem, x0, lane, prediction, i, beta, False) for i in vehicles]
     # the window of stage k >= 1 is row k - 1; the current state's is the first stage's
     row = np.clip(stage - 1, 0, cfg.horizon - 1)
     ahead = np.stack([w.a1[row] for w in windows], axis=1) if windows else x[:, :0]

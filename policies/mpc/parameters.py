@@ -96,10 +96,12 @@ def vehicle_window(
     prediction: Prediction,
     vehicle: int,
     beta: float,
+    shifted: bool = True,
 ) -> Window:
     """The ``Window`` of predicted ``vehicle`` for a truck at ``x0`` in ``lane``; ``beta``
-    ``+1`` keeps the truck below (right of) it, ``-1`` above. The windows' lengths include
-    the shift (``window_shift``) that makes the smoothed boundary meet the nominal window."""
+    ``+1`` keeps the truck below (right of) it, ``-1`` above. With ``shifted`` (the
+    constraints') the windows' lengths include the shift (``window_shift``) that makes the
+    smoothed boundary meet the nominal window; without, they are the nominal window."""
     cfg, road, truck = problem.config, problem.road, problem.truck
     to_right = problem.maneuver is Maneuver.RIGHT
     marker = (lane + (0 if to_right else 1)) * road.lane_width  # between lane and target
@@ -115,6 +117,8 @@ def vehicle_window(
     valid = prediction.valid[1 : cfg.horizon + 1, vehicle]
     a0 = np.where(valid, edge[: cfg.horizon] - a3, 0.0)
     shift = window_shift(a0, a3, beta, marker - beta * problem.span, cfg.window_sharpness)
+    if not shifted:
+        shift = np.zeros_like(shift)
     front_margin = cfg.distance_margin + cfg.time_headway * max(float(x0[2]), 0.0)
     return Window(
         a0=a0,
