@@ -71,8 +71,8 @@ def test_the_readmes_table_i_figures_are_the_committed_runs():
     ]
     medians = " / ".join(f"{p['median_pct']:+.1f}" for p in pairs).replace("+", "")
     assert f"paired median ({medians} %)" in text
-    means = [p["mean_pct"] for p in pairs]
-    assert f"(-{abs(means[0]):.1f} / {means[2]:.1f} %) but not at 0.5 (+{means[1]:.1f} %" in text
+    means = " / ".join(f"{p['mean_pct']:+.1f}" for p in pairs)
+    assert f"in the paired mean ({means} %)" in text
     costs = {c: [summary["results"][c][s]["total_cost_pct"] for s in ("0.1", "0.5", "1.0")]
              for c in ("pp-dmpc", "dc-mpc")}  # fmt: skip
     quoted = " / ".join(f"{v:.1f}" for v in costs["pp-dmpc"])

@@ -37,8 +37,7 @@ def test_the_lower_lanes_read_into_the_worlds_frame(recording):
     np.testing.assert_allclose(lower.length, [16.5, 4.6])
     np.testing.assert_allclose(lower.width, [2.55, 1.9])
     np.testing.assert_array_equal(lower.is_truck, [True, False])
-    present = lower.present[:, 0]
-    assert present[:50].all() and not present[50:].any()  # the recording runs on 10 frames
+    assert lower.present.all() and lower.time.shape == (50,)  # the frames of its vehicles
     truck, time = lower.states[:50, 0], lower.time[:50]
     np.testing.assert_allclose(truck[:, 0], 50.0 + 22.0 * time)  # centres, +x on
     # image y grows down and to the right of travel: the middle lane is lane 1
@@ -94,7 +93,7 @@ def test_resampling_to_the_envs_step_keeps_every_fifth_frame_and_interpolates_be
     recording = read_recording(prefix)
     at_env_rate = recording.resampled(0.2)
     assert at_env_rate.frame_rate == pytest.approx(5.0)
-    np.testing.assert_allclose(at_env_rate.time, 0.2 * np.arange(12))  # 60 frames, 2.36 s
+    np.testing.assert_allclose(at_env_rate.time, 0.2 * np.arange(10))  # 50 frames, 1.96 s
     np.testing.assert_array_equal(at_env_rate.present, recording.present[::5])
     np.testing.assert_allclose(at_env_rate.states, recording.states[::5], atol=1e-9)
     between = recording.resampled(0.1)  # 2.5 frames a step: halfway samples interpolated
@@ -150,3 +149,59 @@ def test_a_vehicle_the_meta_file_does_not_list_is_named(tmp_path):
     meta.write_text("\n".join(line for line in lines if not line.startswith("4,")) + "\n")
     with pytest.raises(RecordingError, match=r"column 'id', row \d+: vehicle 4 is not in"):
         read_recording(prefix)
+
+
+def test_drivers_are_fitted_from_the_tracks(tmp_path):
+    """A car that follows another in its lane at 20 m (rear to front) at 25 m/s drives with
+    a time headway of 0.8 s; each car's desired speed is the speed it held."""
+    from marl_highway.drivers import DRIVER, DriverParams
+    from marl_highway.recordings import fit_drivers
+
+    y = LOWER[0] + 0.5 * LANE
+    leader = Vehicle(1, "Car", 2, 4.0, 1.8, x0=100.0 + 24.0, y0=y, vx=25.0)
+    follower = Vehicle(2, "Car", 2, 4.0, 1.8, x0=100.0, y0=y, vx=25.0)
+    alone = Vehicle(3, "Car", 2, 4.0, 1.8, x0=100.0, y0=LOWER[0] + 2.5 * LANE, vx=31.0)
+    recording = read_recording(write_highd(tmp_path, "08", [leader, follower, alone]))
+    defaults = DriverParams(30.0, 1.5, 2.0, 1.0, 1.5, 0.5)
+    drivers = fit_drivers(recording, defaults)
+    np.testing.assert_allclose(drivers[:, DRIVER["desired_speed"]], [25.0, 25.0, 31.0])
+    np.testing.assert_allclose(drivers[:, DRIVER["time_headway"]], [1.5, 0.8, 1.5])
+    np.testing.assert_allclose(drivers[:, DRIVER["cooperativeness"]], 0.5)
+
+
+def test_the_world_at_a_recorded_time_puts_the_recorded_truck_in_the_trucks_slot(tmp_path):
+    import marl_highway
+    from marl_highway.drivers import DriverParams
+    from marl_highway.recordings import fit_drivers, recorded_world
+
+    recording = read_recording(write_highd(tmp_path, "09", VEHICLES), direction=1)
+    config = marl_highway.EnvConfig()
+    drivers = fit_drivers(recording, DriverParams(30.0, 1.5, 2.0, 1.0, 1.5, 0.5))
+    world = recorded_world(recording, 5, 0, config, drivers)  # vehicle 3, the upper truck
+    footprint = world.footprint()
+    spec = config.truck
+    centre_x = footprint.p_x + 0.5 * (spec.l1 - spec.l2) * np.cos(footprint.theta_1)
+    assert centre_x[0] == pytest.approx(recording.states[5, 0, 0])
+    assert world.state[0, 1] == pytest.approx(recording.states[5, 0, 1])
+    # the car of vehicle 4 has not appeared yet at frame 5: in the roster, not alive
+    np.testing.assert_array_equal(world.alive, [True, False])
+    world = recorded_world(recording, 12, 0, config, drivers)
+    np.testing.assert_array_equal(world.alive, [True, True])
+    np.testing.assert_allclose(world.state[1, :4], recording.states[12, 1])
+    assert world.front_length[1] == pytest.approx(2.1) and world.width[1] == pytest.approx(1.8)
+    assert world.road.num_lanes == 3 and world.road.lane_width == pytest.approx(LANE)
+    with pytest.raises(ValueError, match=r"vehicle 4 is not in recording '09' at 0\.08 s"):
+        recorded_world(recording, 2, 1, config, drivers)
+
+
+def test_a_window_keeps_its_frames_and_the_vehicles_in_them(tmp_path):
+    prefix = write_highd(tmp_path, "10", VEHICLES)
+    whole = read_recording(prefix, direction=1)
+    late = read_recording(prefix, direction=1, window=(1.0, 2.0))
+    np.testing.assert_allclose(late.time, whole.time[25:51])
+    np.testing.assert_allclose(late.states, whole.states[25:51], equal_nan=True)
+    np.testing.assert_allclose(late.resampled(0.2).time, whole.time[25:51:5])
+    beyond = read_recording(prefix, direction=1, window=(2.1, 3.0))  # only vehicle 4 is left
+    np.testing.assert_array_equal(beyond.track_ids, [4])
+    with pytest.raises(RecordingError, match="no frame in the window"):
+        read_recording(prefix, direction=1, window=(5.0, 6.0))

@@ -1,5 +1,14 @@
-"""Recorded traffic: levelX recordings (highD) read into the world's frame (``levelx``)."""
+"""Recorded traffic: levelX recordings (highD) read into the world's frame (``levelx``) and
+turned into the world's arrays (``scene``: fitted drivers, the ``World`` at a recorded time)."""
 
 from marl_highway.recordings.levelx import Recording, RecordingError, read_recording
+from marl_highway.recordings.scene import fit_drivers, recorded_world, truck_states
 
-__all__ = ["Recording", "RecordingError", "read_recording"]
+__all__ = [
+    "Recording",
+    "RecordingError",
+    "fit_drivers",
+    "read_recording",
+    "recorded_world",
+    "truck_states",
+]

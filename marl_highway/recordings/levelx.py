@@ -98,13 +98,13 @@ class Recording:
         return np.clip(lane, 0, self.num_lanes - 1).astype(np.int64)
 
     def resampled(self, dt: float) -> Recording:
-        """The recording at every ``dt`` s from its first time: positions and velocity
+        """The recording at every ``dt`` s from its first sample: positions and velocity
         components interpolated linearly between the samples around each time (a vehicle is
         present where both are, or where the time is a sample's), speed and heading from the
         interpolated velocity. Raises ``ValueError`` unless ``dt > 0``."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} is not allowed; expected a number > 0 (s)")
-        times = np.arange(0.0, self.time[-1] + 1e-9, dt)
+        times = self.time[0] + np.arange(0.0, self.time[-1] - self.time[0] + 1e-9, dt)
         last = len(self.time) - 1
         before = np.clip(np.searchsorted(self.time, times + 1e-9, side="right") - 1, 0, last)
         after = np.minimum(before + 1, last)
@@ -237,11 +237,16 @@ def _in_world_frame(
     return states, lane_markings
 
 
-def read_recording(prefix: str | Path, direction: int | None = None) -> Recording:
+def read_recording(
+    prefix: str | Path, direction: int | None = None, window: tuple[float, float] | None = None
+) -> Recording:
     """The highD recording ``prefix`` (``DIR/XX``: the files ``DIR/XX_recordingMeta.csv``,
     ``DIR/XX_tracksMeta.csv`` and ``DIR/XX_tracks.csv``) in the world's frame, for the
     vehicles of ``direction`` (``DIRECTIONS``; None: that of the first truck, or 2 without
-    one), at the file's frame rate (``Recording.resampled`` gives the env's ``dt``).
+    one), at the file's frame rate (``Recording.resampled`` gives the env's ``dt``). With
+    ``window`` ``(start, end)`` in s from the first frame, only those frames and the vehicles
+    present in them (a whole recording is ``(frames, vehicles, 4)`` floats: about 0.7 GB
+    for a 20-minute highD one).
 
     Raises:
         RecordingError: a file is missing, or a column (naming the file, the column and the
@@ -267,13 +272,27 @@ def read_recording(prefix: str | Path, direction: int | None = None) -> Recordin
         problem = f"vehicle {int(track[unknown[0]])} is not in {name}_tracksMeta.csv"
         raise RecordingError(tracks_path, "id", unknown[0] + 1, problem)
     row_states, lane_markings = _in_world_frame(tracks_path, rows, vehicles.direction, markings)
-    slot_of = {int(i): k for k, i in enumerate(vehicles.ids)}
-    mine = np.array([int(i) in slot_of for i in track], dtype=bool)
     first = int(frame.min())
-    frames = np.arange(first, int(frame.max()) + 1)
+    mine = np.isin(track, vehicles.ids)
+    if window is not None:
+        start, end = window
+        if not (0.0 <= start < end):
+            raise ValueError(f"window = {window!r} is not allowed; expected 0 <= start < end (s)")
+        mine &= (frame >= first + start * frame_rate) & (frame <= first + end * frame_rate)
+    kept = np.isin(vehicles.ids, track[mine])
+    vehicles = vehicles._replace(
+        ids=vehicles.ids[kept],
+        is_truck=vehicles.is_truck[kept],
+        length=vehicles.length[kept],
+        width=vehicles.width[kept],
+    )
+    slot_of = {int(i): k for k, i in enumerate(vehicles.ids)}
+    if not mine.any():
+        raise RecordingError(tracks_path, "frame", None, f"no frame in the window {window!r}")
+    frames = np.arange(int(frame[mine].min()), int(frame[mine].max()) + 1)
     states = np.full((len(frames), len(slot_of), 4), np.nan)
     present = np.zeros((len(frames), len(slot_of)), dtype=bool)
-    at = frame[mine] - first
+    at = frame[mine] - frames[0]
     slots = np.array([slot_of[int(i)] for i in track[mine]], dtype=np.int64)
     states[at, slots] = row_states[mine]
     present[at, slots] = True
@@ -287,7 +306,7 @@ def read_recording(prefix: str | Path, direction: int | None = None) -> Recordin
         is_truck=vehicles.is_truck,
         length=vehicles.length,
         width=vehicles.width,
-        time=(frames - first) / frame_rate,
+        time=(frames - first) / frame_rate,  # from the recording's first frame
         states=states,
         present=present,
     )
