@@ -205,3 +205,32 @@ def test_a_window_keeps_its_frames_and_the_vehicles_in_them(tmp_path):
     np.testing.assert_array_equal(beyond.track_ids, [4])
     with pytest.raises(RecordingError, match="no frame in the window"):
         read_recording(prefix, direction=1, window=(5.0, 6.0))
+
+
+def test_judge_gives_each_predictors_errors_on_a_recording(tmp_path, capsys):
+    """``judge --recording``: cars that hold their speed and lane are predicted exactly by
+    constant velocity (ADE 0) and closely by the model predictor, whose drivers are fitted
+    from their tracks; a bad recording exits with code 2 and writes nothing."""
+    import json
+
+    from coupling.cli import main
+
+    y = LOWER[0] + 1.5 * LANE
+    cars = [
+        Vehicle(1, "Truck", 2, 16.0, 2.5, x0=60.0, y0=y, vx=22.0, frames=250),
+        Vehicle(2, "Car", 2, 4.5, 1.8, x0=95.0, y0=y, vx=22.0, frames=250),
+        Vehicle(3, "Car", 2, 4.5, 1.8, x0=70.0, y0=LOWER[0] + 0.5 * LANE, vx=25.0, frames=250),
+    ]
+    prefix = write_highd(tmp_path, "11", cars)
+    out = tmp_path / "judge.json"
+    assert main(["judge", "--recording", str(prefix), "--out", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    assert figures["vehicle"] == 1 and figures["samples"] > 0 and figures["cars"] > 0
+    assert figures["errors"]["constant velocity"]["ade_m"] == pytest.approx(0.0, abs=1e-6)
+    assert set(figures["errors"]) == {"constant velocity", "model", "learned"}
+    assert figures["errors"]["model"]["fde_m"] < 1.0
+    (tmp_path / "11_tracks.csv").write_text("frame,id\n1,1\n")
+    bad = tmp_path / "bad.json"
+    assert main(["judge", "--recording", str(prefix), "--out", str(bad)]) == 2
+    assert "11_tracks.csv, column 'x': missing" in capsys.readouterr().err
+    assert not bad.exists()

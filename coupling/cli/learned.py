@@ -85,7 +85,60 @@ def _train(args: argparse.Namespace) -> Callable[[], int]:
     return run
 
 
+def _window(text: str) -> tuple[float, float]:
+    """``START:END`` in s (argparse type)."""
+    start, colon, end = text.partition(":")
+    try:
+        window = (float(start), float(end))
+    except ValueError:
+        window = None
+    if not colon or window is None or not (0.0 <= window[0] < window[1]):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in s, 0 <= START < END")
+    return window
+
+
+def _judge_recording(args: argparse.Namespace) -> Callable[[], int]:
+    from marl_highway.recordings import RecordingError, read_recording
+
+    if args.figure is not None:
+        raise UsageError(
+            "argument --figure: draws a held-out dataset's merge; not with --recording"
+        )
+    check_file("--out", args.out)
+    try:  # refused before anything is written: a missing file or column, a bad value
+        read_recording(args.recording, window=args.window)
+    except RecordingError as error:
+        raise UsageError(f"argument --recording: {error}") from None
+
+    def run() -> int:
+        from coupling.learned import LearnedPredictor
+        from coupling.recorded import judge_recording
+
+        config = marl_highway.make_config()
+        weights = args.weights
+        learned = LearnedPredictor(config) if weights is None else LearnedPredictor(config, weights)
+        try:
+            figures = judge_recording(
+                args.recording, config, args.vehicle, args.window, learned=learned
+            )
+        except ValueError as error:
+            raise UsageError(f"argument --vehicle: {error}") from None
+        figures["command"] = shlex.join(["marl-highway", *args.argv])
+        Path(args.out).write_text(json.dumps(figures, indent=2) + "\n")
+        for name, error in figures["errors"].items():
+            print(f"{name:24s} ADE {error['ade_m']:.3f} m, FDE {error['fde_m']:.3f} m")
+        return 0
+
+    return run
+
+
 def _judge(args: argparse.Namespace) -> Callable[[], int]:
+    if (args.dataset is None) == (args.recording is None):
+        raise UsageError("argument --dataset / --recording: expected exactly one of them")
+    if args.recording is not None:
+        return _judge_recording(args)
+    if args.vehicle is not None or args.window is not None:
+        raise UsageError("argument --vehicle / --window: only with --recording")
     if not (Path(args.dataset) / "shards").is_dir():
         raise UsageError(f"argument --dataset: {args.dataset!r} holds no shards/")
     check_file("--out", args.out)
@@ -146,8 +199,22 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
     add_integer(train, "--seed", 0, "seed", 0)
     train.set_defaults(handler=_train)
 
-    judge = commands.add_parser("judge", help="the learned predictor's open-loop errors")
-    judge.add_argument("--dataset", required=True, help="held-out scenarios (marl-highway dataset)")
+    judge = commands.add_parser(
+        "judge", help="the predictors' open-loop errors on held-out scenarios or a recording"
+    )
+    judge.add_argument("--dataset", help="held-out scenarios (marl-highway dataset)")
+    judge.add_argument(
+        "--recording",
+        metavar="DIR/XX",
+        help="a highD recording (the prefix of its three files): every predictor on its cars, "
+        "conditioned on a recorded truck's future (docs/recorded.md)",
+    )
+    judge.add_argument(
+        "--vehicle", type=integer(0), default=None, help="with --recording: the truck's track id"
+    )
+    judge.add_argument(
+        "--window", type=_window, default=None, help="with --recording: START:END in s"
+    )
     judge.add_argument(
         "--weights", default=None, help="weights file (default: the shipped weights)"
     )

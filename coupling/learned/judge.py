@@ -27,19 +27,17 @@ def _laid_out(prediction, num_cars: int, horizon: int) -> np.ndarray:
     return positions
 
 
-def judge(data: dict[str, np.ndarray], config: EnvConfig, learned: LearnedPredictor,
-          noise_seed: int = 0) -> dict[str, Any]:  # fmt: skip
-    """Open-loop figures on ``data`` (``dataset.load_dataset`` of held-out scenarios)."""
-    samples, horizon = data["kind"].shape[0], data["plan_inputs"].shape[1]
+def displacement_errors(
+    data: dict[str, np.ndarray], predictors: dict[str, Any]
+) -> tuple[dict[str, dict[str, float]], dict[str, list], dict[str, np.ndarray]]:
+    """Each predictor's open-loop errors on ``data`` (``observation (S, K + 1, F)``,
+    ``plan_states (S, N + 1, 5)``, ``plan_inputs (S, N, 2)``, ``future_states (S, N + 1, M,
+    4)`` by roster slot ``1 .. M``, ``valid (S, M)``): per predictor its ADE (mean over the
+    horizon's stages and the valid cars of the distance to the truth, m), FDE (at the
+    horizon's end) and FDE's 90th percentile; the per-sample ADE arrays; and each sample's
+    predicted end ``x`` ``(S, M)``."""
+    samples, horizon = data["plan_inputs"].shape[:2]
     num_cars = data["valid"].shape[1]
-    predictors: dict[str, Any] = {
-        "learned": learned,
-        "constant velocity": ConstantVelocityPredictor(config.dt),
-    }
-    for sigma in SIGMAS:
-        model = ModelPredictor(config, sigma=sigma)
-        model.reset(seed=noise_seed)
-        predictors[f"model, sigma {sigma:g}"] = model
     truth = data["future_states"][..., :2]  # (S, N + 1, M, 2)
     valid = data["valid"]
     errors: dict[str, list] = {name: [] for name in predictors}
@@ -56,18 +54,39 @@ def judge(data: dict[str, np.ndarray], config: EnvConfig, learned: LearnedPredic
             finals[name].append(distance[-1])
             end_x[s] = positions[-1, :, 0]
         ends[name] = end_x
-    figures: dict[str, Any] = {"samples": int(samples), "cars": int(valid.sum()), "errors": {}}
+    figures = {}
+    for name in predictors:
+        ade = np.concatenate(errors[name])
+        fde = np.concatenate(finals[name])
+        figures[name] = {"ade_m": float(np.mean(ade)), "fde_m": float(np.mean(fde)),
+                         "fde_p90_m": float(np.percentile(fde, 90))}  # fmt: skip
+    return figures, errors, ends
+
+
+def judge(data: dict[str, np.ndarray], config: EnvConfig, learned: LearnedPredictor,
+          noise_seed: int = 0) -> dict[str, Any]:  # fmt: skip
+    """Open-loop figures on ``data`` (``dataset.load_dataset`` of held-out scenarios)."""
+    predictors: dict[str, Any] = {
+        "learned": learned,
+        "constant velocity": ConstantVelocityPredictor(config.dt),
+    }
+    for sigma in SIGMAS:
+        model = ModelPredictor(config, sigma=sigma)
+        model.reset(seed=noise_seed)
+        predictors[f"model, sigma {sigma:g}"] = model
+    errors_by_name, errors, ends = displacement_errors(data, predictors)
+    valid = data["valid"]
+    figures: dict[str, Any] = {
+        "samples": int(data["plan_inputs"].shape[0]),
+        "cars": int(valid.sum()),
+        "errors": errors_by_name,
+    }
     seeds = data["seed"]
     figures["learned_ade_per_seed"] = {
         str(int(seed)): float(np.mean(np.concatenate(
             [e for e, s in zip(errors["learned"], seeds, strict=True) if s == seed])))
         for seed in np.unique(seeds)
     }  # fmt: skip
-    for name in predictors:
-        ade = np.concatenate(errors[name])
-        fde = np.concatenate(finals[name])
-        figures["errors"][name] = {"ade_m": float(np.mean(ade)), "fde_m": float(np.mean(fde)),
-                                   "fde_p90_m": float(np.percentile(fde, 90))}  # fmt: skip
     figures["sensitivity"] = sensitivity(data, ends["learned"])
     return figures
 

@@ -62,6 +62,16 @@ def fit_drivers(recording: Recording, defaults: DriverParams) -> np.ndarray:
     return drivers
 
 
+def recording_config(recording: Recording, config: EnvConfig) -> EnvConfig:
+    """``config`` on the recording's road: its number of lanes and their mean width."""
+    road = replace(
+        config.road,
+        num_lanes=recording.num_lanes,
+        lane_width=float(np.mean(np.diff(recording.lane_markings))),
+    )
+    return replace(config, road=road)
+
+
 def truck_states(box_states: np.ndarray, config: EnvConfig) -> np.ndarray:
     """``(..., 5)`` ``[p_x, p_y, v_x, theta_1, theta_2]`` of the env's truck whose box centre
     follows the recorded ``box_states`` ``(..., 4)`` ``[p_x, p_y, v, theta]``: the joint
@@ -107,11 +117,7 @@ def recorded_world(
     width = np.concatenate([[spec.width], recording.width[order][1:]])
     car = config.car
     count = len(order)
-    road = replace(
-        config.road,
-        num_lanes=recording.num_lanes,
-        lane_width=float(np.mean(np.diff(recording.lane_markings))),
-    )
+    road = recording_config(recording, config).road
     driver = drivers[order].copy()
     driver[0] = 0.0
     driver[0, DRIVER["desired_speed"]] = spec.reference_speed

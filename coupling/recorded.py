@@ -1,0 +1,129 @@
+"""The predictors judged on recorded traffic (``marl-highway judge --recording``): open-loop
+ADE / FDE of each predictor on the recorded cars around a recorded truck, conditioned on
+that truck's recorded future as the plan.
+
+Every ``stride`` env steps of the window at which the truck is recorded over the whole
+horizon, the truck's observation of the ``World`` at that time
+(``marl_highway.recordings.recorded_world``: the truck in the planning truck's slot, its
+nearest ``neighbours`` cars observed, their drivers fitted from their tracks) is the
+history, the truck's recorded states over the horizon the plan (``plan_inputs`` from its
+speed and heading changes), and the cars' recorded positions the truth; a car counts where
+it is recorded over the whole horizon.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coupling.learned.judge import displacement_errors
+from coupling.predictors import ConstantVelocityPredictor, ModelPredictor
+from marl_highway.config import EnvConfig
+from marl_highway.drivers import DriverParams
+from marl_highway.recordings import Recording, fit_drivers, read_recording, recorded_world
+from marl_highway.recordings.scene import recording_config, truck_states
+from marl_highway.world import OBS, observe
+
+UNFITTED = DriverParams(30.0, 1.5, 2.0, 1.0, 1.5, 0.5)
+"""What a track cannot tell of a recorded driver (jam distance 2 m, maximum acceleration
+1 m/s^2, comfortable deceleration 1.5 m/s^2, cooperativeness 0.5; the desired speed and
+time headway are fitted)."""
+
+
+def plan_inputs(states: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """``(N, 2)`` ``[delta, a]`` of the truck along ``states (N + 1, 5)``: the acceleration
+    from the speed's change over each step, the steering from the heading's
+    (``theta_1' = v tan(delta) / l_1``)."""
+    dt, l1 = config.dt, config.truck.l1
+    speed = np.maximum(states[:-1, 2], 0.1)
+    turn = np.diff(np.unwrap(states[:, 3])) / dt
+    return np.stack([np.arctan(turn * l1 / speed), np.diff(states[:, 2]) / dt], axis=-1)
+
+
+def recording_samples(
+    recording: Recording,
+    truck: int,
+    config: EnvConfig,
+    horizon: int,
+    stride: int = 5,
+    neighbours: int = 10,
+) -> dict[str, np.ndarray]:
+    """The samples of the module docstring from ``recording`` (already at ``config.dt``)
+    around its vehicle column ``truck``: arrays as ``coupling.learned.judge`` reads them,
+    the cars laid out by roster slot ``1 ..`` (the recording's other vehicles)."""
+    drivers = fit_drivers(recording, UNFITTED)
+    others = np.array([v for v in range(len(recording.track_ids)) if v != truck])
+    fields: dict[str, list] = {k: [] for k in ("observation", "plan_states", "plan_inputs",
+                                              "future_states", "valid", "index")}  # fmt: skip
+    for index in range(0, len(recording.time) - horizon, stride):
+        future = slice(index, index + horizon + 1)
+        if not recording.present[future, truck].all():
+            continue
+        world = recorded_world(recording, index, truck, config, drivers)
+        observation = observe(world, 0, neighbours=neighbours)
+        plan = truck_states(recording.states[future, truck], config)
+        seen = observation[1:, OBS["present"]] > 0
+        valid = np.zeros(len(others), dtype=bool)
+        slots = observation[1:, OBS["slot"]][seen].astype(np.int64)
+        valid[slots - 1] = recording.present[future][:, others[slots - 1]].all(axis=0)
+        fields["observation"].append(observation)
+        fields["plan_states"].append(plan)
+        fields["plan_inputs"].append(plan_inputs(plan, config))
+        fields["future_states"].append(np.nan_to_num(recording.states[future][:, others]))
+        fields["valid"].append(valid)
+        fields["index"].append(index)
+    if not fields["index"]:
+        raise ValueError(
+            f"vehicle {int(recording.track_ids[truck])} is recorded over no full horizon "
+            f"({horizon * config.dt:g} s) of recording {recording.name!r}"
+        )
+    return {name: np.asarray(values) for name, values in fields.items()}
+
+
+def judge_recording(
+    prefix: str | Path,
+    config: EnvConfig,
+    vehicle: int | None = None,
+    window: tuple[float, float] | None = None,
+    stride: int = 5,
+    horizon: int = 30,
+    learned: Any = None,
+) -> dict[str, Any]:
+    """Open-loop ADE / FDE (m) of constant velocity, the model predictor (sigma 0, the fitted
+    drivers) and ``learned`` (when given) on recording ``prefix`` around the recorded truck
+    ``vehicle`` (its track id; default the first truck), over ``window`` (s), conditioned on
+    the truck's recorded future. Raises ``ValueError`` naming what is missing."""
+    recording = read_recording(prefix, window=window)
+    if vehicle is None:
+        trucks = np.flatnonzero(recording.is_truck)
+        if not trucks.size:
+            raise ValueError(f"recording {recording.name!r} has no truck in this direction")
+        column = int(trucks[0])
+    else:
+        matches = np.flatnonzero(recording.track_ids == vehicle)
+        if not matches.size:
+            raise ValueError(
+                f"vehicle = {vehicle!r} is not in recording {recording.name!r} (direction "
+                f"{recording.direction}); expected one of its track ids"
+            )
+        column = int(matches[0])
+    config = recording_config(recording, config)
+    at_env_rate = recording.resampled(config.dt)
+    data = recording_samples(at_env_rate, column, config, horizon, stride)
+    predictors: dict[str, Any] = {
+        "constant velocity": ConstantVelocityPredictor(config.dt),
+        "model": ModelPredictor(config, sigma=0.0),
+    }
+    if learned is not None:
+        predictors["learned"] = learned
+    errors, _, _ = displacement_errors(data, predictors)
+    return {
+        "recording": str(prefix),
+        "vehicle": int(recording.track_ids[column]),
+        "direction": recording.direction,
+        "samples": int(data["index"].shape[0]),
+        "cars": int(data["valid"].sum()),
+        "errors": errors,
+    }
