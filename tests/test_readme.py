@@ -89,3 +89,18 @@ def test_the_readmes_table_i_figures_are_the_committed_runs():
     (dc_mean, dc_median), (pp_mean, pp_median) = times["dc-mpc"], times["pp-dmpc"]
     assert f"means {dc_mean:.1f} s for DC-MPC and {pp_mean:.1f} s for PP-DMPC" in text
     assert f"medians {dc_median:.1f} / {pp_median:.1f} s" in text
+
+
+SUITE = RESULTS / "suite"
+
+
+@pytest.mark.skipif(not (SUITE / "table.md").exists(), reason="no committed suite")
+def test_the_readmes_suite_table_is_the_committed_suites_headline():
+    """The README's "Where coupling matters" table is the committed suite's headline table
+    (the top of ``docs/results/suite/table.md``), row for row."""
+    text = " ".join(README.read_text().split())
+    headline = (SUITE / "table.md").read_text().split("\n\n")[0]
+    rows = [line for line in headline.splitlines() if line.startswith("| ") and "---" not in line]
+    assert len(rows) > 1
+    for line in rows:
+        assert " ".join(line.split()) in text, line
