@@ -3,6 +3,8 @@ truck, and is told apart by its goal; the suite's statistics."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -159,7 +161,8 @@ def test_the_committed_suite_was_made_with_the_codes_settings():
 
     stored = json.loads((SUITE / "manifest.json").read_text())
     settings = SuiteSettings(
-        **{k: tuple(v) if isinstance(v, list) else v for k, v in stored["settings"].items()}
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in stored["settings"].items()},
+        scenarios=json.loads((SUITE / "summary.json").read_text())["run"]["scenarios"],
     )
     assert manifest_differences(stored, suite_manifest(settings)) == []
     assert {row["manifest_hash"] for row in read_rows(SUITE)} == {manifest_hash(stored)}
@@ -237,3 +240,16 @@ def test_the_headline_table_gives_each_familys_ladder_in_one_row():
     assert cells[:5] == ["on-ramp", "0.1", "12", "0", "100"]
     assert cells[5].startswith("+20.0 [") and cells[6].startswith("+5.8 [")
     assert cells[7].startswith("+10.0 [") and cells[8].startswith("0.60 [")
+
+
+def test_a_suite_run_is_extended_to_more_seeds_by_resuming_it(tmp_path):
+    from coupling.experiment.suite import SuiteSettings, run_suite
+
+    one = SuiteSettings(
+        families=("on-ramp",), controllers=("keep-lane",), sigmas=(0.1,), scenarios=1
+    )
+    first = run_suite(one, tmp_path)
+    assert first["run"]["episodes_run_now"] == 1 and first["run"]["scenarios"] == 1
+    two = run_suite(replace(one, scenarios=2), tmp_path)
+    assert two["run"]["episodes_run_now"] == 1 and two["run"]["scenarios"] == 2
+    assert two["families"]["on-ramp"]["results"]["keep-lane"]["0.1"]["episodes"] == 2

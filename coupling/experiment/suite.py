@@ -118,12 +118,16 @@ class SuiteSettings:
 
 
 def suite_manifest(settings: SuiteSettings) -> dict[str, Any]:
-    """Every setting that changes a row: the suite's, each family's full env configuration,
-    the code's configuration defaults and the package version."""
+    """Every setting that changes a row: the suite's (but the number of scenarios, which
+    changes no row: a run is extended to more seeds by resuming it with a larger
+    ``scenarios``), each family's full env configuration, the code's configuration defaults
+    and the package version."""
     defaults = code_defaults(settings_tuning(settings.settings))
+    recorded = asdict(settings)
+    del recorded["scenarios"]
     return {
         "experiment": "suite",
-        "settings": asdict(settings),
+        "settings": recorded,
         "env": {f: asdict(marl_highway.make_config(family=f)) for f in settings.families},
         "defaults": defaults,
         "defaults_hash": manifest_hash(defaults),
@@ -338,6 +342,7 @@ def run_suite(
         "manifest_hash": manifest_hash(manifest),
     }
     summary["run"], summary["invocations"] = run_record(out / "summary.json", record, overwrite)
+    summary["run"]["scenarios"] = settings.scenarios  # of now: a resume may extend the run
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     ordered = sorted(rows, key=lambda r: (r["family"], r["controller"], r["sigma"], r["seed"]))
     write_csv(ordered, out / "episodes.csv", TableIRow, [("family", lambda r: r["family"])])
