@@ -341,3 +341,21 @@ def test_an_unreachable_ray_address_fails_at_once_naming_it_and_writes_nothing(t
     assert not out.exists()
     assert main(["evaluate", "--address", "127.0.0.1:1", "--out", str(out)]) == 2  # local backend
     assert "is not allowed with --backend local" in capsys.readouterr().err
+
+
+def test_an_interrupted_suite_says_what_it_kept_and_how_to_resume(tmp_path):
+    out = tmp_path / "suite"
+    suite = [sys.executable, "-m", "coupling.cli", "suite", "--families", "on-ramp",
+             "--controllers", "keep-lane", "--sigmas", "0.1", "--scenarios", "40", "--out",
+             str(out)]  # fmt: skip
+    process = subprocess.Popen(suite, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while not read_rows(out) and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 143, stderr
+    recorded = len(read_rows(out))
+    assert f"interrupted by SIGTERM: {recorded} of 40 episodes recorded in {out}" in stderr
+    assert "resume with: marl-highway suite --families on-ramp" in stderr
+    assert "Traceback" not in stderr

@@ -95,6 +95,18 @@ def _resume_command(argv: Sequence[str]) -> str:
     return shlex.join(["marl-highway", *kept])
 
 
+def interrupted(stop: Interrupted, out: str, argv: Sequence[str]) -> int:
+    """Say what an interrupted run kept and how to resume it; its exit code (130 / 143)."""
+    name = "SIGINT" if stop.exit_code == 130 else "SIGTERM"
+    print(
+        f"marl-highway: interrupted by {name}: {stop.recorded} of {stop.total} episodes "
+        f"recorded in {out}; resume with: {_resume_command(argv)}",
+        file=sys.stderr,
+        flush=True,
+    )
+    return stop.exit_code
+
+
 def _evaluate(args: argparse.Namespace) -> Callable[[], int]:
     predictor = args.predictor or SWEEP.predictor
     predictor_controllers = [c for c in args.controllers if c.partition("@")[0] in USES_PREDICTOR]
@@ -174,14 +186,7 @@ def _run_sweep(args: argparse.Namespace, settings: SweepSettings, total: int) ->
         ) from None
     except Interrupted as stop:
         progress.close()
-        name = "SIGINT" if stop.exit_code == 130 else "SIGTERM"
-        print(
-            f"marl-highway: interrupted by {name}: {stop.recorded} of {stop.total} episodes "
-            f"recorded in {args.out}; resume with: {_resume_command(argv)}",
-            file=sys.stderr,
-            flush=True,
-        )
-        return stop.exit_code
+        return interrupted(stop, args.out, argv)
     finally:
         progress.close()
     run = summary["invocations"][-1]

@@ -17,10 +17,10 @@ from coupling.cli.arguments import (
     numbers,
     settings_differ,
 )
-from coupling.cli.evaluate import Progress
+from coupling.cli.evaluate import Progress, interrupted
 from coupling.experiment.suite import SuiteSettings, run_suite, table_i_rows
 from marl_highway.config import FAMILY_NAMES
-from marl_highway.evaluation import SettingsMismatch
+from marl_highway.evaluation import Interrupted, SettingsMismatch
 
 SUITE = SuiteSettings()
 """``marl-highway suite``'s defaults: the settings dataclass's."""
@@ -59,6 +59,9 @@ def _suite(args: argparse.Namespace) -> Callable[[], int]:
             )
         except SettingsMismatch as error:
             raise settings_differ(args.out, error.differences) from None
+        except Interrupted as stop:
+            progress.close()
+            return interrupted(stop, args.out, args.argv)
         finally:
             progress.close()
         print(summary["table"], end="")
