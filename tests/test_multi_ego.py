@@ -340,7 +340,13 @@ def test_with_broadcast_a_truck_predicts_the_other_on_its_previous_plan_shifted_
             np.testing.assert_array_equal(
                 second.predictor.other_trucks.trajectories[0][:HORIZON], expected
             )
-            for report in second.diagnostics.controllers.values():
+            solved = [
+                report
+                for report in second.diagnostics.controllers.values()
+                if report.status != "not solved"  # a controller that could not win has none
+            ]
+            assert solved
+            for report in solved:
                 prediction = report.prediction
                 row = int(np.flatnonzero(prediction.slots == 0)[0])
                 np.testing.assert_array_equal(prediction.states[:HORIZON, row], expected[:, :4])
