@@ -267,10 +267,10 @@ def read_recording(
     rows = _rows(tracks_path, TRACKS)
     frame = _number(tracks_path, rows, "frame", int)
     track = _number(tracks_path, rows, "id", int)
-    unknown = [k for k, i in enumerate(track.tolist()) if i not in vehicles.all_ids]
-    if unknown:
+    unknown = np.flatnonzero(~np.isin(track, np.fromiter(vehicles.all_ids, np.int64)))
+    if unknown.size:
         problem = f"vehicle {int(track[unknown[0]])} is not in {name}_tracksMeta.csv"
-        raise RecordingError(tracks_path, "id", unknown[0] + 1, problem)
+        raise RecordingError(tracks_path, "id", int(unknown[0]) + 1, problem)
     row_states, lane_markings = _in_world_frame(tracks_path, rows, vehicles.direction, markings)
     first = int(frame.min())
     mine = np.isin(track, vehicles.ids)
@@ -286,14 +286,14 @@ def read_recording(
         length=vehicles.length[kept],
         width=vehicles.width[kept],
     )
-    slot_of = {int(i): k for k, i in enumerate(vehicles.ids)}
     if not mine.any():
         raise RecordingError(tracks_path, "frame", None, f"no frame in the window {window!r}")
     frames = np.arange(int(frame[mine].min()), int(frame[mine].max()) + 1)
-    states = np.full((len(frames), len(slot_of), 4), np.nan)
-    present = np.zeros((len(frames), len(slot_of)), dtype=bool)
+    states = np.full((len(frames), len(vehicles.ids), 4), np.nan)
+    present = np.zeros((len(frames), len(vehicles.ids)), dtype=bool)
     at = frame[mine] - frames[0]
-    slots = np.array([slot_of[int(i)] for i in track[mine]], dtype=np.int64)
+    order = np.argsort(vehicles.ids)
+    slots = order[np.searchsorted(vehicles.ids, track[mine], sorter=order)]
     states[at, slots] = row_states[mine]
     present[at, slots] = True
     return Recording(
