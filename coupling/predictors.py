@@ -169,6 +169,13 @@ class PolicyPredictor:
     which gives the same numbers to rounding.
 
     ``config`` must be the env's configuration (road, limits, observation layout, ``dt``).
+
+    Where the truck's observation carries no drivers (``EnvConfig.truck_observes_drivers``
+    False), the cars are rolled with ``drivers`` (``(V, 6)`` float64 by roster slot, in
+    ``DRIVER_FIELDS`` order: an oracle's knowledge of the scenario, as
+    ``coupling.experiment`` gives the exact predictor) or, without them, every car with the
+    population's mean driver (``DriverDistribution.expected``): the law known, the driver
+    not.
     """
 
     def __init__(
@@ -176,11 +183,32 @@ class PolicyPredictor:
         config: EnvConfig,
         policies: Mapping[str, Any] | None = None,
         reference: bool = False,
+        drivers: np.ndarray | None = None,
     ) -> None:
         self.config = config
         self.policies = dict(policies or {})
         self.default_policy = CooperativeIDMPolicy(road=config.road)
         self.reference = reference
+        self.drivers = None if drivers is None else np.asarray(drivers, dtype=np.float64)
+        if self.drivers is not None and self.drivers.shape != (config.num_vehicles, 6):
+            raise ValueError(
+                f"PolicyPredictor: drivers has shape {self.drivers.shape}; expected "
+                f"({config.num_vehicles}, 6), one driver row per roster slot"
+            )
+        self.population_driver = config.drivers.expected(config.truck.reference_speed)
+
+    def fill_drivers(self, world: World) -> None:
+        """Give the cars of ``world`` whose drivers the observation hid (all-zero rows) the
+        known ``drivers`` or the population's mean driver; in place."""
+        hidden = world.alive & ~world.driver.any(axis=1)
+        hidden[: world.num_trucks] = False
+        if not hidden.any():
+            return
+        if self.drivers is None:
+            world.driver[hidden] = self.population_driver
+        else:
+            slots = np.flatnonzero(hidden)
+            world.driver[slots] = self.drivers[slots]
 
     def reset(self, seed: int | None = None) -> None:
         """Stateless apart from subclasses' noise."""
@@ -239,6 +267,8 @@ class PolicyPredictor:
         observation = np.asarray(history)[-1]
         rows = surrounding_rows(observation)
         world = world_from_observation(observation, self.config)
+        if not self.config.truck_observes_drivers:
+            self.fill_drivers(world)
         all_slots = rows[:, OBS["slot"]].astype(np.int64)
         horizon = ego_plan.horizon
         # other trucks are planners, not cars: without a trajectory for them, they keep

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from coupling.exchange import TRUCK_PREDICTIONS, OtherTrucks, PlanExchange
 from coupling.predictors import (
     DEFAULT_SIGMA,
@@ -93,10 +95,14 @@ def make_predictor(
     sigma: float = DEFAULT_SIGMA,
     car_policies: dict[str, Any] | None = None,
     tuning: Tuning | None = None,
+    known_drivers: np.ndarray | None = None,
 ):
     """The predictor called ``name`` (see ``PREDICTORS``) for the env ``config``; ``model``
     and ``policy`` roll ``car_policies`` (agent id -> policy; default cooperative IDM with
-    ``tuning.idm``), ``model`` draws its noise as ``tuning.predictor`` says."""
+    ``tuning.idm``), ``model`` draws its noise as ``tuning.predictor`` says. Where the
+    truck does not observe the drivers, ``policy`` rolls the cars with ``known_drivers``
+    (``(V, 6)`` by roster slot: the exact predictor's knowledge of the scenario; None: the
+    population's mean driver, as ``model`` always does)."""
     check_choice("", "predictor", name, PREDICTORS)
     tuning = Tuning() if tuning is None else tuning
     if car_policies is None:
@@ -110,7 +116,7 @@ def make_predictor(
             config, sigma=sigma, policies=car_policies, noise_draws=tuning.predictor.noise_draws
         )
     if name == "policy":
-        return PolicyPredictor(config, car_policies)
+        return PolicyPredictor(config, car_policies, drivers=known_drivers)
     if name == "learned":
         from coupling.learned import LearnedPredictor
 
@@ -152,12 +158,14 @@ def make_truck_policy(
     tuning: Tuning | None = None,
     seat: TruckSeat | None = None,
     reports: TruckReports = TruckReports(),
+    known_drivers: np.ndarray | None = None,
 ):
     """The truck's policy called ``name`` (see ``CONTROLLERS``) for the env ``config``;
     every planner and predictor takes ``dt``, limits and costs from ``config``, and its
     tuning from ``tuning`` (default ``Tuning()``). Among several trucks, ``seat`` places
     this one (its agent id, the exchange, how it predicts the others); ``reports`` asks a
-    PP-DMPC truck for diagnostics beyond its steps."""
+    PP-DMPC truck for diagnostics beyond its steps; ``known_drivers`` as in
+    ``make_predictor``."""
     check_choice("", "controller", name, CONTROLLERS)
     tuning = Tuning() if tuning is None else tuning
     if name == "keep-lane":
@@ -165,7 +173,7 @@ def make_truck_policy(
     mpc, decision = tuning.mpc, tuning.decision
     if name == "mpc":
         return MPCTruckPolicy(config, mpc, decision)
-    chosen = make_predictor(predictor, config, sigma, car_policies, tuning)
+    chosen = make_predictor(predictor, config, sigma, car_policies, tuning, known_drivers)
     agent = exchange = None
     if config.num_trucks > 1:
         seat = TruckSeat(agent_name(0, config.num_trucks)) if seat is None else seat
@@ -199,6 +207,7 @@ def make_policies(
     exchange: PlanExchange | None = None,
     tuning: Tuning | None = None,
     reports: TruckReports = TruckReports(),
+    known_drivers: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Every agent's policy: all cars on one shared cooperative IDM (``tuning.idm``), every
     truck on its own ``controller`` (whose ``model`` or ``policy`` predictor rolls that very
@@ -206,7 +215,8 @@ def make_policies(
 
     With several trucks, each predicts the others by ``other_trucks`` (``TRUCK_PREDICTIONS``)
     and they share ``exchange`` (default: a new ``PlanExchange`` with one step of delay), on
-    which each publishes its plans and registers its policy."""
+    which each publishes its plans and registers its policy. ``known_drivers`` as in
+    ``make_predictor``."""
     check_choice("", "other_trucks", other_trucks, TRUCK_PREDICTIONS)
     tuning = Tuning() if tuning is None else tuning
     cars = CooperativeIDMPolicy(road=config.road, config=tuning.idm)
@@ -220,8 +230,9 @@ def make_policies(
     for agent in truck_agents(num_trucks):
         seat = TruckSeat(agent, exchange, other_trucks) if num_trucks > 1 else None
         policies[agent] = make_truck_policy(
-            controller, config, predictor, sigma, car_policies, tuning, seat, reports
-        )
+            controller, config, predictor, sigma, car_policies, tuning, seat, reports,
+            known_drivers,
+        )  # fmt: skip
         if exchange is not None:
             exchange.register(agent, policies[agent])
     return policies

@@ -160,7 +160,14 @@ class RewardConfig:
 TRUCK_START_GAP = 5.0
 """m of bumper gap, at least, between trucks that start in one lane."""
 
-FAMILY_NAMES = ("exit", "on-ramp", "two-lanes", "highway-speed", "two-trucks")
+FAMILY_NAMES = (
+    "exit",
+    "on-ramp",
+    "two-lanes",
+    "highway-speed",
+    "two-trucks",
+    "exit-unknown-drivers",
+)
 """The scenario families (``marl_highway.families.FAMILIES`` holds each one's settings)."""
 
 MAX_TRUCKS = 4

@@ -106,6 +106,19 @@ class DriverDistribution:
             "DriverDistribution", "never_yield_share", self.never_yield_share, minimum=0, maximum=1
         )
 
+    def expected(self, reference_speed: float) -> np.ndarray:
+        """``(6,)`` float64: the law's mean driver in ``DRIVER_FIELDS`` order, ``v0`` in m/s
+        for the truck's ``reference_speed`` m/s: what a predictor that knows the population,
+        not the driver, assumes of every car (``EnvConfig.truck_observes_drivers`` False)."""
+        ranges = self.ranges()
+        mean = ranges.mean(axis=1)
+        mean[DRIVER["desired_speed"]] *= reference_speed
+        low, high = self.cooperativeness
+        share = 0.5 if self.cooperativeness_mean is None else self.cooperativeness_mean
+        cooperativeness = low + (high - low) * share
+        mean[DRIVER["cooperativeness"]] = (1.0 - self.never_yield_share) * cooperativeness
+        return mean
+
     def ranges(self) -> np.ndarray:
         """``(6, 2)`` low and high of each ``DRIVER_FIELDS`` column (``v0`` as a factor)."""
         names = [f.name for f in fields(self)][: len(DRIVER_FIELDS)]

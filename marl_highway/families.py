@@ -92,6 +92,12 @@ FAMILIES: dict[str, Family] = {
                 "own_lane_share": 0.0,
             },
         ),
+        Family(
+            "exit-unknown-drivers",
+            "the exit family with the drivers unknown to the truck: its predictor knows the "
+            "cars' law and the population they are drawn from, not each car's parameters",
+            {"family": "exit-unknown-drivers", "truck_observes_drivers": False},
+        ),
     )
 }
 """Every family by name (``FAMILY_NAMES``, in that order)."""

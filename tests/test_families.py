@@ -18,7 +18,7 @@ from policies.oracle import GapOracle
 
 def test_the_families_are_named_and_the_exit_family_is_the_default_env():
     assert marl_highway.FAMILIES == tuple(FAMILIES) == (
-        "exit", "on-ramp", "two-lanes", "highway-speed", "two-trucks",
+        "exit", "on-ramp", "two-lanes", "highway-speed", "two-trucks", "exit-unknown-drivers",
     )  # fmt: skip
     assert marl_highway.make_config(family="exit") == marl_highway.make_config()
     with pytest.raises(ValueError, match=r"family = 'ring-road' is not allowed"):
@@ -253,3 +253,17 @@ def test_a_suite_run_is_extended_to_more_seeds_by_resuming_it(tmp_path):
     two = run_suite(replace(one, scenarios=2), tmp_path)
     assert two["run"]["episodes_run_now"] == 1 and two["run"]["scenarios"] == 2
     assert two["families"]["on-ramp"]["results"]["keep-lane"]["0.1"]["episodes"] == 2
+
+
+def test_unknown_drivers_change_what_the_truck_sees_not_the_scenario():
+    """``exit-unknown-drivers`` is the exit family's scenarios, seed for seed; only the
+    truck's observation loses the cars' driver columns (cars still see their own)."""
+    known = marl_highway.parallel_env(family="exit")
+    unknown = marl_highway.parallel_env(family="exit-unknown-drivers")
+    seen, _ = known.reset(seed=3)
+    hidden, _ = unknown.reset(seed=3)
+    np.testing.assert_array_equal(known.world.state, unknown.world.state)
+    np.testing.assert_array_equal(known.world.driver, unknown.world.driver)
+    drivers = slice(marl_highway.OBS["desired_speed"], None)
+    assert seen["truck"][1:, drivers].any() and not hidden["truck"][1:, drivers].any()
+    np.testing.assert_array_equal(seen["car_1"], hidden["car_1"])

@@ -217,3 +217,52 @@ def test_per_step_noise_is_the_same_within_a_step_and_new_with_a_new_observation
     a, b = fresh(history, plan), fresh(history, plan)
     assert not np.array_equal(a.states, b.states)
     assert not np.array_equal(first.inputs, later.inputs)
+
+
+def test_the_population_driver_is_the_laws_mean():
+    law = marl_highway.drivers.DriverDistribution()
+    expected = law.expected(reference_speed=10.0)
+    fields = marl_highway.drivers.DRIVER
+    assert expected[fields["desired_speed"]] == pytest.approx(10.0 * (0.95 + 1.1) / 2)
+    assert expected[fields["time_headway"]] == pytest.approx(1.4)
+    assert expected[fields["cooperativeness"]] == pytest.approx(0.5)
+    mixed = marl_highway.drivers.DriverDistribution(
+        cooperativeness=(1.0, 1.0), never_yield_share=0.5
+    )
+    assert mixed.expected(10.0)[fields["cooperativeness"]] == pytest.approx(0.5)
+    beta = marl_highway.drivers.DriverDistribution(cooperativeness_mean=0.8, never_yield_share=0.25)
+    assert beta.expected(10.0)[fields["cooperativeness"]] == pytest.approx(0.75 * 0.8)
+
+
+def test_a_truck_that_does_not_observe_the_drivers_predicts_the_population_driver():
+    """Hidden drivers: the model rolls every car with the law's mean driver; told the
+    scenario's drivers, the exact predictor is the observed-driver prediction again (to the
+    float32 rounding of drivers read from an observation)."""
+    seen = marl_highway.parallel_env(num_cars=10)
+    hidden = marl_highway.parallel_env(num_cars=10, truck_observes_drivers=False)
+    seen_observations, _ = seen.reset(seed=7)
+    hidden_observations, _ = hidden.reset(seed=7)
+    observation = hidden_observations["truck"]
+    assert not observation[1:, marl_highway.OBS["desired_speed"] :].any()
+    plan = lean_right_plan(seen.config, seen_observations["truck"])
+    exact = ModelPredictor(seen.config, sigma=0.0)(seen_observations["truck"][None], plan)
+
+    told = PolicyPredictor(hidden.config, drivers=hidden.world.driver)(observation[None], plan)
+    np.testing.assert_allclose(told.states, exact.states, rtol=0, atol=1e-5)
+
+    blind = ModelPredictor(hidden.config, sigma=0.0)(observation[None], plan)
+    population = seen.world.driver.copy()
+    population[1:] = seen.config.drivers.expected(seen.config.truck.reference_speed)
+    assumed = seen_observations["truck"].copy()
+    assumed[1:, marl_highway.OBS["desired_speed"] :] = population[
+        assumed[1:, marl_highway.OBS["slot"]].astype(int)
+    ]
+    on_population = ModelPredictor(seen.config, sigma=0.0)(assumed[None], plan)
+    np.testing.assert_allclose(blind.states, on_population.states, rtol=0, atol=1e-5)
+    assert np.abs(blind.states - exact.states).max() > 0.01
+
+
+def test_known_drivers_of_the_wrong_shape_are_refused(scene):
+    config, _ = scene
+    with pytest.raises(ValueError, match="drivers has shape"):
+        PolicyPredictor(config, drivers=np.zeros((3, 6)))

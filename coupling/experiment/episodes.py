@@ -144,11 +144,21 @@ class TableIEpisode:
         return marl_highway.parallel_env(**options, render_mode=render_mode)
 
     def policies(
-        self, env: marl_highway.HighwayEnv, task: SweepTask, keep_iterates: bool = False
+        self,
+        env: marl_highway.HighwayEnv,
+        task: SweepTask,
+        keep_iterates: bool = False,
+        options: dict | None = None,
     ) -> dict[str, Any]:
-        """Every agent's policy for ``task`` in ``env``; with ``keep_iterates`` PP-DMPC trucks
-        keep every Algorithm 1 iterate (pictures only: iterates cost memory, not results)."""
+        """Every agent's policy for ``task`` in ``env`` (reset with ``options``); with
+        ``keep_iterates`` PP-DMPC trucks keep every Algorithm 1 iterate (pictures only:
+        iterates cost memory, not results). Where the truck does not observe the drivers,
+        the exact predictor (``policy``) is told the scenario's: it is the oracle."""
         controller, predictor = split_controller(task.controller, self.predictor)
+        known_drivers = None
+        if (predictor or self.predictor) == "policy" and not env.config.truck_observes_drivers:
+            env.reset(seed=task.seed, options=options)
+            known_drivers = env.world.driver.copy()
         reports = TruckReports(
             keep_iterates=keep_iterates,
             measure_noise_floor=self.measure_noise_floor and env.config.num_trucks == 1,
@@ -161,6 +171,7 @@ class TableIEpisode:
             other_trucks=task.exchange or "constant-velocity",
             tuning=self.tuning,
             reports=reports,
+            known_drivers=known_drivers,
         )
 
     def play(
@@ -171,7 +182,9 @@ class TableIEpisode:
         (``coupling.overlays``)."""
         kinds = check_overlays(overlays)
         env = self.make_env("rgb_array" if record_frames else None, task.family)
-        policies = self.policies(env, task, keep_iterates="iterates" in kinds)
+        verification = self.verification(env, task.seed)
+        options = None if verification is None else {"scenario_attempt": verification.attempt}
+        policies = self.policies(env, task, keep_iterates="iterates" in kinds, options=options)
         trucks = [policies[agent] for agent in env.truck_agents]
 
         def on_road() -> list:
@@ -181,14 +194,13 @@ class TableIEpisode:
             alive = env.world.alive
             return [truck if alive[slot] else None for slot, truck in enumerate(trucks)]
 
-        verification = self.verification(env, task.seed)
         result = marl_highway.run_episode(
             env,
             policies,
             seed=task.seed,
             record_frames=record_frames,
             overlays=(lambda: trucks_overlays(on_road(), kinds)) if kinds else None,
-            options=None if verification is None else {"scenario_attempt": verification.attempt},
+            options=options,
         )
         return Played(result, policies, env, verification)
 
