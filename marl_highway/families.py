@@ -31,6 +31,16 @@ class Family:
     settings: dict[str, object] = field(default_factory=dict)
 
 
+ON_RAMP: dict[str, object] = {
+    "num_lanes": 2,
+    "goal_lane": 1,
+    "truck_lane": 0,
+    "exit_position": 250.0,
+    "target_lane_share": 1.0,
+    "own_lane_share": 0.0,
+}
+"""The on-ramp's road and traffic layout, which its variants share."""
+
 FAMILIES: dict[str, Family] = {
     family.name: family
     for family in (
@@ -43,15 +53,7 @@ FAMILIES: dict[str, Family] = {
         Family(
             "on-ramp",
             "the truck on a 250 m acceleration lane that ends merges left into one dense lane",
-            {
-                "family": "on-ramp",
-                "num_lanes": 2,
-                "goal_lane": 1,
-                "truck_lane": 0,
-                "exit_position": 250.0,
-                "target_lane_share": 1.0,
-                "own_lane_share": 0.0,
-            },
+            {**ON_RAMP, "family": "on-ramp"},
         ),
         Family(
             "two-lanes",
@@ -97,6 +99,18 @@ FAMILIES: dict[str, Family] = {
             "the exit family with the drivers unknown to the truck: its predictor knows the "
             "cars' law and the population they are drawn from, not each car's parameters",
             {"family": "exit-unknown-drivers", "truck_observes_drivers": False},
+        ),
+        Family(
+            "on-ramp-unknown-drivers",
+            "the on-ramp in Bouton et al.'s mixed traffic: half the cars never yield, the "
+            "others always do, and the truck does not know which",
+            {
+                **ON_RAMP,
+                "family": "on-ramp-unknown-drivers",
+                "cooperativeness": (1.0, 1.0),
+                "never_yield_share": 0.5,
+                "truck_observes_drivers": False,
+            },
         ),
     )
 }

@@ -19,6 +19,7 @@ from policies.oracle import GapOracle
 def test_the_families_are_named_and_the_exit_family_is_the_default_env():
     assert marl_highway.FAMILIES == tuple(FAMILIES) == (
         "exit", "on-ramp", "two-lanes", "highway-speed", "two-trucks", "exit-unknown-drivers",
+        "on-ramp-unknown-drivers",
     )  # fmt: skip
     assert marl_highway.make_config(family="exit") == marl_highway.make_config()
     with pytest.raises(ValueError, match=r"family = 'ring-road' is not allowed"):
@@ -267,3 +268,17 @@ def test_unknown_drivers_change_what_the_truck_sees_not_the_scenario():
     drivers = slice(marl_highway.OBS["desired_speed"], None)
     assert seen["truck"][1:, drivers].any() and not hidden["truck"][1:, drivers].any()
     np.testing.assert_array_equal(seen["car_1"], hidden["car_1"])
+
+
+def test_where_the_truck_does_not_observe_the_drivers_only_the_exact_predictor_knows_them():
+    from coupling.experiment.episodes import SweepTask, TableIEpisode
+
+    episode = TableIEpisode()
+    env = episode.make_env(family="exit-unknown-drivers")
+    exact = episode.policies(
+        env, SweepTask("pp-dmpc@policy", None, 2, None, "exit-unknown-drivers")
+    )
+    env.reset(seed=2)
+    np.testing.assert_array_equal(exact["truck"].predictor.drivers, env.world.driver)
+    model = episode.policies(env, SweepTask("pp-dmpc", 0.1, 2, None, "exit-unknown-drivers"))
+    assert model["truck"].predictor.drivers is None
