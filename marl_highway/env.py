@@ -99,7 +99,9 @@ class HighwayEnv(ParallelEnv):
     ======  ==================  =====  ==========================================================
 
     The truck also sees the cars' driver columns when ``truck_observes_drivers`` (the
-    paper's model-based predictor knows the traffic model); otherwise they are zero.
+    paper's model-based predictor knows the traffic model); otherwise they are zero, and
+    the model predictor assumes the population's mean driver for every car (the
+    ``*-unknown-drivers`` families).
     ``world_from_observation`` rebuilds a world from the truck's view. ``state()`` is the
     full-roster table ``(M + K, 18)`` with every driver column, for centralised critics
     (``state_space``).

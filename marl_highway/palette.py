@@ -68,9 +68,28 @@ def vehicle_colours(world: World) -> np.ndarray:
     return colours.astype(np.uint8)
 
 
-def lane_name(lane: int, num_lanes: int, goal_lane: int = 0) -> str:
+GOALS = ("auto", "exit", "lane-end", "position")
+"""What ``exit_position`` is on a drawn road: ``exit`` (an exit beyond lane 0), ``lane-end``
+(an acceleration lane 0 ends there), ``position`` (only a point by which the truck must be
+in the goal lane: a recorded road), or ``auto`` (exit for goal lane 0, else lane-end)."""
+
+
+def resolved_goal(goal: str, goal_lane: int) -> str:
+    """``goal`` (one of ``GOALS``) with ``auto`` resolved for ``goal_lane``."""
+    if goal not in GOALS:
+        raise ValueError(f"goal = {goal!r} is not allowed; expected one of {', '.join(GOALS)}")
+    if goal == "auto":
+        return "exit" if goal_lane == 0 else "lane-end"
+    return goal
+
+
+def lane_name(lane: int, num_lanes: int, goal_lane: int = 0, goal: str = "auto") -> str:
     """A lane as a driver names it: lane 0 is the rightmost, the exit lane, or with a goal
-    lane above it (an on-ramp) the acceleration lane that ends."""
+    lane above it (an on-ramp) the acceleration lane that ends; on a road whose goal is a
+    position (``GOALS``) the lanes keep their plain names and the goal lane says so."""
+    if resolved_goal(goal, goal_lane) == "position":
+        plain = lane_name(lane, num_lanes, 0).replace(" (exit)", "")
+        return f"{plain} (goal)" if lane == goal_lane else plain
     if goal_lane > 0 and lane == 0:
         return "acceleration lane"
     if goal_lane > 0 and lane == goal_lane:

@@ -31,6 +31,7 @@ from marl_highway.palette import (
     cooperativeness_colour,
     font,
     lane_name,
+    resolved_goal,
     vehicle_colours,
 )
 from marl_highway.world import TRUCK, World
@@ -94,18 +95,20 @@ class _View:
         return list(zip(self.column(points[:, 0]), self.row(points[:, 1]), strict=True))
 
 
-def _draw_road(draw: ImageDraw.ImageDraw, world: World, view: _View, verge: float) -> None:
+def _draw_road(
+    draw: ImageDraw.ImageDraw, world: World, view: _View, verge: float, goal: str
+) -> None:
     road = world.road
     draw.rectangle((0, 0, view.width, view.height), fill=VERGE)
     draw.rectangle(
         (0, round(view.row(road.width)), view.width - 1, round(view.row(0.0)) - 1), fill=ASPHALT
     )
     exit_strip = view.columns(road.exit_position, np.inf)
-    if exit_strip is not None and road.goal_lane == 0:  # the exit beyond lane 0, from on
+    if exit_strip is not None and goal == "exit":  # the exit beyond lane 0, from on
         draw.rectangle(
             (exit_strip[0], round(view.row(0.0)), exit_strip[1], view.height - 1), fill=EXIT
         )
-    elif exit_strip is not None:  # an acceleration lane 0 that ends there
+    elif exit_strip is not None and goal == "lane-end":  # an acceleration lane 0 ends there
         top = round(view.row(road.lane_width))
         draw.rectangle((exit_strip[0], top, exit_strip[1], view.height - 1), fill=VERGE)
     if exit_strip is not None:
@@ -200,8 +203,9 @@ def legend_entries(overlays: Sequence[Overlay]) -> list[Overlay]:
     return list(shown.values())
 
 
-def _panel_lines(world: World) -> list[str]:
-    """The panel's text: the time, then each truck's speed, lane and distance to the exit."""
+def _panel_lines(world: World, goal: str) -> list[str]:
+    """The panel's text: the time, then each truck's speed, lane and distance to the exit
+    (``goal``, resolved: ``palette.GOALS``)."""
     road = world.road
     lines = [f"t = {world.time:4.1f} s"]
     for truck in range(world.num_trucks):
@@ -211,9 +215,9 @@ def _panel_lines(world: World) -> list[str]:
             lines.append(f"{name}: off the road (finished)")
             continue
         to_exit = road.exit_position - float(state[0])
-        goal = "exit" if road.goal_lane == 0 else "lane's end"
-        place = f"{goal} in {to_exit:.0f} m" if to_exit > 0 else f"past the {goal}"
-        lane = lane_name(int(road.lane_of(state[1])), road.num_lanes, road.goal_lane)
+        where = {"exit": "exit", "lane-end": "lane's end", "position": "goal position"}[goal]
+        place = f"{where} in {to_exit:.0f} m" if to_exit > 0 else f"past the {where}"
+        lane = lane_name(int(road.lane_of(state[1])), road.num_lanes, road.goal_lane, goal)
         lines.append(f"{name}: {3.6 * state[2]:4.1f} km/h, {lane}, {place}")
     return lines
 
@@ -245,11 +249,12 @@ def _draw_panel(
     overlays: Sequence[Overlay],
     height: int,
     width: int,
+    goal: str,
 ) -> None:
     road, top = world.road, view.height
     text_font = font()
     draw.rectangle((0, top, width - 1, top + height - 1), fill=PANEL)
-    lines = _panel_lines(world)
+    lines = _panel_lines(world, goal)
     if world.num_trucks == 1:
         lines = ["   ".join(lines)]
     for index, line in enumerate(lines):
@@ -291,6 +296,7 @@ def render_frame(
     overlays: Sequence[Overlay] = (),
     panel: bool = True,
     camera_x: float | None = None,
+    goal: str = "auto",
 ) -> np.ndarray:
     """A ``(H, W, 3)`` uint8 image of the road around the followed truck.
 
@@ -301,13 +307,16 @@ def render_frame(
     right lane from ``exit_position`` on (an arrow at the right edge while it is out of
     view). A ``GUTTER`` px column left of the road names the lanes. With ``panel``, the rows
     under the road hold the labels and the legend, which wraps to as many lines as the
-    frame's width needs. ``overlays`` are drawn over the vehicles.
+    frame's width needs. ``overlays`` are drawn over the vehicles. ``goal`` says what
+    ``exit_position`` is (``palette.GOALS``: an exit, a lane's end or a recorded road's
+    goal position, drawn as a post alone).
     """
+    goal = resolved_goal(goal, world.road.goal_lane)
     centre = float(world.state[followed_truck(world), 0]) if camera_x is None else camera_x
     view = _View(world, pixels_per_metre, behind, ahead, verge, centre)
     road_image = Image.new("RGB", (view.width, view.height), VERGE)
     draw = ImageDraw.Draw(road_image)
-    _draw_road(draw, world, view, verge)
+    _draw_road(draw, world, view, verge, goal)
     _draw_vehicles(draw, world, view)
     for overlay in overlays:
         _draw_overlay(draw, view, overlay)
@@ -318,10 +327,10 @@ def render_frame(
     draw = ImageDraw.Draw(image)
     for lane in range(world.road.num_lanes):  # the lanes' names, level with each lane
         middle = view.row((lane + 0.5) * world.road.lane_width)
-        name = lane_name(lane, world.road.num_lanes, world.road.goal_lane)
+        name = lane_name(lane, world.road.num_lanes, world.road.goal_lane, goal)
         draw.text((GUTTER - 6, middle), name, fill=TEXT, font=font(FONT_SIZE - 2), anchor="rm")
     if panel:
-        _draw_panel(draw, world, view, overlays, extra, width)
+        _draw_panel(draw, world, view, overlays, extra, width, goal)
     return np.asarray(image, dtype=np.uint8)
 
 

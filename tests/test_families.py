@@ -147,38 +147,48 @@ def test_the_safety_figures_measure_what_they_say():
     assert figures["time_beside_unyielding_s"] == pytest.approx(config.dt)
 
 
-SUITE = __import__("pathlib").Path(__file__).resolve().parent.parent / "docs" / "results" / "suite"
-needs_committed_suite = pytest.mark.skipif(
-    not (SUITE / "manifest.json").exists(), reason="no committed suite in docs/results/suite"
-)
+RESULTS = __import__("pathlib").Path(__file__).resolve().parent.parent / "docs" / "results"
+SUITE = RESULTS / "suite"
+SUITES = [RESULTS / "suite", RESULTS / "suite-unknown-drivers"]
 
 
-@needs_committed_suite
-def test_the_committed_suite_was_made_with_the_codes_settings():
+@pytest.mark.parametrize("suite", SUITES, ids=lambda path: path.name)
+def test_the_committed_suite_was_made_with_the_codes_settings(suite):
     import json
 
     from coupling.experiment.suite import SuiteSettings, suite_manifest
     from marl_highway.evaluation import manifest_differences, manifest_hash, read_rows
 
-    stored = json.loads((SUITE / "manifest.json").read_text())
+    if not (suite / "manifest.json").exists():
+        pytest.skip(f"no committed suite in {suite}")
+    stored = json.loads((suite / "manifest.json").read_text())
     settings = SuiteSettings(
         **{k: tuple(v) if isinstance(v, list) else v for k, v in stored["settings"].items()},
-        scenarios=json.loads((SUITE / "summary.json").read_text())["run"]["scenarios"],
+        scenarios=json.loads((suite / "summary.json").read_text())["run"]["scenarios"],
     )
     assert manifest_differences(stored, suite_manifest(settings)) == []
-    assert {row["manifest_hash"] for row in read_rows(SUITE)} == {manifest_hash(stored)}
+    assert {row["manifest_hash"] for row in read_rows(suite)} == {manifest_hash(stored)}
 
 
-@needs_committed_suite
-@pytest.mark.parametrize("key", ["on-ramp:pp-dmpc/0.1/1", "highway-speed:dc-mpc/0.1/2"])
-def test_the_committed_suite_is_reproduced_by_this_code(key):
+@pytest.mark.parametrize(
+    ("suite", "key"),
+    [
+        (SUITES[0], "on-ramp:pp-dmpc/0.1/1"),
+        (SUITES[0], "highway-speed:dc-mpc/0.1/2"),
+        (SUITES[1], "exit-unknown-drivers:pp-dmpc@policy/-/3"),
+        (SUITES[1], "on-ramp-unknown-drivers:dc-mpc/0.5/2"),
+    ],
+)
+def test_the_committed_suite_is_reproduced_by_this_code(suite, key):
     """One row of a family other than the exit (whose rows are Table I's), rerun."""
     from coupling.experiment.episodes import SweepTask
     from coupling.experiment.metrics import MEASURED_FIELDS
     from coupling.experiment.suite import SuiteSettings
     from marl_highway.evaluation import read_rows, run_task
 
-    recorded = {row["key"]: row for row in read_rows(SUITE)}[key]
+    if not (suite / "manifest.json").exists():
+        pytest.skip(f"no committed suite in {suite}")
+    recorded = {row["key"]: row for row in read_rows(suite)}[key]
     family, _, rest = key.partition(":")
     controller, sigma, seed = rest.split("/")
     task = SweepTask(controller, None if sigma == "-" else float(sigma), int(seed), None, family)

@@ -234,3 +234,95 @@ def test_judge_gives_each_predictors_errors_on_a_recording(tmp_path, capsys):
     assert main(["judge", "--recording", str(prefix), "--out", str(bad)]) == 2
     assert "11_tracks.csv, column 'x': missing" in capsys.readouterr().err
     assert not bad.exists()
+
+
+def platoon_recording(tmp_path, name="20"):
+    """The lower lanes: a truck in lane 1 with a car 30 m behind it in its lane (1.4 s at 22
+    m/s), a car well ahead of it, and a car in lane 0 beside; 10 s at 25 Hz."""
+    middle, right = LOWER[0] + 1.5 * LANE, LOWER[0] + 0.5 * LANE
+    vehicles = [
+        Vehicle(1, "Truck", 2, 16.0, 2.5, x0=100.0, y0=middle, vx=22.0, frames=250),
+        Vehicle(2, "Car", 2, 4.5, 1.8, x0=100.0 - 8.0 - 30.0 - 2.25, y0=middle, vx=22.0,
+                frames=250),
+        Vehicle(3, "Car", 2, 4.5, 1.8, x0=160.0, y0=middle, vx=22.0, frames=250),
+        Vehicle(4, "Car", 2, 4.5, 1.8, x0=95.0, y0=right, vx=22.0, frames=250),
+    ]  # fmt: skip
+    return write_highd(tmp_path, name, vehicles)
+
+
+class Braking:
+    """A truck policy that brakes at 3 m/s^2 and keeps its heading."""
+
+    def act(self, observation):
+        return np.array([0.0, -3.0])
+
+
+def test_a_replay_along_the_log_reproduces_it_and_hands_nothing_over(tmp_path):
+    import marl_highway
+    from coupling.replay import replay
+
+    result = replay(platoon_recording(tmp_path), marl_highway.make_config(), "log")
+    assert result.max_replay_error_m <= 0.05 and result.truck_deviation_m <= 0.05
+    assert result.takeovers == {} and result.replay_collisions == []
+    assert result.vehicle == 1 and result.goal_lane == 1 and result.outcome == "success"
+    assert result.time_s == pytest.approx(9.8) and result.steps == 49
+
+
+def test_a_deviating_truck_hands_over_only_the_vehicles_it_affects(tmp_path):
+    """A braking truck: the car behind it in its lane hands over to IDM and does not hit
+    it; the car ahead and the car in the next lane keep replaying their logs."""
+    import marl_highway
+    from coupling.replay import replay
+
+    result = replay(platoon_recording(tmp_path), marl_highway.make_config(), Braking())
+    assert list(result.takeovers) == [2]
+    assert result.replay_collisions == [] and result.outcome != "collision"
+    assert result.max_replay_error_m <= 0.05 and result.truck_deviation_m > 20.0
+
+
+def test_replay_command_reports_the_replay_and_refuses_bad_input(tmp_path, capsys):
+    """``replay --json``: the log controller needs no takeover; a planner that deviates is
+    reported; a bad recording, truck or controller exits with code 2 and writes nothing."""
+    import json
+
+    from coupling.cli import main
+
+    prefix = str(platoon_recording(tmp_path))
+    assert main(["replay", "--recording", prefix, "--json"]) == 0
+    logged = json.loads(capsys.readouterr().out)
+    assert logged["max_replay_error_m"] <= 0.05 and logged["takeovers"] == {}
+    assert logged["outcome"] == "success" and logged["controller"] == "log"
+    gif = tmp_path / "replay.gif"
+    assert main(["replay", "--recording", prefix, "--controller", "keep-lane",
+                 "--window", "0:4", "--json", "--gif", str(gif)]) == 0  # fmt: skip
+    kept = json.loads(capsys.readouterr().out)
+    assert kept["controller"] == "keep-lane" and kept["window_s"] == [0.0, 4.0]
+    assert gif.exists() and kept["outcome"] == "success"
+    refused = tmp_path / "refused.gif"
+    for arguments, message in [
+        (["--vehicle", "7"], "argument --vehicle: vehicle = 7 is not in recording '20'"),
+        (["--controller", "autopilot"], "argument --controller: 'autopilot' is not allowed"),
+    ]:
+        assert main(["replay", "--recording", prefix, "--gif", str(refused), *arguments]) == 2
+        assert message in capsys.readouterr().err
+    (tmp_path / "20_tracksMeta.csv").write_text("id,width,height,class\n1,16,2.5,Truck\n")
+    assert main(["replay", "--recording", prefix, "--gif", str(refused)]) == 2
+    assert "20_tracksMeta.csv, column 'drivingDirection': missing" in capsys.readouterr().err
+    assert not refused.exists()
+
+
+def test_a_gap_as_short_as_the_logs_own_is_no_reason_to_hand_over(tmp_path):
+    """A car follows the truck at 0.7 s in the log, below the rule's 1 s: a truck that
+    drives as its log did (keep-lane IDM at the recorded speed) hands nothing over."""
+    import marl_highway
+    from coupling.replay import replay
+
+    middle = LOWER[0] + 1.5 * LANE
+    vehicles = [
+        Vehicle(1, "Truck", 2, 16.0, 2.5, x0=100.0, y0=middle, vx=22.0, frames=250),
+        Vehicle(2, "Car", 2, 4.5, 1.8, x0=100.0 - 8.0 - 15.4 - 2.25, y0=middle, vx=22.0,
+                frames=250),
+    ]  # fmt: skip
+    result = replay(write_highd(tmp_path, "21", vehicles), marl_highway.make_config(), "keep-lane")
+    assert result.truck_deviation_m < 0.5
+    assert result.takeovers == {}

@@ -236,3 +236,32 @@ def test_a_truck_at_the_frame_s_edge_keeps_its_whole_label():
     # truck 1's trailer centre 1 m inside the left edge: a centred label would be half cut
     at_edge = label_pixels(trailer_x + 45.0 - 1.0)
     assert at_edge >= 0.9 * inside > 0
+
+
+def test_a_goal_position_is_a_post_alone_and_the_lanes_keep_their_names():
+    """A recorded road's goal (``goal="position"``): no exit strip beyond lane 0 and no
+    lane's end, only the post at ``exit_position``; lanes named as a driver names them."""
+    from marl_highway.palette import ASPHALT, VERGE, lane_name
+
+    env = marl_highway.parallel_env(num_cars=0)
+    env.reset(seed=0)
+    rows = road_rows(env)
+    exit_column = GUTTER + round((250.0 + 45.0) * 8.0)
+    exit_frame = render_frame(env.world, ahead=300.0)
+    posted = render_frame(env.world, ahead=300.0, goal="position")
+    beyond = slice(exit_column + 5, None)
+    assert near(exit_frame[:rows, beyond], EXIT, 0).sum() > 1000
+    assert near(posted[:rows, beyond], EXIT, 0).sum() == 0
+    assert near(posted[:rows, exit_column - 1 : exit_column + 2], EXIT, 0).sum() > 50
+    ramp = marl_highway.parallel_env(family="on-ramp", num_cars=0)
+    ramp.reset(seed=0)
+    lane_zero = round((ramp.config.road.width + 2.5 - 0.5 * ramp.config.road.lane_width) * 8.0)
+    ended = render_frame(ramp.world, ahead=300.0)
+    open_road = render_frame(ramp.world, ahead=300.0, goal="position")
+    assert near(ended[lane_zero : lane_zero + 1, beyond], VERGE, 4).mean() > 0.9
+    assert near(open_road[lane_zero : lane_zero + 1, beyond], ASPHALT, 4).mean() > 0.5
+    assert lane_name(0, 2, goal_lane=1) == "acceleration lane"
+    assert lane_name(0, 2, goal_lane=1, goal="position") == "right lane"
+    assert lane_name(1, 3, goal_lane=1, goal="position") == "middle lane (goal)"
+    with pytest.raises(ValueError, match="goal = 'exit-ramp' is not allowed"):
+        render_frame(env.world, goal="exit-ramp")

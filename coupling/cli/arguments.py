@@ -85,6 +85,18 @@ def non_negative_number(text: str) -> float:
     return number(text, positive=False)
 
 
+def time_window(text: str) -> tuple[float, float]:
+    """``START:END`` in s (argparse type)."""
+    start, colon, end = text.partition(":")
+    try:
+        window = (float(start), float(end))
+    except ValueError:
+        window = None
+    if not colon or window is None or not (0.0 <= window[0] < window[1]):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in s, 0 <= START < END")
+    return window
+
+
 def numbers(text: str) -> list[float]:
     parts = [part.strip() for part in text.split(",") if part.strip()]
     if not parts:

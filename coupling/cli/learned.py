@@ -11,7 +11,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 import marl_highway
-from coupling.cli.arguments import UsageError, add_integer, check_file, check_folder, integer
+from coupling.cli.arguments import (
+    UsageError,
+    add_integer,
+    check_file,
+    check_folder,
+    integer,
+    time_window,
+)
 from coupling.cli.evaluate import Progress
 from marl_highway.evaluation import SettingsMismatch
 
@@ -83,18 +90,6 @@ def _train(args: argparse.Namespace) -> Callable[[], int]:
         return 0
 
     return run
-
-
-def _window(text: str) -> tuple[float, float]:
-    """``START:END`` in s (argparse type)."""
-    start, colon, end = text.partition(":")
-    try:
-        window = (float(start), float(end))
-    except ValueError:
-        window = None
-    if not colon or window is None or not (0.0 <= window[0] < window[1]):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in s, 0 <= START < END")
-    return window
 
 
 def _judge_recording(args: argparse.Namespace) -> Callable[[], int]:
@@ -213,7 +208,7 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
         "--vehicle", type=integer(0), default=None, help="with --recording: the truck's track id"
     )
     judge.add_argument(
-        "--window", type=_window, default=None, help="with --recording: START:END in s"
+        "--window", type=time_window, default=None, help="with --recording: START:END in s"
     )
     judge.add_argument(
         "--weights", default=None, help="weights file (default: the shipped weights)"

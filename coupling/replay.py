@@ -1,0 +1,268 @@
+"""A recording replayed around a planning truck (``marl-highway replay``).
+
+The planning truck takes the place of a recorded truck (``vehicle``, its track id; default
+the recording's first truck) over a window of the recording; every other vehicle replays its
+log and hands over to cooperative IDM, with a driver fitted from its track, once a deviating
+vehicle makes its log unsafe (``marl_highway.recordings.replay``: the reactive takeover).
+``controller="log"`` drives the truck along its own log, so that nothing deviates.
+
+The truck's task is the recorded truck's: be in the lane the recorded truck ends the window
+in (``RoadConfig.goal_lane``) before the point where its front was then
+(``exit_position``), within the window (``max_time``); its reference speed is the recorded
+truck's mean speed. Outcomes: ``success`` (the goal lane reached, within
+``success_tolerance`` of its centre, as the env's rule), ``collision`` or ``off_road`` (the
+truck's), ``timeout`` (the window ended first). The replay runs the whole window either
+way, so that every vehicle's replay error is measured over it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coupling.recorded import UNFITTED
+from coupling.registry import CONTROLLERS, make_truck_policy
+from coupling.tuning import Tuning
+from marl_highway.config import EnvConfig
+from marl_highway.recordings import Recording, fit_drivers, read_recording, recorded_world
+from marl_highway.recordings.replay import TakeoverRule, takeovers
+from marl_highway.recordings.scene import recording_config, truck_states
+from marl_highway.render import render_frame
+from marl_highway.validation import check_choice
+from marl_highway.world import World, agent_name, contacts, evolve, observe, step_world
+from policies import CooperativeIDMPolicy
+
+REPLAY_CONTROLLERS = ("log", *CONTROLLERS)
+"""``log`` (the truck along its recorded track) and every truck controller of the registry."""
+
+
+@dataclass
+class ReplayResult:
+    """What a replay measured. Distances in m, times in s.
+
+    ``max_replay_error_m``: the largest distance between a replayed vehicle (the truck too,
+    under ``log``) and its log while it replayed; ``takeovers``: track id -> the time it
+    handed over; ``replay_collisions``: track ids of vehicles that touched another where
+    their logs did not; ``truck_deviation_m``: the largest distance between the truck's
+    joint and the recorded truck's; ``frames``: rendered frames when asked for."""
+
+    recording: str
+    vehicle: int
+    controller: str
+    window: tuple[float, float]
+    outcome: str
+    time_s: float
+    steps: int
+    max_replay_error_m: float
+    takeovers: dict[int, float]
+    replay_collisions: list[int]
+    truck_deviation_m: float
+    goal_lane: int
+    frames: list[np.ndarray] = field(default_factory=list, repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The result as JSON-ready values (no frames)."""
+        return {
+            "recording": self.recording,
+            "vehicle": self.vehicle,
+            "controller": self.controller,
+            "window_s": list(self.window),
+            "outcome": self.outcome,
+            "time_s": self.time_s,
+            "steps": self.steps,
+            "goal_lane": self.goal_lane,
+            "max_replay_error_m": self.max_replay_error_m,
+            "takeovers": {str(k): v for k, v in self.takeovers.items()},
+            "replay_collisions": self.replay_collisions,
+            "truck_deviation_m": self.truck_deviation_m,
+        }
+
+
+def truck_column(recording: Recording, vehicle: int | None) -> int:
+    """The recording's column of truck ``vehicle`` (a track id; None: the first truck).
+    Raises ``ValueError`` naming the vehicle and what is allowed."""
+    if vehicle is None:
+        trucks = np.flatnonzero(recording.is_truck)
+        if not trucks.size:
+            raise ValueError(f"recording {recording.name!r} has no truck in this direction")
+        return int(trucks[0])
+    matches = np.flatnonzero(recording.track_ids == vehicle)
+    if not matches.size:
+        raise ValueError(
+            f"vehicle = {vehicle!r} is not in recording {recording.name!r} (direction "
+            f"{recording.direction}); expected one of its track ids"
+        )
+    return int(matches[0])
+
+
+def replay_span(recording: Recording, column: int) -> tuple[int, int]:
+    """``(first, last)`` sample indices of the longest stretch over which vehicle
+    ``column`` is recorded without a break. Raises ``ValueError`` when it is recorded on
+    fewer than two samples."""
+    present = recording.present[:, column]
+    if present.sum() < 2:
+        raise ValueError(
+            f"vehicle {int(recording.track_ids[column])} is recorded on fewer than two "
+            f"samples of recording {recording.name!r} in this window"
+        )
+    edges = np.diff(np.concatenate([[0], present.astype(int), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    longest = int(np.argmax(ends - starts))
+    return int(starts[longest]), int(ends[longest])
+
+
+def replay_config(recording: Recording, column: int, span: tuple[int, int], base: EnvConfig):
+    """The env configuration of a replay: the recording's road, the recorded truck's final
+    lane as the goal before where its front was then, its mean speed as the reference, the
+    window as the time budget."""
+    first, last = span
+    config = recording_config(recording, base)
+    states = truck_states(recording.states[first : last + 1, column], config)
+    goal = int(config.road.lane_of(np.array([states[-1, 1]]))[0])
+    front = float(states[-1, 0] + config.truck.l1 * np.cos(states[-1, 3]))
+    road = replace(config.road, goal_lane=goal, exit_position=front)
+    truck = replace(config.truck, reference_speed=float(np.mean(states[:, 2])))
+    # a replay samples nothing, but the scenario section must still validate: its truck
+    # lane is the recorded start lane, or a neighbour of the goal where the truck keeps it
+    start = int(config.road.lane_of(np.array([states[0, 1]]))[0])
+    if start == goal:
+        start = goal - 1 if goal > 0 else goal + 1
+    scenario = replace(config.scenario, truck_lane=start)
+    return replace(
+        config,
+        road=road,
+        truck=truck,
+        scenario=scenario,
+        max_time=float(recording.time[last] - recording.time[first]),
+    )
+
+
+def reached_goal(world: World, config: EnvConfig) -> bool:
+    """The truck is in the goal lane (its joint within ``success_tolerance`` of the lane's
+    centre, as the env's rule) before ``exit_position``."""
+    road = config.road
+    lateral = abs(float(world.state[0, 1]) - road.goal_centre)
+    front = float(world.state[0, 0] + world.front_length[0] * np.cos(world.state[0, 3]))
+    return lateral <= config.success_tolerance and front <= road.exit_position + 1e-9
+
+
+def _logged(recording: Recording, index: int, order: np.ndarray, config: EnvConfig):
+    """``(V, 5)`` logged states (roster order ``order``, the truck's as the env's truck) and
+    ``(V,)`` presence at sample ``index``."""
+    raw = np.nan_to_num(recording.states[index, order])
+    logged = np.concatenate([raw, raw[:, 3:4]], axis=1)
+    logged[0] = truck_states(np.nan_to_num(recording.states[index, order[0]]), config)
+    return logged, recording.present[index, order]
+
+
+def replay(
+    prefix: str | Path,
+    base: EnvConfig,
+    controller: str | Any = "log",
+    vehicle: int | None = None,
+    window: tuple[float, float] | None = None,
+    *,
+    predictor: str = "model",
+    sigma: float = 0.0,
+    tuning: Tuning | None = None,
+    rule: TakeoverRule | None = None,
+    record_frames: bool = False,
+    seed: int = 0,
+) -> ReplayResult:
+    """Replay recording ``prefix`` (``DIR/XX``) over ``window`` (s) with truck ``vehicle``
+    driven by ``controller`` (a name of ``REPLAY_CONTROLLERS``, or any truck policy with
+    ``act(observation) -> [delta, a]``; planners on ``predictor`` at
+    ``sigma``, tuned by ``tuning``), the cars replayed and handed over by ``rule`` (default
+    ``TakeoverRule()``; module docstring). ``base`` gives everything the recording does not
+    (``dt``, the truck's and cars' limits, costs). Raises ``ValueError`` (a bad controller,
+    vehicle or window) and ``RecordingError`` (a bad recording), each naming what is
+    wrong."""
+    named = isinstance(controller, str)
+    if named:
+        check_choice("replay", "controller", controller, REPLAY_CONTROLLERS)
+    elif not callable(getattr(controller, "act", None)):
+        raise ValueError(
+            f"replay: controller = {controller!r} is not allowed; expected one of "
+            f"{', '.join(REPLAY_CONTROLLERS)} or a policy with act(observation)"
+        )
+    rule = TakeoverRule() if rule is None else rule
+    recording = read_recording(prefix, window=window).resampled(base.dt)
+    column = truck_column(recording, vehicle)
+    span = replay_span(recording, column)
+    config = replay_config(recording, column, span, base)
+    tuning = Tuning() if tuning is None else tuning
+    drivers = fit_drivers(recording, UNFITTED)
+    others = [v for v in range(len(recording.track_ids)) if v != column]
+    order = np.array([column, *others], dtype=np.int64)
+    first, last = span
+    world = recorded_world(recording, first, column, config, drivers)
+    world = replace(world, road=config.road)
+    cars = CooperativeIDMPolicy(road=config.road, config=tuning.idm)
+    truck = None
+    if not named:
+        truck = controller
+    elif controller != "log":
+        car_policies = {agent_name(s, 1): cars for s in range(1, world.num_vehicles)}
+        truck = make_truck_policy(controller, config, predictor, sigma, car_policies, tuning)
+    if truck is not None and callable(getattr(truck, "reset", None)):
+        truck.reset(seed=seed)
+    replaying = np.ones(world.num_vehicles, dtype=bool)
+    replaying[0] = truck is None
+    handed: dict[int, float] = {}
+    bumped: set[int] = set()
+    error = deviation = 0.0
+    outcome = "timeout"
+    frames = [render_frame(world, goal="position")] if record_frames else []
+    for index in range(first, last):
+        actions = np.zeros((world.num_vehicles, 2))
+        if truck is not None:
+            actions[0] = truck.act(observe(world, 0, base.observation_neighbours))
+        reactive = np.flatnonzero(world.alive & ~replaying)
+        reactive = reactive[reactive > 0]  # the truck is the controller's
+        if reactive.size:
+            actions[reactive] = cars.act_world(world, reactive)
+        moved = step_world(world, actions, config.dt, detect=False)
+        logged, present = _logged(recording, index + 1, order, config)
+        newly = takeovers(moved, logged, present, replaying, rule)
+        on_log = replaying & present
+        state = np.where(on_log[:, None], logged, moved.state)
+        alive = present.copy()
+        alive[0] = True  # the truck drives the whole window, its log or not
+        offsets = np.hypot(*(state[on_log, :2] - logged[on_log, :2]).T)
+        error = max(error, float(offsets.max(initial=0.0)))
+        elapsed = round(float(recording.time[index + 1] - recording.time[first]), 9)
+        handed.update({int(recording.track_ids[order[s]]): elapsed for s in np.flatnonzero(newly)})
+        replaying &= ~newly
+        world = evolve(moved, state=state, alive=alive)
+        deviation = max(deviation, float(np.hypot(*(state[0, :2] - logged[0, :2]))))
+        collided, off_road = contacts(world, world.state, world.alive)
+        logged_collided, _ = contacts(world, logged, present)
+        new_contacts = collided & ~logged_collided
+        bumped.update(
+            int(recording.track_ids[order[s]]) for s in np.flatnonzero(new_contacts[1:]) + 1
+        )
+        if record_frames:
+            frames.append(render_frame(world, goal="position"))
+        if new_contacts[0] or off_road[0]:
+            outcome = "collision" if new_contacts[0] else "off_road"
+            break
+        if outcome == "timeout" and reached_goal(world, config):
+            outcome = "success"
+    return ReplayResult(
+        recording=str(prefix),
+        vehicle=int(recording.track_ids[column]),
+        controller=controller if named else type(controller).__name__,
+        window=(float(recording.time[first]), float(recording.time[last])),
+        outcome=outcome,
+        time_s=round(float(world.time - recording.time[first]), 9),
+        steps=round((world.time - recording.time[first]) / config.dt),
+        max_replay_error_m=error,
+        takeovers=handed,
+        replay_collisions=sorted(bumped),
+        truck_deviation_m=deviation,
+        goal_lane=config.road.goal_lane,
+        frames=frames,
+    )
