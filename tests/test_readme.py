@@ -94,12 +94,16 @@ def test_the_readmes_table_i_figures_are_the_committed_runs():
 SUITE = RESULTS / "suite"
 
 
-@pytest.mark.skipif(not (SUITE / "table.md").exists(), reason="no committed suite")
-def test_the_readmes_suite_table_is_the_committed_suites_headline():
-    """The README's "Where coupling matters" table is the committed suite's headline table
-    (the top of ``docs/results/suite/table.md``), row for row."""
+@pytest.mark.parametrize(
+    "suite", [SUITE, SUITE.parent / "suite-unknown-drivers"], ids=lambda path: path.name
+)
+def test_the_readmes_suite_table_is_the_committed_suites_headline(suite):
+    """The README's "Where coupling matters" tables are the committed suites' headline
+    tables (the top of ``docs/results/suite*/table.md``), row for row."""
+    if not (suite / "table.md").exists():
+        pytest.skip(f"no committed suite in {suite}")
     text = " ".join(README.read_text().split())
-    headline = (SUITE / "table.md").read_text().split("\n\n")[0]
+    headline = (suite / "table.md").read_text().split("\n\n")[0]
     rows = [line for line in headline.splitlines() if line.startswith("| ") and "---" not in line]
     assert len(rows) > 1
     for line in rows:
