@@ -280,6 +280,23 @@ def test_a_deviating_truck_hands_over_only_the_vehicles_it_affects(tmp_path):
     assert result.max_replay_error_m <= 0.05 and result.truck_deviation_m > 20.0
 
 
+def test_a_handed_over_vehicle_hands_its_follower_over_in_turn(tmp_path):
+    import marl_highway
+    from coupling.replay import replay
+
+    middle = LOWER[0] + 1.5 * LANE
+    follower = 100.0 - 8.0 - 30.0 - 2.25
+    vehicles = [
+        Vehicle(1, "Truck", 2, 16.0, 2.5, x0=100.0, y0=middle, vx=22.0, frames=250),
+        Vehicle(2, "Car", 2, 4.5, 1.8, x0=follower, y0=middle, vx=22.0, frames=250),
+        Vehicle(5, "Car", 2, 4.5, 1.8, x0=follower - 4.5 - 30.0, y0=middle, vx=22.0, frames=250),
+    ]
+    result = replay(write_highd(tmp_path, "22", vehicles), marl_highway.make_config(), Braking())
+    assert set(result.takeovers) == {2, 5}
+    assert result.takeovers[2] < result.takeovers[5]
+    assert result.replay_collisions == []
+
+
 def test_replay_command_reports_the_replay_and_refuses_bad_input(tmp_path, capsys):
     """``replay --json``: the log controller needs no takeover; a planner that deviates is
     reported; a bad recording, truck or controller exits with code 2 and writes nothing."""

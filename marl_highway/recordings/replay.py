@@ -13,10 +13,14 @@ and each deviating vehicle ``j`` at its actual state: the gap ``g`` from ``i``'s
 ``j``'s rear, where ``j`` overlaps ``i`` laterally (within ``lateral_margin``) and is not
 entirely behind it (``inf`` otherwise). ``i`` hands over when::
 
-    g_actual < min_gap + time_gap * v_i    and    g_actual < g_logged - tolerance
+    g_actual < min_gap + time_gap * v_i + max(v_i - v_j, 0)^2 / (2 brake)
+    and    g_actual < g_logged - tolerance
 
-with ``g_logged`` the same gap between the two logs (``inf`` where ``j`` has no log then):
-a gap as short as the log's own is what happened, not a deviation's doing. A vehicle that
+with ``v_j`` the deviating vehicle's actual speed (the last term is the distance ``i`` needs
+to shed the speed it has over ``j`` at ``brake``, so that a follower of a vehicle braking
+hard hands over while it can still stop) and ``g_logged`` the same gap between the two logs
+(``inf`` where ``j`` has no log then): a gap as short as the log's own is what happened,
+not a deviation's doing. A vehicle that
 only the log's own traffic endangers is never handed over, so a replay whose truck follows
 its log hands nothing over. Vectorised over vehicle pairs.
 """
@@ -46,9 +50,13 @@ class TakeoverRule:
     """m: boxes this close laterally share a lane for the rule."""
     tolerance: float = 0.5
     """m by which the actual gap must fall short of the logged one."""
+    brake: float = 3.0
+    """m/s^2 at which the replayed vehicle is assumed to shed its speed over the deviating
+    one (below the cars' 4 m/s^2 limit, so that the reactive driver has room to spare)."""
 
     def __post_init__(self) -> None:
         check_numbers(self, ("time_gap", "min_gap", "lateral_margin", "tolerance"), positive=False)
+        check_numbers(self, ("brake",))
 
 
 def gaps_ahead(world: World, behind_state: np.ndarray, ahead_state: np.ndarray,
@@ -88,7 +96,9 @@ def takeovers(
     actual = gaps_ahead(world, logged_safe, world.state, rule.lateral_margin)
     recorded = gaps_ahead(world, logged_safe, logged_safe, rule.lateral_margin)
     recorded[:, ~logged_present] = np.inf
-    safe = rule.min_gap + rule.time_gap * np.maximum(logged_safe[:, 2], 0.0)
-    unsafe = (actual < safe[:, None]) & (actual < recorded - rule.tolerance)
+    speed = np.maximum(logged_safe[:, 2], 0.0)
+    closing = np.maximum(speed[:, None] - world.state[None, :, 2], 0.0)
+    safe = rule.min_gap + rule.time_gap * speed[:, None] + closing**2 / (2.0 * rule.brake)
+    unsafe = (actual < safe) & (actual < recorded - rule.tolerance)
     unsafe &= deviating[None, :]
     return candidates & unsafe.any(axis=1)
