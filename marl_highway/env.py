@@ -155,6 +155,11 @@ class HighwayEnv(ParallelEnv):
     ==========================  ===============  =========  =====================================
     argument                    type             default    allowed / meaning
     ==========================  ===============  =========  =====================================
+    ``family``                  str              "exit"     a scenario family
+                                                            (``marl_highway.FAMILIES``,
+                                                            ``docs/scenarios.md``) whose
+                                                            settings the other keywords
+                                                            override
     ``num_cars``                int              10         0 to 400 cars around the truck
     ``num_trucks``              int              1          1 to 4 planning trucks
     ``num_lanes``               int              3          2 to 6
@@ -169,6 +174,8 @@ class HighwayEnv(ParallelEnv):
     ``observation_neighbours``  int or None      None       None: the whole roster; K: the K
                                                             nearest
     ``truck_observes_drivers``  bool             True       the truck sees the cars' drivers
+    ``cooperativeness_mean``    float or None    None       None: c ~ U(0, 1); a mean: Beta
+    ``never_yield_share``       float            0.0        share of cars with c = 0
     ``collision_ends_episode``  bool             False      any crash ends the episode
     ``render_mode``             str or None      None       ``"rgb_array"`` or ``"human"``
     ``road``, ``truck``, ...    dataclasses      -          ``road``, ``truck``, ``car``,
