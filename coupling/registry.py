@@ -42,12 +42,14 @@ lane)."""
 USES_PREDICTOR = ("pp-dmpc", "dc-mpc", "dc-mpc-previous-plan", "dc-mpc-lane-centre")
 """The controllers that take ``predictor`` and ``sigma``."""
 
-PREDICTORS = ("model", "policy", "constant-velocity", "learned")
+PREDICTORS = ("model", "policy", "constant-velocity", "learned", "belief")
 """``model``: the cars' true cooperative IDM plus ``N(0, sigma)`` acceleration noise;
 ``policy``: the cars' own policy objects rolled forward (exact: no noise);
-``constant-velocity``; ``learned``: the shipped network (``coupling.learned``)."""
+``constant-velocity``; ``learned``: the shipped network (``coupling.learned``); ``belief``:
+the model with each car's cooperativeness inferred from its history where the truck does
+not observe the drivers (``coupling.belief``)."""
 
-USES_SIGMA = ("model",)
+USES_SIGMA = ("model", "belief")
 """The predictors whose predictions depend on ``sigma``."""
 
 
@@ -117,6 +119,12 @@ def make_predictor(
         )
     if name == "policy":
         return PolicyPredictor(config, car_policies, drivers=known_drivers)
+    if name == "belief":
+        from coupling.belief import BeliefPredictor
+
+        return BeliefPredictor(
+            config, sigma=sigma, policies=car_policies, noise_draws=tuning.predictor.noise_draws
+        )
     if name == "learned":
         from coupling.learned import LearnedPredictor
 

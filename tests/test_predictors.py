@@ -266,3 +266,41 @@ def test_known_drivers_of_the_wrong_shape_are_refused(scene):
     config, _ = scene
     with pytest.raises(ValueError, match="drivers has shape"):
         PolicyPredictor(config, drivers=np.zeros((3, 6)))
+
+
+def test_the_belief_prior_is_the_populations_cooperativeness_law():
+    from coupling.belief import COOPERATIVENESS_GRID, population_prior
+
+    mixed = population_prior(marl_highway.make_config(family="on-ramp-unknown-drivers"))
+    np.testing.assert_allclose(mixed[[0, -1]], [0.5, 0.5], atol=0.03)
+    assert mixed[1:-1].sum() == 0.0
+    uniform = population_prior(marl_highway.make_config())
+    np.testing.assert_allclose(uniform, [1 / 8, 1 / 4, 1 / 4, 1 / 4, 1 / 8], atol=0.03)
+    assert COOPERATIVENESS_GRID.tolist() == [0.0, 0.25, 0.5, 0.75, 1.0]
+
+
+def test_the_belief_predictor_learns_who_yields_from_how_the_cars_answer_the_truck():
+    """On a mixed on-ramp (drivers hidden; c = 0 or 1) the cars the truck has leaned
+    towards are believed to be what they are, and the rest keep the prior's mean; where the
+    drivers are observed the belief predictor is the model predictor."""
+    from coupling.experiment.episodes import SweepTask, TableIEpisode
+
+    family = "on-ramp-unknown-drivers"
+    result, policies, _, _ = TableIEpisode().play(SweepTask("dc-mpc@belief", 0.1, 1, None, family))
+    belief = policies["truck"].predictor
+    slots = np.array(sorted(belief.log_likelihood))
+    estimate = belief.cooperativeness(slots)
+    decided = np.abs(estimate - 0.5) > 0.3
+    assert decided.sum() >= 2
+    truth = result.cooperativeness[slots]
+    np.testing.assert_array_equal(estimate[decided] > 0.5, truth[decided] > 0.5)
+    assert result.success
+
+    seen = marl_highway.parallel_env(num_cars=10)
+    observations, _ = seen.reset(seed=7)
+    plan = lean_right_plan(seen.config, observations["truck"])
+    from coupling.belief import BeliefPredictor
+
+    believed = BeliefPredictor(seen.config, sigma=0.0)(observations["truck"][None], plan)
+    model = ModelPredictor(seen.config, sigma=0.0)(observations["truck"][None], plan)
+    np.testing.assert_array_equal(believed.states, model.states)
