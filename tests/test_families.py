@@ -149,7 +149,7 @@ def test_the_safety_figures_measure_what_they_say():
 
 RESULTS = __import__("pathlib").Path(__file__).resolve().parent.parent / "docs" / "results"
 SUITE = RESULTS / "suite"
-SUITES = [RESULTS / "suite", RESULTS / "suite-unknown-drivers"]
+SUITES = [RESULTS / "suite", RESULTS / "suite-unknown-drivers", RESULTS / "suite-belief"]
 
 
 @pytest.mark.parametrize("suite", SUITES, ids=lambda path: path.name)
@@ -177,6 +177,7 @@ def test_the_committed_suite_was_made_with_the_codes_settings(suite):
         (SUITES[0], "highway-speed:dc-mpc/0.1/2"),
         (SUITES[1], "exit-unknown-drivers:pp-dmpc@policy/-/3"),
         (SUITES[1], "on-ramp-unknown-drivers:dc-mpc/0.5/2"),
+        (SUITES[2], "on-ramp-unknown-drivers:pp-dmpc@belief/0.1/1"),
     ],
 )
 def test_the_committed_suite_is_reproduced_by_this_code(suite, key):
