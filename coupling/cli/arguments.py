@@ -97,6 +97,18 @@ def time_window(text: str) -> tuple[float, float]:
     return window
 
 
+def add_truck_choice(parser: argparse.ArgumentParser, note: str = "") -> None:
+    """``--vehicle`` (the recorded truck's track id) and ``--window`` (``START:END`` in s) of
+    the commands on a recording; ``note`` prefixes their help (``"with --recording: "``)."""
+    parser.add_argument(
+        "--vehicle",
+        type=integer(0),
+        default=None,
+        help=f"{note}the truck's track id (default: the first truck)",
+    )
+    parser.add_argument("--window", type=time_window, default=None, help=f"{note}START:END in s")
+
+
 def numbers(text: str) -> list[float]:
     parts = [part.strip() for part in text.split(",") if part.strip()]
     if not parts:

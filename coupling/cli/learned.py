@@ -14,10 +14,10 @@ import marl_highway
 from coupling.cli.arguments import (
     UsageError,
     add_integer,
+    add_truck_choice,
     check_file,
     check_folder,
     integer,
-    time_window,
 )
 from coupling.cli.evaluate import Progress
 from marl_highway.evaluation import SettingsMismatch
@@ -204,12 +204,7 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
         help="a highD recording (the prefix of its three files): every predictor on its cars, "
         "conditioned on a recorded truck's future (docs/recorded.md)",
     )
-    judge.add_argument(
-        "--vehicle", type=integer(0), default=None, help="with --recording: the truck's track id"
-    )
-    judge.add_argument(
-        "--window", type=time_window, default=None, help="with --recording: START:END in s"
-    )
+    add_truck_choice(judge, "with --recording: ")
     judge.add_argument(
         "--weights", default=None, help="weights file (default: the shipped weights)"
     )

@@ -10,10 +10,9 @@ from collections.abc import Callable
 import marl_highway
 from coupling.cli.arguments import (
     UsageError,
+    add_truck_choice,
     check_file,
-    integer,
     non_negative_number,
-    time_window,
 )
 from coupling.predictors import DEFAULT_SIGMA
 
@@ -85,10 +84,7 @@ def add_replay_command(commands: argparse._SubParsersAction) -> None:
         help="the truck: log (its recorded track) or a truck controller "
         "(pp-dmpc, dc-mpc, mpc, keep-lane, ...)",
     )
-    parser.add_argument(
-        "--vehicle", type=integer(0), default=None, help="the truck's track id (default: first)"
-    )
-    parser.add_argument("--window", type=time_window, default=None, help="START:END in s")
+    add_truck_choice(parser)
     parser.add_argument(
         "--sigma",
         type=non_negative_number,
