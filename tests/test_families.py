@@ -149,7 +149,12 @@ def test_the_safety_figures_measure_what_they_say():
 
 RESULTS = __import__("pathlib").Path(__file__).resolve().parent.parent / "docs" / "results"
 SUITE = RESULTS / "suite"
-SUITES = [RESULTS / "suite", RESULTS / "suite-unknown-drivers", RESULTS / "suite-belief"]
+SUITES = [
+    RESULTS / "suite",
+    RESULTS / "suite-unknown-drivers",
+    RESULTS / "suite-belief",
+    RESULTS / "suite-two-trucks",
+]
 
 
 @pytest.mark.parametrize("suite", SUITES, ids=lambda path: path.name)
