@@ -82,6 +82,23 @@ def recording_samples(
     return {name: np.asarray(values) for name, values in fields.items()}
 
 
+def truck_column(recording: Recording, vehicle: int | None) -> int:
+    """The recording's column of truck ``vehicle`` (a track id; None: the first truck).
+    Raises ``ValueError`` naming the vehicle and what is allowed."""
+    if vehicle is None:
+        trucks = np.flatnonzero(recording.is_truck)
+        if not trucks.size:
+            raise ValueError(f"recording {recording.name!r} has no truck in this direction")
+        return int(trucks[0])
+    matches = np.flatnonzero(recording.track_ids == vehicle)
+    if not matches.size:
+        raise ValueError(
+            f"vehicle = {vehicle!r} is not in recording {recording.name!r} (direction "
+            f"{recording.direction}); expected one of its track ids"
+        )
+    return int(matches[0])
+
+
 def judge_recording(
     prefix: str | Path,
     config: EnvConfig,
@@ -96,19 +113,7 @@ def judge_recording(
     ``vehicle`` (its track id; default the first truck), over ``window`` (s), conditioned on
     the truck's recorded future. Raises ``ValueError`` naming what is missing."""
     recording = read_recording(prefix, window=window)
-    if vehicle is None:
-        trucks = np.flatnonzero(recording.is_truck)
-        if not trucks.size:
-            raise ValueError(f"recording {recording.name!r} has no truck in this direction")
-        column = int(trucks[0])
-    else:
-        matches = np.flatnonzero(recording.track_ids == vehicle)
-        if not matches.size:
-            raise ValueError(
-                f"vehicle = {vehicle!r} is not in recording {recording.name!r} (direction "
-                f"{recording.direction}); expected one of its track ids"
-            )
-        column = int(matches[0])
+    column = truck_column(recording, vehicle)
     config = recording_config(recording, config)
     at_env_rate = recording.resampled(config.dt)
     data = recording_samples(at_env_rate, column, config, horizon, stride)

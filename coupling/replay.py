@@ -23,10 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from coupling.recorded import UNFITTED
+from coupling.recorded import UNFITTED, truck_column
 from coupling.registry import CONTROLLERS, make_truck_policy
 from coupling.tuning import Tuning
 from marl_highway.config import EnvConfig
+from marl_highway.policy import Policy
 from marl_highway.recordings import Recording, fit_drivers, read_recording, recorded_world
 from marl_highway.recordings.replay import TakeoverRule, takeovers
 from marl_highway.recordings.scene import recording_config, truck_states
@@ -81,23 +82,6 @@ class ReplayResult:
         }
 
 
-def truck_column(recording: Recording, vehicle: int | None) -> int:
-    """The recording's column of truck ``vehicle`` (a track id; None: the first truck).
-    Raises ``ValueError`` naming the vehicle and what is allowed."""
-    if vehicle is None:
-        trucks = np.flatnonzero(recording.is_truck)
-        if not trucks.size:
-            raise ValueError(f"recording {recording.name!r} has no truck in this direction")
-        return int(trucks[0])
-    matches = np.flatnonzero(recording.track_ids == vehicle)
-    if not matches.size:
-        raise ValueError(
-            f"vehicle = {vehicle!r} is not in recording {recording.name!r} (direction "
-            f"{recording.direction}); expected one of its track ids"
-        )
-    return int(matches[0])
-
-
 def replay_span(recording: Recording, column: int) -> tuple[int, int]:
     """``(first, last)`` sample indices of the longest stretch over which vehicle
     ``column`` is recorded without a break. Raises ``ValueError`` when it is recorded on
@@ -140,6 +124,20 @@ def replay_config(recording: Recording, column: int, span: tuple[int, int], base
     )
 
 
+def check_controller(controller: Any) -> bool:
+    """Whether ``controller`` is a name (checked against ``REPLAY_CONTROLLERS``); otherwise
+    it must be a ``Policy`` (``reset``, ``act``). Raises ``ValueError`` naming it."""
+    if isinstance(controller, str):
+        check_choice("replay", "controller", controller, REPLAY_CONTROLLERS)
+        return True
+    if not isinstance(controller, Policy):
+        raise ValueError(
+            f"replay: controller = {controller!r} is not allowed; expected one of "
+            f"{', '.join(REPLAY_CONTROLLERS)} or a policy with reset(seed) and act(observation)"
+        )
+    return False
+
+
 def reached_goal(world: World, config: EnvConfig) -> bool:
     """The truck is in the goal lane (its joint within ``success_tolerance`` of the lane's
     centre, as the env's rule) before ``exit_position``."""
@@ -147,6 +145,36 @@ def reached_goal(world: World, config: EnvConfig) -> bool:
     lateral = abs(float(world.state[0, 1]) - road.goal_centre)
     front = float(world.state[0, 0] + world.front_length[0] * np.cos(world.state[0, 3]))
     return lateral <= config.success_tolerance and front <= road.exit_position + 1e-9
+
+
+def _step(
+    world: World,
+    truck: Any,
+    cars: CooperativeIDMPolicy,
+    replaying: np.ndarray,
+    log: tuple[np.ndarray, np.ndarray],
+    rule: TakeoverRule,
+    base: EnvConfig,
+) -> tuple[World, np.ndarray]:
+    """One replay step: the truck (None: on its log) and the handed-over cars act, the world
+    moves, the replayed vehicles are put on their next logged states ``log = (logged (V,
+    5), present (V,))``. Returns the new world and the vehicles that hand over now (decided
+    against the moved world, before the replayed ones are put on their logs)."""
+    logged, present = log
+    actions = np.zeros((world.num_vehicles, 2))
+    if truck is not None:
+        actions[0] = truck.act(observe(world, 0, base.observation_neighbours))
+    reactive = np.flatnonzero(world.alive & ~replaying)
+    reactive = reactive[reactive > 0]  # the truck is the controller's
+    if reactive.size:
+        actions[reactive] = cars.act_world(world, reactive)
+    moved = step_world(world, actions, base.dt, detect=False)
+    newly = takeovers(moved, logged, present, replaying, rule)
+    on_log = replaying & present
+    alive = present.copy()
+    alive[0] = True  # the truck drives the whole window, its log or not
+    state = np.where(on_log[:, None], logged, moved.state)
+    return evolve(moved, state=state, alive=alive), newly
 
 
 def _logged(recording: Recording, index: int, order: np.ndarray, config: EnvConfig):
@@ -173,21 +201,14 @@ def replay(
     seed: int = 0,
 ) -> ReplayResult:
     """Replay recording ``prefix`` (``DIR/XX``) over ``window`` (s) with truck ``vehicle``
-    driven by ``controller`` (a name of ``REPLAY_CONTROLLERS``, or any truck policy with
-    ``act(observation) -> [delta, a]``; planners on ``predictor`` at
+    driven by ``controller`` (a name of ``REPLAY_CONTROLLERS``, or any truck ``Policy``
+    with ``reset(seed)`` and ``act(observation) -> [delta, a]``; planners on ``predictor`` at
     ``sigma``, tuned by ``tuning``), the cars replayed and handed over by ``rule`` (default
     ``TakeoverRule()``; module docstring). ``base`` gives everything the recording does not
     (``dt``, the truck's and cars' limits, costs). Raises ``ValueError`` (a bad controller,
     vehicle or window) and ``RecordingError`` (a bad recording), each naming what is
     wrong."""
-    named = isinstance(controller, str)
-    if named:
-        check_choice("replay", "controller", controller, REPLAY_CONTROLLERS)
-    elif not callable(getattr(controller, "act", None)):
-        raise ValueError(
-            f"replay: controller = {controller!r} is not allowed; expected one of "
-            f"{', '.join(REPLAY_CONTROLLERS)} or a policy with act(observation)"
-        )
+    named = check_controller(controller)
     rule = TakeoverRule() if rule is None else rule
     recording = read_recording(prefix, window=window).resampled(base.dt)
     column = truck_column(recording, vehicle)
@@ -199,15 +220,12 @@ def replay(
     order = np.array([column, *others], dtype=np.int64)
     first, last = span
     world = recorded_world(recording, first, column, config, drivers)
-    world = replace(world, road=config.road)
     cars = CooperativeIDMPolicy(road=config.road, config=tuning.idm)
-    truck = None
-    if not named:
-        truck = controller
-    elif controller != "log":
+    truck = None if controller == "log" else controller
+    if named and controller != "log":
         car_policies = {agent_name(s, 1): cars for s in range(1, world.num_vehicles)}
         truck = make_truck_policy(controller, config, predictor, sigma, car_policies, tuning)
-    if truck is not None and callable(getattr(truck, "reset", None)):
+    if truck is not None:
         truck.reset(seed=seed)
     replaying = np.ones(world.num_vehicles, dtype=bool)
     replaying[0] = truck is None
@@ -217,27 +235,15 @@ def replay(
     outcome = "timeout"
     frames = [render_frame(world, goal="position")] if record_frames else []
     for index in range(first, last):
-        actions = np.zeros((world.num_vehicles, 2))
-        if truck is not None:
-            actions[0] = truck.act(observe(world, 0, base.observation_neighbours))
-        reactive = np.flatnonzero(world.alive & ~replaying)
-        reactive = reactive[reactive > 0]  # the truck is the controller's
-        if reactive.size:
-            actions[reactive] = cars.act_world(world, reactive)
-        moved = step_world(world, actions, config.dt, detect=False)
         logged, present = _logged(recording, index + 1, order, config)
-        newly = takeovers(moved, logged, present, replaying, rule)
         on_log = replaying & present
-        state = np.where(on_log[:, None], logged, moved.state)
-        alive = present.copy()
-        alive[0] = True  # the truck drives the whole window, its log or not
-        offsets = np.hypot(*(state[on_log, :2] - logged[on_log, :2]).T)
+        world, newly = _step(world, truck, cars, replaying, (logged, present), rule, base)
+        offsets = np.hypot(*(world.state[on_log, :2] - logged[on_log, :2]).T)
         error = max(error, float(offsets.max(initial=0.0)))
         elapsed = round(float(recording.time[index + 1] - recording.time[first]), 9)
         handed.update({int(recording.track_ids[order[s]]): elapsed for s in np.flatnonzero(newly)})
         replaying &= ~newly
-        world = evolve(moved, state=state, alive=alive)
-        deviation = max(deviation, float(np.hypot(*(state[0, :2] - logged[0, :2]))))
+        deviation = max(deviation, float(np.hypot(*(world.state[0, :2] - logged[0, :2]))))
         collided, off_road = contacts(world, world.state, world.alive)
         logged_collided, _ = contacts(world, logged, present)
         new_contacts = collided & ~logged_collided

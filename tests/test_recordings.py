@@ -253,6 +253,9 @@ def platoon_recording(tmp_path, name="20"):
 class Braking:
     """A truck policy that brakes at 3 m/s^2 and keeps its heading."""
 
+    def reset(self, seed=None):
+        pass
+
     def act(self, observation):
         return np.array([0.0, -3.0])
 

@@ -18,7 +18,8 @@ from coupling.predictors import DEFAULT_SIGMA
 
 
 def _replay(args: argparse.Namespace) -> Callable[[], int]:
-    from coupling.replay import REPLAY_CONTROLLERS, replay, replay_span, truck_column
+    from coupling.recorded import truck_column
+    from coupling.replay import REPLAY_CONTROLLERS, replay, replay_span
     from marl_highway.recordings import RecordingError, read_recording
 
     if args.controller not in REPLAY_CONTROLLERS:
