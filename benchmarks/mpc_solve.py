@@ -1,14 +1,17 @@
 """Solve times of the truck's NMPCs: ours (SX + nlpsol, compiled functions) beside the same
-solver with interpreted functions and the same NLP in casadi.Opti.
+solver with interpreted functions, the stage-wise SQP and the same NLP in casadi.Opti.
 
     taskset -c 0 python benchmarks/mpc_solve.py [--episodes 2] [--steps 40] [--linear-solver spral]
 
-Records the problems the MPC truck meets in closed loop (10 cars, N = 30, constant-velocity
-predictions), then re-solves every recorded problem per controller: cold (straight-line
-guess), warm (the shifted previous solution, primal and dual), both again with the NLP's
-functions interpreted (``MPCConfig(nlp_functions="interpreted")``, the reference of the
-compiled default) and with the same objective and constraints written for ``casadi.Opti``,
-the formulation of the paper's prior public code, and with ``--linear-solver`` with another
+Records the problems a PP-DMPC truck meets in closed loop (the blocking scenarios, 10 cars,
+N = 30, model predictor at sigma 0.5), then re-solves every recorded problem per controller:
+cold (straight-line guess), warm (the shifted previous solution, primal and dual), both
+again with the NLP's functions interpreted (``MPCConfig(nlp_functions="interpreted")``, the
+reference of the compiled default), on the SQP (``MPCConfig(keep_lane_solver="sqp",
+lane_change_solver="sqp")``, ``policies.mpc.sqp``: its largest plan and cost differences to
+IPOPT's optimum and its IPOPT fallbacks are printed) and with the same objective and
+constraints written for ``casadi.Opti``, the formulation of the paper's prior public code,
+and with ``--linear-solver`` with another
 IPOPT linear solver than the default MUMPS (``MPCConfig.linear_solver``). Prints median and
 p90 solve time and IPOPT iterations, the ratios of each to ours, how many interpreted solves
 reached our primal solution bit for bit, the largest relative difference of the optimal
@@ -25,37 +28,41 @@ import casadi
 import numpy as np
 
 import marl_highway
-from marl_highway.runner import act_all
+from coupling import make_policies
 from policies import (
-    CooperativeIDMPolicy,
     LaneController,
     Maneuver,
     MPCConfig,
-    MPCTruckPolicy,
     Solution,
 )
 from policies.mpc import NU, NX
 from policies.mpc.config import LINEAR_SOLVERS
 from policies.mpc.formulation import expressions, ipopt_options
 from policies.mpc.parameters import references, variable_bounds
+from policies.mpc.sqp import slack_relaxation
 
 STARTS = ("cold", "warm")
 
 
-class RecordingTruck(MPCTruckPolicy):
-    """The MPC truck, keeping every problem it solves."""
+def record_problems(episodes: int, steps: int) -> tuple[list[tuple], list[float]]:
+    """The problems a PP-DMPC truck (model predictor, sigma 0.5) solves in the first
+    ``steps`` steps of the blocking episodes of seeds ``0 .. episodes - 1``, as ``(maneuver,
+    x0, previous input, lane, prediction, warm start)``, and its control-step times (s)."""
+    problems: list[tuple] = []
+    step_times: list[float] = []
+    for seed in range(episodes):
+        env = marl_highway.parallel_env(num_cars=10, max_cycles=steps)
+        policies = make_policies(env.config, "pp-dmpc", "model", 0.5)
+        for maneuver, controller in policies[marl_highway.TRUCK_AGENT].controllers.items():
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.problems: list[tuple] = []
+            def recording(x0, previous, lane, prediction, guess=None, _c=controller, _m=maneuver):
+                problems.append((_m, np.array(x0), np.array(previous), lane, prediction, guess))
+                return LaneController.solve(_c, x0, previous, lane, prediction, guess)
 
-    def plan(self, controller, x0, lane, history, guess):
-        plan = self.guess_plan(controller, x0, guess)
-        prediction = self.prediction_for(history, plan)
-        self.problems.append(
-            (controller.maneuver, x0.copy(), self.previous_input.copy(), lane, prediction, guess)
-        )
-        return super().plan(controller, x0, lane, history, guess)
+            controller.solve = recording
+        result = marl_highway.run_episode(env, policies, seed=seed)
+        step_times += [d.step_time for d in result.diagnostics]
+    return problems, step_times
 
 
 class OptiController:
@@ -161,27 +168,16 @@ def main() -> None:
     )
     args = parser.parse_args()
 
+    all_problems, step_times = record_problems(args.episodes, args.steps)
     env = marl_highway.parallel_env(num_cars=10)
-    truck = RecordingTruck(env.config)
-    cars = CooperativeIDMPolicy(road=env.config.road)
-    policies = dict.fromkeys(env.possible_agents, cars)
-    policies[marl_highway.TRUCK_AGENT] = truck
-    step_times = []
-    for seed in range(args.episodes):
-        truck.reset()
-        observations, _ = env.reset(seed=seed)
-        for _ in range(args.steps):
-            if not env.agents:
-                break
-            actions = act_all(policies, observations)
-            step_times.append(truck.diagnostics.step_time)
-            observations, *_ = env.step(actions)
-
-    controllers = truck.controllers
+    controllers = {m: LaneController(m, env.config) for m in Maneuver}
     opti = {m: {w: OptiController(controllers[m], w) for w in (False, True)} for m in Maneuver}
     # the same solver with one setting changed, per label: the interpreted functions (the
     # reference of the compiled default) and, if asked, another IPOPT linear solver
-    peer_configs = {"interpreted": MPCConfig(nlp_functions="interpreted")}
+    peer_configs = {
+        "interpreted": MPCConfig(nlp_functions="interpreted"),
+        "sqp": MPCConfig(keep_lane_solver="sqp", lane_change_solver="sqp"),
+    }
     if args.linear_solver is not None:
         peer_configs[args.linear_solver] = MPCConfig(linear_solver=args.linear_solver)
     peers = {
@@ -190,9 +186,10 @@ def main() -> None:
     }
     differences: dict[str, dict[str, list[float]]] = {}
     identical = {"solves": 0, "same": 0}
+    agreement: dict[str, list[tuple[float, float, bool]]] = {}
     rows = []
     for maneuver in Maneuver:
-        problems = [p for p in truck.problems if p[0] is maneuver and p[5] is not None]
+        problems = [p for p in all_problems if p[0] is maneuver and p[5] is not None]
         if not problems:
             continue
         kinds = ("", *(f"{label} " for label in peers), "opti ")
@@ -214,6 +211,20 @@ def main() -> None:
                     if label == "interpreted":
                         identical["solves"] += 1
                         identical["same"] += np.array_equal(solution.primal, other.primal)
+                    if label == "sqp" and solution.success and other.success:
+                        optimum = solution.cost - slack_relaxation(
+                            controller.problem, solution.primal
+                        )
+                        agreement.setdefault(maneuver.value, []).append(
+                            (
+                                max(
+                                    np.abs(other.states - solution.states).max(),
+                                    np.abs(other.inputs - solution.inputs).max(),
+                                ),
+                                abs(other.cost - optimum) / max(abs(optimum), 1.0),
+                                other.solver != "sqp",
+                            )
+                        )
                 record(
                     tables,
                     f"opti {name}",
@@ -236,7 +247,10 @@ def main() -> None:
                 largest_relative_difference(costs[name], costs[f"{reference} {name}"])
                 for name in STARTS
             ]
-            for reference in ("opti", *(label for label in peers if label != "interpreted"))
+            for reference in (
+                "opti",
+                *(label for label in peers if label not in ("interpreted", "sqp")),
+            )
         }
         for reference in (*peers, "opti"):
             cold, warm = (
@@ -261,6 +275,13 @@ def main() -> None:
         for ctrl, by_reference in differences.items():
             cold, warm = by_reference[reference]
             print(f"{ctrl:<5} {cold:.1e} / {warm:.1e}")
+    for ctrl, values in agreement.items():
+        plan, cost, fallbacks = (np.array(column) for column in zip(*values, strict=True))
+        print(
+            f"sqp against IPOPT, {ctrl}: largest plan difference {plan.max():.1e} (m, m/s, rad), "
+            f"largest relative cost difference {cost.max():.1e} (IPOPT's slack relaxation "
+            f"taken out), IPOPT fallbacks {int(fallbacks.sum())} of {plan.size}"
+        )
     median, p90 = summary(step_times)
     print(
         f"control step (all controllers + decision): median {1e3 * median:.1f} ms, "

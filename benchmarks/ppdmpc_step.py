@@ -2,6 +2,7 @@
 
     taskset -c 0 python benchmarks/ppdmpc_step.py [--seeds 3] [--sigma 0.5] [--reference]
     taskset -c 0 python benchmarks/ppdmpc_step.py --against REV [--seeds 3] [--sigma 0.5]
+        [--set mpc.lane_change_solver=sqp ...] [--against-set decision.skip_losing=False ...]
 
 Drives the blocking forced-lane-change scenario (10 cars, N = 30) with each truck controller
 on the model predictor and reports the truck's control step (all three controllers, their
@@ -17,7 +18,10 @@ beside this run's figures.
 With ``--against REV`` it instead builds the git revision ``REV`` in a scratch folder and
 times DC-MPC's and PP-DMPC's control steps on this tree and on ``REV`` in one run, seed by
 seed and alternating (a fresh process per episode, each tree's code on its ``PYTHONPATH``),
-and prints both and their ratio.
+and prints both and their ratio. ``--set SECTION.FIELD=VALUE`` (repeatable, as
+``marl-highway evaluate --set``) tunes this tree's trucks, ``--against-set`` REV's (REV must
+know the fields), so that one tree can also be timed against itself with one setting changed
+(``--against HEAD --set mpc.lane_change_solver=sqp``).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import numpy as np
 
 import marl_highway
 from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor, make_policies
+from coupling.cli.arguments import setting
 from coupling.tuning import Tuning
 from policies import EgoPlan, MPCConfig
 
@@ -95,16 +100,12 @@ def prediction_time(predictor, history: np.ndarray, plan: EgoPlan, repeats: int 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def measure_one(controller: str, seed: int, sigma: float, solve_all: bool = False) -> None:
+def measure_one(controller: str, seed: int, sigma: float, settings: dict[str, str]) -> None:
     """Print one episode's step and IPOPT times (s) as JSON, after an untimed step; only
-    the API every revision has (``make_policies``, ``run_episode``, the reports' times),
-    and ``DecisionConfig(skip_losing=False)`` when ``solve_all``."""
+    the API every revision has (``make_policies``, ``run_episode``, the reports' times), and
+    ``Tuning().with_settings`` where ``settings`` are given."""
     env = marl_highway.parallel_env(num_cars=10)
-    options = {}
-    if solve_all:
-        from policies import DecisionConfig
-
-        options["tuning"] = Tuning(decision=DecisionConfig(skip_losing=False))
+    options = {"tuning": Tuning().with_settings(settings)} if settings else {}
     truck = make_policies(env.config, controller, "model", sigma, **options)["truck"]
     observations, _ = env.reset(seed=0)
     truck.reset(seed=0)
@@ -115,22 +116,27 @@ def measure_one(controller: str, seed: int, sigma: float, solve_all: bool = Fals
     print(json.dumps({"steps": steps, "solves": [d.solve_time for d in result.diagnostics]}))
 
 
-def against(revision: str, seeds: int, sigma: float, solve_all: bool = False) -> None:
-    """This tree's control steps beside ``revision``'s (module docstring); with
-    ``solve_all`` this tree solves every controller on every step (no skipping of the
-    controllers that cannot win, ``DecisionConfig.skip_losing``)."""
+def against(
+    revision: str,
+    seeds: int,
+    sigma: float,
+    settings: dict[str, str],
+    revision_settings: dict[str, str],
+) -> None:
+    """This tree's control steps beside ``revision``'s (module docstring), each tree's
+    trucks tuned by its ``settings``."""
     scratch = Path(tempfile.mkdtemp(prefix="marl-highway-against-"))
     archive = subprocess.run(
         ["git", "-C", str(ROOT), "archive", revision], check=True, capture_output=True
     )
     subprocess.run(["tar", "-x", "-C", str(scratch)], input=archive.stdout, check=True)
-    trees = {"this tree": ROOT, revision: scratch}
+    trees = {"this tree": (ROOT, settings), revision: (scratch, revision_settings)}
     times = {(tree, c): [] for tree in trees for c in ("dc-mpc", "pp-dmpc")}
     for seed in range(seeds):
         for controller in ("dc-mpc", "pp-dmpc"):
-            for tree, folder in trees.items():
+            for tree, (folder, tree_settings) in trees.items():
                 command = [sys.executable, __file__, "--measure", controller, str(seed),
-                           str(sigma), str(solve_all and folder == ROOT)]  # fmt: skip
+                           str(sigma), json.dumps(tree_settings)]  # fmt: skip
                 environment = {**os.environ, "PYTHONPATH": str(folder)}
                 run = subprocess.run(
                     command, cwd=folder, env=environment, check=True, capture_output=True,
@@ -159,17 +165,36 @@ def main() -> None:
     )
     parser.add_argument("--against", metavar="REV", help="time this tree beside revision REV")
     parser.add_argument(
-        "--solve-all",
-        action="store_true",
-        help="with --against: this tree solves every controller, also those that cannot win",
+        "--set",
+        dest="settings",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="with --against: a tuning of this tree's trucks (e.g. mpc.lane_change_solver=sqp)",
+    )
+    parser.add_argument(
+        "--against-set",
+        dest="revision_settings",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="with --against: a tuning of REV's trucks",
     )
     parser.add_argument("--measure", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.measure:
-        controller, seed, sigma, skip = args.measure
-        return measure_one(controller, int(seed), float(sigma), skip == "True")
+        controller, seed, sigma, settings = args.measure
+        return measure_one(controller, int(seed), float(sigma), json.loads(settings))
     if args.against:
-        return against(args.against, args.seeds, args.sigma, args.solve_all)
+        return against(
+            args.against,
+            args.seeds,
+            args.sigma,
+            dict(args.settings),
+            dict(args.revision_settings),
+        )
     header = f"{'controller':<20} {'steps':>6} {'median ms':>10} {'p90 ms':>8} {'IPOPT share':>12}"
     if args.reference:
         header += f" {'interpreted median / p90':>25} {'ratio':>6} {'same actions':>13}"

@@ -99,8 +99,9 @@ class StepReport:
     ``lane``: the truck's lane; per controller (by value) ``costs`` (optimal cost, inf where
     it failed), ``decision_costs`` (the decision manager's totals), ``statuses`` and
     ``iterations`` (the solver's); ``fallback``: no controller produced a fresh plan that was
-    followed; ``solver_failures`` and ``prediction_failures`` this step; ``solve_time`` and
-    ``step_time`` in s; ``controllers``: each controller's ``ControllerReport``;
+    followed; ``solver_failures`` and ``prediction_failures`` this step; ``sqp_fallbacks``:
+    controllers whose SQP stopped short and IPOPT solved (``MPCConfig.lane_change_solver``);
+    ``solve_time`` and ``step_time`` in s; ``controllers``: each controller's ``ControllerReport``;
     ``other_trucks``: the view of the other trucks (None alone on the road)."""
 
     decision: str
@@ -116,6 +117,7 @@ class StepReport:
     step_time: float
     controllers: dict[str, ControllerReport] = field(default_factory=dict, repr=False)
     other_trucks: OtherTrucksReport | None = None
+    sqp_fallbacks: int = 0
 
     @property
     def maneuver(self) -> Maneuver:

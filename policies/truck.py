@@ -23,7 +23,7 @@ from marl_highway.validation import check_integer
 from marl_highway.world import OBS
 from policies.decision import DecisionConfig, decide, derived_exit_weight, known_terms
 from policies.mpc import LaneController, Maneuver, MPCConfig, Solution
-from policies.mpc.controller import NON_FINITE_PREDICTION
+from policies.mpc.controller import NON_FINITE_PREDICTION, SQP_FALLBACK
 from policies.prediction import EgoPlan, Prediction, constant_velocity_prediction
 from policies.reports import (
     ControllerReport,
@@ -166,7 +166,8 @@ class MPCTruckPolicy:
 
     A failed solve never raises: the controller falls back to its shifted previous plan; the
     failure is counted in ``solver_failures`` (a prediction with NaN or infinite states, on
-    which no solve is tried, in ``prediction_failures``, logged once) and reported in
+    which no solve is tried, in ``prediction_failures``, logged once; an SQP solve that
+    stopped short and was solved again by IPOPT, in ``sqp_fallbacks``) and reported in
     ``diagnostics``, a ``policies.reports.StepReport`` of the last step (the plans and
     predictions of every controller included). If every controller fails the first input
     of the shifted plan of the last decision is applied (zero steering, gentle braking
@@ -214,6 +215,7 @@ class MPCTruckPolicy:
         self.step_index = 0
         self.solver_failures = 0
         self.prediction_failures = 0
+        self.sqp_fallbacks = 0
         self.diagnostics: StepReport | None = None
 
     def reset(self, seed: int | None = None) -> None:
@@ -250,6 +252,8 @@ class MPCTruckPolicy:
         self.step_index += 1
         self.solver_failures += failures
         self.prediction_failures += bad_predictions
+        sqp_fallbacks = sum(o.solution.solver.startswith(SQP_FALLBACK) for o in outcomes.values())
+        self.sqp_fallbacks += sqp_fallbacks
         untimed = sum(outcome.untimed_s for outcome in outcomes.values())
         self.diagnostics = StepReport(
             decision=chosen.value,
@@ -261,6 +265,7 @@ class MPCTruckPolicy:
             fallback=fallback or not plan.success,
             solver_failures=failures,
             prediction_failures=bad_predictions,
+            sqp_fallbacks=sqp_fallbacks,
             solve_time=sum(outcome.solve_time for outcome in outcomes.values()),
             step_time=time.perf_counter() - start - untimed,
             controllers={m.value: r for m, r in reports.items()},

@@ -51,6 +51,7 @@ def planner_metrics(result: marl_highway.EpisodeResult, agent: str | None = None
     metrics: dict[str, Any] = {
         "solver_failures": sum(d.solver_failures for d in diagnostics),
         "prediction_failures": sum(d.prediction_failures for d in diagnostics),
+        "sqp_fallbacks": sum(d.sqp_fallbacks for d in diagnostics),
         "step_compute_ms_median": float(1000 * np.median(step_times)),
         "step_compute_ms_p90": float(1000 * np.percentile(step_times, 90)),
         "planner_s": float(solve_times.sum()),

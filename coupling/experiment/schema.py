@@ -63,6 +63,7 @@ class TableIRow:
     max_abs_jerk: float | None = None
     max_abs_steer_rate: float | None = None
     time_beside_unyielding_s: float | None = None
+    sqp_fallbacks: int | None = None
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@ Files: ``config`` (names, tuning, the shared layouts), ``formulation`` (the NLP 
 the only CasADi code besides ``codegen``, which compiles its functions to C once per
 machine), ``parameters`` (a prediction turned into per-stage parameters), ``gaps`` (the lane
 changes' speed reference from the cost of waiting for a gap), ``warmstart`` (cold guess and
-``shift``), ``terminal`` (the LQR terminal cost) and ``controller`` (``LaneController``,
+``shift``), ``terminal`` (the LQR terminal cost), ``sqp`` (the same NLP stage by stage for an
+SQP with HPIPM, ``MPCConfig.lane_change_solver``) and ``controller`` (``LaneController``,
 which ties them).
 
 One CasADi NLP per controller ``j in {nc, lc, rc}``, built once from SX expressions and

@@ -46,6 +46,11 @@ LINEAR_SOLVERS = ("mumps", "spral", "ma27", "ma57", "ma77", "ma86", "ma97")
 """The allowed ``MPCConfig.linear_solver``: the two CasADi's IPOPT ships with (MUMPS, SPRAL)
 and HSL's, which IPOPT loads at run time from ``libhsl.so`` when it is on the library path."""
 
+SOLVERS = ("ipopt", "sqp")
+"""The allowed ``MPCConfig.keep_lane_solver`` / ``lane_change_solver``: IPOPT on the NLP as
+``formulation`` lays it out, or CasADi's SQP with HPIPM on the same NLP laid out stage by
+stage (``policies.mpc.sqp``), with IPOPT as its counted fallback."""
+
 RESULT_NEUTRAL_FIELDS = ("nlp_functions",)
 """``MPCConfig`` fields that change how fast a plan is found, never the plan (tested bit
 for bit): a sweep's manifest leaves them out, so that a run made either way stays valid."""
@@ -122,6 +127,28 @@ class MPCConfig:
     machine and cached, ``policies.mpc.codegen``; without a C compiler it warns and
     interprets) or ``"interpreted"`` (CasADi's virtual machine). The results are the same
     bit for bit; compiled solves are about 1.25x faster."""
+    keep_lane_solver: str = "ipopt"
+    """How ``nc`` is solved (``SOLVERS``): ``"ipopt"`` or ``"sqp"`` (``policies.mpc.sqp``:
+    Gauss-Newton SQP with HPIPM's Riccati QPs; where it stops short of its tolerances the
+    step is re-solved by IPOPT and counted in ``MPCTruckPolicy.sqp_fallbacks``). Both reach
+    the same optimum up to their tolerances, not bit for bit (``docs/benchmarks.md``)."""
+    lane_change_solver: str = "ipopt"
+    """How ``lc`` and ``rc`` are solved, as ``keep_lane_solver``."""
+    sqp_max_iterations: int = 20
+    """SQP iterations before a solve counts as failed and falls back to IPOPT."""
+    sqp_primal_tolerance: float = 1e-6
+    """SQP ``tol_pr``: the largest constraint violation (m, m/s, rad) of a converged plan."""
+    sqp_dual_tolerance: float = 1e-4
+    """SQP ``tol_du``: the largest stationarity residual of a converged plan, absolute."""
+    sqp_step_tolerance: float = 1e-3
+    """The SQP also stops, converged, where its step's largest entry falls below this (m,
+    m/s, rad, m/s^2) at a point that meets the constraints to ``sqp_primal_tolerance``: the
+    Gauss-Newton iteration contracts linearly (about halving the step each iteration on
+    the recorded problems), so the plan is then within about a step of the optimum, while
+    the absolute ``tol_du`` on gradients of up to 1e6 (the slack weights) would take ten
+    more iterations for digits of the cost that the next step's re-solve discards."""
+    qp_max_iterations: int = 50
+    """HPIPM's interior-point iterations per QP."""
     linear_solver: str = "mumps"
     """IPOPT's sparse linear solver for the Newton steps (``LINEAR_SOLVERS``). MUMPS and SPRAL
     come with CasADi's IPOPT; HSL's (``ma27``, ``ma57``, ...) need HSL's library, which its
@@ -142,6 +169,9 @@ class MPCConfig:
             "warm_bound_push",
             "gap_speed_step",
             "gap_ramp_accel",
+            "sqp_primal_tolerance",
+            "sqp_dual_tolerance",
+            "sqp_step_tolerance",
         )
         check_numbers(self, positive)
         check_number("MPCConfig", "gap_slowdown", self.gap_slowdown, minimum=0.0, maximum=1.0)
@@ -161,10 +191,18 @@ class MPCConfig:
             "speed_margin",
         )
         check_numbers(self, (*margins, "span_margin"), positive=False)
-        counts = ("current_lane_vehicles", "target_lane_vehicles", "max_iterations")
+        counts = (
+            "current_lane_vehicles",
+            "target_lane_vehicles",
+            "max_iterations",
+            "sqp_max_iterations",
+            "qp_max_iterations",
+        )
         check_integers(self, (*counts, "funnel_steps"), 1)
         check_choice("MPCConfig", "nlp_functions", self.nlp_functions, NLP_FUNCTIONS)
         check_choice("MPCConfig", "linear_solver", self.linear_solver, LINEAR_SOLVERS)
+        check_choice("MPCConfig", "keep_lane_solver", self.keep_lane_solver, SOLVERS)
+        check_choice("MPCConfig", "lane_change_solver", self.lane_change_solver, SOLVERS)
 
 
 KEEP_LANE_PARAMETERS = ("leader_rear", "band_low", "band_high")
@@ -310,3 +348,10 @@ class LaneProblem:
     @property
     def decision_layout(self) -> DecisionLayout:
         return DecisionLayout(self.config.horizon, self.num_constraints)
+
+    @property
+    def solver(self) -> str:
+        """``"ipopt"`` or ``"sqp"``: ``MPCConfig.keep_lane_solver`` or ``lane_change_solver``."""
+        if self.maneuver is Maneuver.KEEP:
+            return self.config.keep_lane_solver
+        return self.config.lane_change_solver

@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import logging
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,7 @@ from policies.mpc.config import LaneProblem, Maneuver, MPCConfig
 from policies.mpc.formulation import build_solvers, check_linear_solver, linearised_model
 from policies.mpc.gaps import gap_speed_reference
 from policies.mpc.parameters import references, stage_parameters, variable_bounds
+from policies.mpc.sqp import SQPSolver
 from policies.mpc.terminal import solve_dare, terminal_weights
 from policies.mpc.warmstart import Solution, initial_guess, shift
 from policies.prediction import Prediction
@@ -24,6 +26,8 @@ logger = logging.getLogger(__name__)
 SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 NON_FINITE_PREDICTION = "non-finite prediction"
 """The status of a solve not tried because the prediction held NaN or infinite states."""
+SQP_FALLBACK = "ipopt after sqp"
+"""How ``Solution.solver`` begins where the SQP stopped short and IPOPT solved instead."""
 
 
 def terminal_matrix(problem: LaneProblem) -> np.ndarray:
@@ -43,6 +47,12 @@ def cached_solvers(problem: LaneProblem) -> dict[str, Any]:
     return build_solvers(problem, terminal_matrix(problem))
 
 
+@functools.lru_cache(maxsize=64)
+def cached_sqp(problem: LaneProblem) -> SQPSolver:
+    """The SQP solver of ``problem``, built once per process (as ``cached_solvers``)."""
+    return SQPSolver(problem, terminal_matrix(problem))
+
+
 class LaneController:
     """The NLP of one maneuver, built once and solved many times.
 
@@ -57,6 +67,7 @@ class LaneController:
         self.terminal_matrix = terminal_matrix(self.problem)
         self.variable_bounds = variable_bounds(self.problem)  # the same for every solve
         self._solvers: dict[str, Any] | None = None
+        self._sqp: SQPSolver | None = None
 
     @property
     def maneuver(self) -> Maneuver:
@@ -69,8 +80,15 @@ class LaneController:
     # The solver holds C pointers; rebuild it where it is unpickled.
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        state["_solvers"] = None
+        state["_solvers"] = state["_sqp"] = None
         return state
+
+    @property
+    def sqp(self) -> SQPSolver:
+        """The stage-wise SQP of the problem (``policies.mpc.sqp``), built on first use."""
+        if self._sqp is None:
+            self._sqp = cached_sqp(self.problem)
+        return self._sqp
 
     @property
     def solvers(self) -> dict[str, Any]:
@@ -108,12 +126,12 @@ class LaneController:
         the speed of the gap it aims for (``policies.mpc.gaps``).
 
         ``guess`` (e.g. ``shift`` of the last solution) warm starts primal and dual
-        variables; without it the solve starts cold from ``initial_guess``. A failed solve
-        returns ``success=False`` and ``cost=inf`` with IPOPT's iterate, for the caller to
-        fall back on.
+        variables; without it the solve starts cold from ``initial_guess``. The problem's
+        solver (``LaneProblem.solver``) solves it: IPOPT, or the SQP with IPOPT from the same
+        guess where the SQP stops short (``Solution.solver`` says which). A failed solve
+        returns ``success=False`` and ``cost=inf`` with the solver's iterate, for the caller
+        to fall back on; every path ends in a Solution, never in an exception.
         """
-        # Long by design: one solve read top to bottom (checks, parameters, the call, every
-        # failure path), since each path must end in a Solution and never in an exception.
         x0 = np.asarray(x0, dtype=np.float64)
         if not np.all(np.isfinite(prediction.states[prediction.valid])):
             guess_primal = guess.primal if guess is not None else self.initial_guess(x0)
@@ -129,6 +147,29 @@ class LaneController:
                 self.stage_parameters(x0, lane, prediction).ravel(order="F"),
             ]
         )
+        if not np.all(np.isfinite(parameters)):
+            primal = guess.primal if guess is not None else self.initial_guess(x0)
+            return self._failure(primal, "non-finite parameters", 0, 0.0)
+        if self.problem.solver == "sqp":
+            solution = self._solve_sqp(parameters, x0, previous_input, guess, speed_reference)
+            if solution.success:
+                return solution
+            logger.debug("SQP of %s stopped: %s", self.maneuver.value, solution.status)
+            fallback = self._solve_ipopt(parameters, x0, guess, speed_reference)
+            return replace(
+                fallback,
+                solver=f"{SQP_FALLBACK} ({solution.status})",
+                solve_time=fallback.solve_time + solution.solve_time,
+            )
+        return self._solve_ipopt(parameters, x0, guess, speed_reference)
+
+    def _solve_ipopt(
+        self,
+        parameters: np.ndarray,
+        x0: np.ndarray,
+        guess: Solution | None,
+        speed_reference: float,
+    ) -> Solution:
         lbx, ubx = self.variable_bounds
         solvers = self.solvers
         arguments = {
@@ -145,8 +186,6 @@ class LaneController:
             solver = solvers["cold"]
             arguments["x0"] = guess.primal if guess is not None else self.initial_guess(x0)
         start = time.perf_counter()
-        if not np.all(np.isfinite(parameters)):
-            return self._failure(arguments["x0"], "non-finite parameters", 0, 0.0)
         try:
             result = solver(**arguments)
         except RuntimeError as error:  # CasADi raises on evaluation errors
@@ -161,6 +200,39 @@ class LaneController:
         finite = np.all(np.isfinite(primal)) and np.isfinite(cost)
         if status not in SUCCESS_STATUSES or not finite:
             return self._failure(primal if finite else arguments["x0"], status, iterations, elapsed)
+        return self._success(
+            primal, result["lam_x"], result["lam_g"], cost, status, iterations, elapsed,
+            speed_reference, "ipopt",
+        )  # fmt: skip
+
+    def _solve_sqp(
+        self,
+        parameters: np.ndarray,
+        x0: np.ndarray,
+        previous_input: np.ndarray,
+        guess: Solution | None,
+        speed_reference: float,
+    ) -> Solution:
+        primal = guess.primal if guess is not None else self.initial_guess(x0)
+        lam_x, lam_g = (guess.lam_x, guess.lam_g) if guess is not None else (None, None)
+        start = time.perf_counter()
+        try:
+            result = self.sqp(parameters, x0, previous_input, primal, lam_x, lam_g)
+        except RuntimeError as error:  # CasADi raises on evaluation errors
+            return self._failure(primal, f"error: {error}", 0, time.perf_counter() - start)
+        elapsed = time.perf_counter() - start
+        finite = np.all(np.isfinite(result["x"])) and np.isfinite(result["f"])
+        if not result["success"] or not finite:
+            failed = result["x"] if finite else primal
+            return self._failure(failed, result["status"], result["iterations"], elapsed)
+        return self._success(
+            result["x"], result["lam_x"], result["lam_g"], result["f"], result["status"],
+            result["iterations"], elapsed, speed_reference, "sqp",
+        )  # fmt: skip
+
+    def _success(
+        self, primal, lam_x, lam_g, cost, status, iterations, elapsed, speed_reference, solver
+    ) -> Solution:
         states, inputs, slacks = self.unpack(primal)
         return Solution(
             states=states,
@@ -172,9 +244,10 @@ class LaneController:
             success=True,
             solve_time=elapsed,
             primal=primal,
-            lam_x=np.array(result["lam_x"]).ravel(),
-            lam_g=np.array(result["lam_g"]).ravel(),
+            lam_x=np.array(lam_x).ravel(),
+            lam_g=np.array(lam_g).ravel(),
             speed_reference=speed_reference,
+            solver=solver,
         )
 
     def _failure(
@@ -192,4 +265,5 @@ class LaneController:
             success=False,
             solve_time=elapsed,
             primal=primal,
+            solver=self.problem.solver,
         )

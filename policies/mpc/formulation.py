@@ -57,12 +57,15 @@ def expressions(
     y_ref,
     v_ref,
     per_stage,
+    previous_inputs=None,
 ):
     """Objective and constraint blocks of the NLP for symbolic arguments of any CasADi
     type (SX here; the benchmark feeds ``casadi.Opti`` MX variables to compare).
 
     ``states (5, N+1)``, ``inputs (2, N)``, ``slacks (M, N)``, ``x0 (5)``, ``u_prev (2)``,
-    scalars ``y_ref``, ``v_ref`` and ``per_stage (P, N)``. Returns ``(objective,
+    scalars ``y_ref``, ``v_ref`` and ``per_stage (P, N)``; ``previous_inputs (2, N)``, the
+    input before each stage in the comfort term, defaults to ``[u_prev, u_0 .. u_{N-2}]``
+    (the SQP passes decision variables of its own, ``policies.mpc.sqp``). Returns ``(objective,
     equalities, inequalities)``; equalities ``== 0``, inequalities ``<= 0``.
     """
     # Long by design: the NLP written out in the paper's order (objective, dynamics, the
@@ -71,8 +74,11 @@ def expressions(
     n = cfg.horizon
     ode = casadi_truck_ode(truck)
     objective = 0
-    previous = u_prev
     for k in range(n):
+        if previous_inputs is not None:
+            previous = previous_inputs[:, k]
+        else:
+            previous = u_prev if k == 0 else inputs[:, k - 1]
         objective += stage_cost(
             states[1, k],
             states[2, k],
@@ -86,7 +92,6 @@ def expressions(
             v_ref,
             problem.cost,
         )
-        previous = inputs[:, k]
     terminal_error = states[:, n] - casadi.vertcat(0, y_ref, v_ref, 0, 0)
     objective += casadi.bilin(terminal_matrix, terminal_error, terminal_error)
     objective += cfg.slack_weight * casadi.sumsqr(slacks)

@@ -27,6 +27,8 @@ class Solution:
         primal, lam_x, lam_g: IPOPT's primal and dual vectors (for warm starts).
         speed_reference: the speed reference in m/s the plan tracked (``lc`` / ``rc``: the
             gap's, ``policies.mpc.gaps``); NaN for a guess or a failed solve.
+        solver: what solved it: ``"ipopt"``, ``"sqp"`` (``MPCConfig.lane_change_solver``) or
+            ``"ipopt after sqp (<the SQP's status>)"`` where the SQP fell back.
     """
 
     states: np.ndarray
@@ -41,6 +43,7 @@ class Solution:
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
     speed_reference: float = float("nan")
+    solver: str = "ipopt"
 
 
 def rollout(problem: LaneProblem, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
