@@ -1,15 +1,16 @@
-"""Solve times of the truck's NMPCs: ours (SX + nlpsol, compiled functions) beside the same
-solver with interpreted functions, the stage-wise SQP and the same NLP in casadi.Opti.
+"""Solve times of the truck's NMPCs on IPOPT (SX + nlpsol, compiled functions) beside the same
+solver with interpreted functions, the stage-wise SQP (the default) and the same NLP in
+casadi.Opti.
 
     taskset -c 0 python benchmarks/mpc_solve.py [--episodes 2] [--steps 40] [--linear-solver spral]
 
 Records the problems a PP-DMPC truck meets in closed loop (the blocking scenarios, 10 cars,
 N = 30, model predictor at sigma 0.5), then re-solves every recorded problem per controller:
-cold (straight-line guess), warm (the shifted previous solution, primal and dual), both
-again with the NLP's functions interpreted (``MPCConfig(nlp_functions="interpreted")``, the
-reference of the compiled default), on the SQP (``MPCConfig(keep_lane_solver="sqp",
-lane_change_solver="sqp")``, ``policies.mpc.sqp``: its largest plan and cost differences to
-IPOPT's optimum and its IPOPT fallbacks are printed) and with the same objective and
+cold (straight-line guess), warm (the shifted previous solution, primal and dual) on IPOPT
+(``MPCConfig(keep_lane_solver="ipopt", lane_change_solver="ipopt")``, "ours" below), both
+again with the NLP's functions interpreted (the reference of the compiled default), on the
+SQP (the default ``MPCConfig()``, ``policies.mpc.sqp``: its largest plan and cost
+differences to IPOPT's optimum and its IPOPT fallbacks are printed) and with the same objective and
 constraints written for ``casadi.Opti``, the formulation of the paper's prior public code,
 and with ``--linear-solver`` with another
 IPOPT linear solver than the default MUMPS (``MPCConfig.linear_solver``). Prints median and
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import casadi
 import numpy as np
@@ -42,6 +44,8 @@ from policies.mpc.parameters import references, variable_bounds
 from policies.mpc.sqp import slack_relaxation
 
 STARTS = ("cold", "warm")
+IPOPT = MPCConfig(keep_lane_solver="ipopt", lane_change_solver="ipopt")
+"""The reference of every comparison: the NLP on IPOPT."""
 
 
 def record_problems(episodes: int, steps: int) -> tuple[list[tuple], list[float]]:
@@ -170,16 +174,16 @@ def main() -> None:
 
     all_problems, step_times = record_problems(args.episodes, args.steps)
     env = marl_highway.parallel_env(num_cars=10)
-    controllers = {m: LaneController(m, env.config) for m in Maneuver}
+    controllers = {m: LaneController(m, env.config, IPOPT) for m in Maneuver}
     opti = {m: {w: OptiController(controllers[m], w) for w in (False, True)} for m in Maneuver}
     # the same solver with one setting changed, per label: the interpreted functions (the
     # reference of the compiled default) and, if asked, another IPOPT linear solver
     peer_configs = {
-        "interpreted": MPCConfig(nlp_functions="interpreted"),
-        "sqp": MPCConfig(keep_lane_solver="sqp", lane_change_solver="sqp"),
+        "interpreted": replace(IPOPT, nlp_functions="interpreted"),
+        "sqp": MPCConfig(),
     }
     if args.linear_solver is not None:
-        peer_configs[args.linear_solver] = MPCConfig(linear_solver=args.linear_solver)
+        peer_configs[args.linear_solver] = replace(IPOPT, linear_solver=args.linear_solver)
     peers = {
         label: {m: LaneController(m, env.config, config) for m in Maneuver}
         for label, config in peer_configs.items()

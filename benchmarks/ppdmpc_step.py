@@ -2,7 +2,7 @@
 
     taskset -c 0 python benchmarks/ppdmpc_step.py [--seeds 3] [--sigma 0.5] [--reference]
     taskset -c 0 python benchmarks/ppdmpc_step.py --against REV [--seeds 3] [--sigma 0.5]
-        [--set mpc.lane_change_solver=sqp ...] [--against-set decision.skip_losing=False ...]
+        [--set mpc.lane_change_solver=ipopt ...] [--against-set decision.skip_losing=False ...]
 
 Drives the blocking forced-lane-change scenario (10 cars, N = 30) with each truck controller
 on the model predictor and reports the truck's control step (all three controllers, their
@@ -21,7 +21,8 @@ seed and alternating (a fresh process per episode, each tree's code on its ``PYT
 and prints both and their ratio. ``--set SECTION.FIELD=VALUE`` (repeatable, as
 ``marl-highway evaluate --set``) tunes this tree's trucks, ``--against-set`` REV's (REV must
 know the fields), so that one tree can also be timed against itself with one setting changed
-(``--against HEAD --set mpc.lane_change_solver=sqp``).
+(``--against HEAD --against-set mpc.keep_lane_solver=ipopt --against-set
+mpc.lane_change_solver=ipopt`` times the SQP against IPOPT).
 """
 
 from __future__ import annotations
@@ -171,7 +172,7 @@ def main() -> None:
         action="append",
         default=[],
         metavar="SECTION.FIELD=VALUE",
-        help="with --against: a tuning of this tree's trucks (e.g. mpc.lane_change_solver=sqp)",
+        help="with --against: a tuning of this tree's trucks (e.g. mpc.lane_change_solver=ipopt)",
     )
     parser.add_argument(
         "--against-set",

@@ -3,6 +3,7 @@ truck, and is told apart by its goal; the suite's statistics."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -198,7 +199,10 @@ def test_the_committed_suite_is_reproduced_by_this_code(suite, key):
     family, _, rest = key.partition(":")
     controller, sigma, seed = rest.split("/")
     task = SweepTask(controller, None if sigma == "-" else float(sigma), int(seed), None, family)
-    row = run_task(task, SuiteSettings().episode)
+    # with the tuning the run recorded (runs made on IPOPT say so since the SQP's default)
+    stored = json.loads((suite / "manifest.json").read_text())["settings"]["settings"]
+    settings = SuiteSettings(settings=tuple((name, value) for name, value in stored))
+    row = run_task(task, settings.episode)
     harness = ("manifest_hash", "traceback", "wall_s", "key")
     differing = {k for k in recorded if k not in harness and row.get(k) != recorded[k]}
     assert differing <= set(MEASURED_FIELDS), {k: (recorded[k], row.get(k)) for k in differing}

@@ -209,8 +209,10 @@ def test_terminal_matrix_solves_the_riccati_equation_and_is_psd(controllers):
     np.testing.assert_allclose(solve_dare(a, b, q, r), p)
 
 
-def test_warm_starts_need_fewer_iterations_than_cold_starts(controllers):
-    controller = controllers[Maneuver.RIGHT]
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_warm_starts_need_fewer_iterations_than_cold_starts(solver):
+    config = MPCConfig(keep_lane_solver=solver, lane_change_solver=solver)
+    controller = LaneController(Maneuver.RIGHT, ENV, config)
     cars = np.stack(
         [constant_speed(30.0, ROAD.lane_centre(0), V_REF), constant_speed(-35.0, 1.875, V_REF)], 1
     )
@@ -228,7 +230,11 @@ def test_warm_starts_need_fewer_iterations_than_cold_starts(controllers):
         warm_iterations.append(warm.iterations)
         cold_iterations.append(cold.iterations)
         solution = warm
-    assert sum(warm_iterations) < 0.7 * sum(cold_iterations)
+    if solver == "ipopt":  # the interior point restarts its barrier from a cold guess
+        assert sum(warm_iterations) < 0.7 * sum(cold_iterations)
+    else:  # the SQP needs 4-10 iterations from the straight-line guess here, warm 3-9
+        assert sum(warm_iterations) < sum(cold_iterations)
+        assert all(w <= c for w, c in zip(warm_iterations, cold_iterations, strict=True))
 
 
 def test_decision_manager_hysteresis_from_the_switching_cost():
@@ -327,18 +333,17 @@ def test_bad_mpc_config_names_the_field():
 
 
 @pytest.mark.parametrize("maneuver", [Maneuver.KEEP, Maneuver.RIGHT])
-def test_spral_reaches_the_optimum_of_mumps(controllers, maneuver):
+def test_spral_reaches_the_optimum_of_mumps(maneuver):
     """Another linear solver rounds differently, so the plans are not bit for bit the same,
     but they are the same optimum to IPOPT's tolerance."""
     from policies import MPCConfig
 
-    spral = LaneController(maneuver, ENV, MPCConfig(linear_solver="spral"))
+    ipopt = MPCConfig(keep_lane_solver="ipopt", lane_change_solver="ipopt")
+    mumps = LaneController(maneuver, ENV, ipopt)
+    spral = LaneController(maneuver, ENV, replace(ipopt, linear_solver="spral"))
     y = ROAD.lane_centre(0)
     cars = np.stack([constant_speed(30.0, y, V_REF - 3.0), constant_speed(-25.0, y, V_REF)], axis=1)
-    solutions = [
-        c.solve(truck_state(), np.zeros(2), 1, prediction(cars))
-        for c in (controllers[maneuver], spral)
-    ]
+    solutions = [c.solve(truck_state(), np.zeros(2), 1, prediction(cars)) for c in (mumps, spral)]
     assert all(s.success for s in solutions), [s.status for s in solutions]
     reference, other = solutions
     assert abs(other.cost - reference.cost) <= 1e-4 * abs(reference.cost)
@@ -352,7 +357,8 @@ def test_a_linear_solver_ipopt_cannot_load_is_refused_when_the_controller_is_bui
 
     if linear_solver_loads("ma27"):
         pytest.skip("HSL's library is installed here")
-    config = MPCConfig(linear_solver="ma27")  # a valid name: whether it loads is the machine's
+    # a valid name (whether it loads is the machine's), on IPOPT alone (no SQP in front)
+    config = MPCConfig(linear_solver="ma27", keep_lane_solver="ipopt")
     with pytest.raises(ValueError, match=r"linear_solver = 'ma27'.*libhsl"):
         LaneController(Maneuver.KEEP, ENV, config)
     with pytest.raises(ValueError, match=r"linear_solver = 'pardiso'.*'mumps', 'spral'"):

@@ -12,6 +12,7 @@ from marl_highway.palette import TRACTOR, TRAILER, truck_colours
 from marl_highway.render import (
     EXIT,
     GUTTER,
+    LINE_HEIGHT,
     MARKING,
     PANEL,
     Overlay,
@@ -140,9 +141,14 @@ def test_the_readme_gif_shows_markings_the_truck_and_the_exit():
         for index in (0, image.n_frames // 2, image.n_frames - 1):
             image.seek(index)
             frames.append(np.asarray(image.convert("RGB")))
+    banner = LINE_HEIGHT + 7  # the last frame's caption banner covers the top edge line
     for index, frame in enumerate(frames):
         road = frame[: round((3 * 3.75 + 5.0) * 8.0), GUTTER:]
-        assert line_groups(near(road, MARKING, 6)) == 4  # three lanes: four lines
+        if index < len(frames) - 1:
+            assert line_groups(near(road, MARKING, 6)) == 4  # three lanes: four lines
+        else:
+            assert line_groups(near(road[banner:], MARKING, 6)) == 3  # below the banner
+            assert near(road[:banner], MARKING, 6).sum() > 20  # the caption's glyphs
         assert near(road, TRACTOR).sum() > 100 and near(road, TRAILER).sum() > 300
         assert near(road, EXIT).sum() > 20  # the strip, or the arrow while out of view
         if index > 0:  # the first frame is drawn before the truck's first plan

@@ -17,7 +17,7 @@ from policies.mpc.sqp import StagewiseLayout, slack_relaxation
 ENV = marl_highway.EnvConfig()
 # interpreted: the same plans as the compiled functions, without a build in the test run
 SQP = MPCConfig(keep_lane_solver="sqp", lane_change_solver="sqp", nlp_functions="interpreted")
-IPOPT = MPCConfig(nlp_functions="interpreted")
+IPOPT = MPCConfig(keep_lane_solver="ipopt", lane_change_solver="ipopt", nlp_functions="interpreted")
 
 
 @pytest.fixture(scope="module")
@@ -91,9 +91,7 @@ def test_an_sqp_that_stops_short_falls_back_on_ipopt_and_is_counted(recorded_pro
     maneuver, x0, previous, lane, prediction, guess = next(
         p for p in recorded_problems if p[0] is Maneuver.RIGHT and p[5] is not None
     )
-    one_iteration = MPCConfig(
-        lane_change_solver="sqp", sqp_max_iterations=1, nlp_functions="interpreted"
-    )
+    one_iteration = MPCConfig(sqp_max_iterations=1, nlp_functions="interpreted")
     controller = LaneController(maneuver, ENV, one_iteration)
     solution = controller.solve(x0, previous, lane, prediction, guess)
     reference = LaneController(maneuver, ENV, IPOPT).solve(x0, previous, lane, prediction, guess)
@@ -112,7 +110,7 @@ def test_an_sqp_that_stops_short_falls_back_on_ipopt_and_is_counted(recorded_pro
 
 
 def test_the_solver_is_chosen_per_controller():
-    mixed = MPCConfig(lane_change_solver="sqp", nlp_functions="interpreted")
+    mixed = MPCConfig(keep_lane_solver="ipopt", lane_change_solver="sqp")
     assert LaneProblem(Maneuver.KEEP, ENV, mixed).solver == "ipopt"
     assert LaneProblem(Maneuver.LEFT, ENV, mixed).solver == "sqp"
     assert LaneProblem(Maneuver.RIGHT, ENV, mixed).solver == "sqp"

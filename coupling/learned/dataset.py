@@ -24,9 +24,11 @@ import numpy as np
 import marl_highway
 from coupling.experiment.episodes import TableIEpisode
 from coupling.predictors import ModelPredictor
+from coupling.tuning import Tuning
 from marl_highway.evaluation import evaluate
 from marl_highway.runner import act_all, reset_policies
 from marl_highway.validation import check_integer
+from policies.mpc import MPCConfig
 from policies.prediction import EgoPlan, keep_lane_plan
 
 PLAN_KINDS = ("chosen", "deeper", "shallower", "earlier", "later", "faster", "slower", "keep-lane")
@@ -103,9 +105,16 @@ class ScenarioSamples:
         return {"seed": task.seed, "samples": int(arrays["kind"].shape[0])}
 
 
+DRIVER_TUNING = Tuning(mpc=MPCConfig(keep_lane_solver="ipopt", lane_change_solver="ipopt"))
+"""The tuning of the DC-MPC truck that drives the dataset: a part of the dataset's definition
+(its plans are the samples' plans), kept at the planner that drove the shipped weights'
+data, on IPOPT, so that a later default of the planner does not change the data."""
+
+
 def scenario_samples(seed: int, stride: int = 5, num_cars: int = 10) -> dict[str, np.ndarray]:
-    """The samples of scenario ``seed`` (module docstring)."""
-    episode = TableIEpisode({"num_cars": num_cars})
+    """The samples of scenario ``seed`` (module docstring), driven by the DC-MPC truck tuned
+    by ``DRIVER_TUNING``."""
+    episode = TableIEpisode({"num_cars": num_cars}, tuning=DRIVER_TUNING)
     env = episode.make_env()
     policies = episode.policies(env, _task(seed))
     truck = policies["truck"]

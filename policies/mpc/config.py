@@ -127,12 +127,14 @@ class MPCConfig:
     machine and cached, ``policies.mpc.codegen``; without a C compiler it warns and
     interprets) or ``"interpreted"`` (CasADi's virtual machine). The results are the same
     bit for bit; compiled solves are about 1.25x faster."""
-    keep_lane_solver: str = "ipopt"
-    """How ``nc`` is solved (``SOLVERS``): ``"ipopt"`` or ``"sqp"`` (``policies.mpc.sqp``:
-    Gauss-Newton SQP with HPIPM's Riccati QPs; where it stops short of its tolerances the
-    step is re-solved by IPOPT and counted in ``MPCTruckPolicy.sqp_fallbacks``). Both reach
-    the same optimum up to their tolerances, not bit for bit (``docs/benchmarks.md``)."""
-    lane_change_solver: str = "ipopt"
+    keep_lane_solver: str = "sqp"
+    """How ``nc`` is solved (``SOLVERS``): ``"sqp"`` (``policies.mpc.sqp``: Gauss-Newton SQP
+    with HPIPM's Riccati QPs, 1.5-2x faster per solve; where it stops short of its
+    tolerances the step is re-solved by IPOPT and counted in
+    ``MPCTruckPolicy.sqp_fallbacks``) or ``"ipopt"`` (the solver of the runs committed
+    before 2026-12-21). Both reach the same optimum up to their tolerances, not bit for bit
+    (``docs/benchmarks.md``)."""
+    lane_change_solver: str = "sqp"
     """How ``lc`` and ``rc`` are solved, as ``keep_lane_solver``."""
     sqp_max_iterations: int = 20
     """SQP iterations before a solve counts as failed and falls back to IPOPT."""
