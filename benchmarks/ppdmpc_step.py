@@ -40,7 +40,7 @@ import numpy as np
 
 import marl_highway
 from coupling import ConstantVelocityPredictor, ModelPredictor, PolicyPredictor, make_policies
-from coupling.cli.arguments import setting
+from coupling.cli.arguments import add_settings_argument, setting
 from coupling.tuning import Tuning
 from policies import EgoPlan, MPCConfig
 
@@ -165,15 +165,7 @@ def main() -> None:
         "--reference", action="store_true", help="also run with interpreted NLP functions"
     )
     parser.add_argument("--against", metavar="REV", help="time this tree beside revision REV")
-    parser.add_argument(
-        "--set",
-        dest="settings",
-        type=setting,
-        action="append",
-        default=[],
-        metavar="SECTION.FIELD=VALUE",
-        help="with --against: a tuning of this tree's trucks (e.g. mpc.lane_change_solver=ipopt)",
-    )
+    add_settings_argument(parser)  # with --against: this tree's trucks
     parser.add_argument(
         "--against-set",
         dest="revision_settings",
