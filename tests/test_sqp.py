@@ -48,7 +48,7 @@ def test_the_stagewise_layout_round_trips_primal_and_multipliers():
     primal, previous = rng.normal(size=size), rng.normal(size=2)
     stagewise = layout.from_canonical(primal, previous)
     np.testing.assert_array_equal(layout.to_canonical(stagewise), primal)
-    _, previous_at, inputs_at, _ = layout.positions()
+    _, previous_at, inputs_at, _ = layout.positions
     # the carried previous input of stage k + 1 is the input of stage k
     np.testing.assert_array_equal(stagewise[previous_at[1:]], stagewise[inputs_at])
     np.testing.assert_array_equal(stagewise[previous_at[0]], previous)

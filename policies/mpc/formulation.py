@@ -194,6 +194,20 @@ def check_linear_solver(linear_solver: str) -> None:
     )
 
 
+def parameter_symbols(problem: LaneProblem) -> tuple:
+    """The NLP's parameters as SX symbols, ``(x0 (5), u_prev (2), y_ref, v_ref, per_stage
+    (P, N), params)``, ``params`` their vector ``[x0, u_prev, y_ref, v_ref,
+    vec(per_stage)]`` (``per_stage`` column-major, stage by stage): one layout for every
+    solver of the problem (IPOPT's here, the SQP's in ``policies.mpc.sqp``)."""
+    x0 = casadi.SX.sym("x0", NX)
+    u_prev = casadi.SX.sym("u_prev", NU)
+    references = casadi.SX.sym("ref", 2)  # y_ref, v_ref
+    y_ref, v_ref = casadi.vertsplit(references)
+    per_stage = casadi.SX.sym("veh", problem.stage_layout.num_rows, problem.config.horizon)
+    params = casadi.vertcat(x0, u_prev, references, casadi.vec(per_stage))
+    return x0, u_prev, y_ref, v_ref, per_stage, params
+
+
 def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str, Any]:
     """The cold- and warm-start IPOPT solvers of the NLP and its constraint bounds;
     ``compiled`` says whether they evaluate the compiled functions (``MPCConfig.nlp_functions``).
@@ -207,12 +221,7 @@ def build_solvers(problem: LaneProblem, terminal_matrix: np.ndarray) -> dict[str
     states = casadi.SX.sym("X", NX, n + 1)
     inputs = casadi.SX.sym("U", NU, n)
     slacks = casadi.SX.sym("S", m, n)
-    x0 = casadi.SX.sym("x0", NX)
-    u_prev = casadi.SX.sym("u_prev", NU)
-    references = casadi.SX.sym("ref", 2)  # y_ref, v_ref
-    y_ref, v_ref = casadi.vertsplit(references)
-    per_stage = casadi.SX.sym("veh", problem.stage_layout.num_rows, n)
-    params = casadi.vertcat(x0, u_prev, references, casadi.vec(per_stage))
+    x0, u_prev, y_ref, v_ref, per_stage, params = parameter_symbols(problem)
     objective, equalities, inequalities = expressions(
         problem, terminal_matrix, states, inputs, slacks, x0, u_prev, y_ref, v_ref, per_stage
     )

@@ -27,6 +27,7 @@ heading's sine over one step).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,7 +37,7 @@ import numpy as np
 from marl_highway.dynamics import rk4_step
 from policies.mpc.codegen import compiled_library, warn_interpreted
 from policies.mpc.config import NU, NX, LaneProblem
-from policies.mpc.formulation import casadi_truck_ode, expressions
+from policies.mpc.formulation import casadi_truck_ode, expressions, parameter_symbols
 from policies.mpc.parameters import variable_bounds
 
 NZ = NX + NU
@@ -45,11 +46,9 @@ NZ = NX + NU
 
 @dataclass(frozen=True)
 class StagewiseLayout:
-    """Where each block of ``DecisionLayout``'s vector sits in the stage-wise vector.
-
-    ``order``: ``(n,)`` int, the stage-wise position of each entry of the canonical vector
-    (``DecisionLayout``: states, inputs, slacks); ``previous``: ``(2 (N + 1),)`` the
-    positions of the carried previous inputs, which the canonical vector does not hold."""
+    """Where each block of ``DecisionLayout``'s vector (states, inputs, slacks) sits in the
+    stage-wise vector, which also carries the previous inputs (``positions``), and the
+    mappings of primal vectors and multipliers between the two."""
 
     horizon: int
     num_slacks: int
@@ -62,9 +61,10 @@ class StagewiseLayout:
     def size(self) -> int:
         return self.stage_size * self.horizon + NZ
 
+    @functools.cached_property
     def positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Stage-wise positions of ``states (N + 1, 5)``, ``previous (N + 1, 2)``,
-        ``inputs (N, 2)`` and ``slacks (N, M)``."""
+        """Stage-wise positions (int) of ``states (N + 1, 5)``, ``previous (N + 1, 2)``,
+        ``inputs (N, 2)`` and ``slacks (N, M)``, computed once per layout."""
         n, m, width = self.horizon, self.num_slacks, self.stage_size
         starts = width * np.arange(n + 1)[:, None]
         states = starts + np.arange(NX)
@@ -76,7 +76,7 @@ class StagewiseLayout:
     def from_canonical(self, primal: np.ndarray, previous_input: np.ndarray) -> np.ndarray:
         """The stage-wise vector of a canonical primal vector and the applied input."""
         n, m = self.horizon, self.num_slacks
-        states_at, previous_at, inputs_at, slacks_at = self.positions()
+        states_at, previous_at, inputs_at, slacks_at = self.positions
         x_end, u_end = NX * (n + 1), NX * (n + 1) + NU * n
         inputs = primal[x_end:u_end].reshape(n, NU)
         stagewise = np.empty(self.size)
@@ -103,7 +103,7 @@ class StagewiseLayout:
         on ``x_k`` (``k = 1 .. N``), which reach ``x_k`` in IPOPT's NLP and ``(x_{k-1},
         u_{k-1})`` through the model here: ``lam_ipopt = -lam_sqp - J' mu`` makes the two
         stationarity conditions one. The carried previous inputs have none there."""
-        states_at, _, inputs_at, slacks_at = self.positions()
+        states_at, _, inputs_at, slacks_at = self.positions
         dynamics_at, collision_at = self.rows(rows_per_stage)
         bounds = np.concatenate(
             [lam_x[states_at.ravel()], lam_x[inputs_at.ravel()], lam_x[slacks_at.ravel()]]
@@ -118,7 +118,7 @@ class StagewiseLayout:
     ) -> tuple[np.ndarray, np.ndarray]:
         """The inverse of ``duals_to_canonical``; the carried inputs' multipliers zero."""
         n, m = self.horizon, self.num_slacks
-        states_at, _, inputs_at, slacks_at = self.positions()
+        states_at, _, inputs_at, slacks_at = self.positions
         dynamics_at, collision_at = self.rows(rows_per_stage)
         x_end, u_end = NX * (n + 1), NX * (n + 1) + NU * n
         bounds = np.zeros(self.size)
@@ -133,7 +133,7 @@ class StagewiseLayout:
 
     def to_canonical(self, stagewise: np.ndarray) -> np.ndarray:
         """The canonical primal vector (``DecisionLayout``) of a stage-wise one."""
-        states_at, _, inputs_at, slacks_at = self.positions()
+        states_at, _, inputs_at, slacks_at = self.positions
         return np.concatenate(
             [
                 stagewise[states_at.ravel()],
@@ -197,7 +197,6 @@ class SQPSolver:
         name = f"sqp_{problem.maneuver.value}"
         solver = casadi.nlpsol(name, "sqpmethod", nlp, options)
         library = compiled_library(solver) if cfg.nlp_functions == "compiled" else None
-        self.compiled = False
         if library is not None:
             try:
                 compiled = {
@@ -205,7 +204,6 @@ class SQPSolver:
                     "hess_lag": casadi.external("gauss_newton", str(library)),
                 }
                 solver = casadi.nlpsol(name, "sqpmethod", str(library), compiled)
-                self.compiled = True
             except RuntimeError as error:  # e.g. a library of another architecture
                 warn_interpreted(f"loading {library} failed ({str(error)[:300]})")
         self.solver = solver
@@ -295,14 +293,10 @@ def collision_term_function(problem: LaneProblem, terminal_matrix: np.ndarray) -
     states = casadi.reshape(primal[: NX * (n + 1)], NX, n + 1)
     inputs = casadi.reshape(primal[NX * (n + 1) : NX * (n + 1) + NU * n], NU, n)
     slacks = casadi.reshape(primal[NX * (n + 1) + NU * n :], problem.num_constraints, n)
-    x0, u_prev = casadi.SX.sym("x0", NX), casadi.SX.sym("u_prev", NU)
-    references = casadi.SX.sym("ref", 2)
-    per_stage = casadi.SX.sym("veh", problem.stage_layout.num_rows, n)
-    params = casadi.vertcat(x0, u_prev, references, casadi.vec(per_stage))
+    x0, u_prev, y_ref, v_ref, per_stage, params = parameter_symbols(problem)
     _, _, inequalities = expressions(
-        problem, terminal_matrix, states, inputs, slacks, x0, u_prev, references[0],
-        references[1], per_stage,
-    )  # fmt: skip
+        problem, terminal_matrix, states, inputs, slacks, x0, u_prev, y_ref, v_ref, per_stage
+    )
     multipliers = casadi.SX.sym("mu", problem.rows_per_stage * n)
     weighted = casadi.dot(multipliers, casadi.vertcat(*inequalities))
     term = casadi.gradient(weighted, casadi.vec(states[:, 1:]))
@@ -321,12 +315,7 @@ def stagewise_nlp(problem: LaneProblem, terminal_matrix: np.ndarray) -> tuple[di
     previous = casadi.horzcat(*(z[NX:] for z in stage_states[:n]))
     inputs = casadi.horzcat(*(v[:NU] for v in stage_controls))
     slacks = casadi.horzcat(*(v[NU:] for v in stage_controls))
-    x0 = casadi.SX.sym("x0", NX)
-    u_prev = casadi.SX.sym("u_prev", NU)
-    references = casadi.SX.sym("ref", 2)
-    y_ref, v_ref = casadi.vertsplit(references)
-    per_stage = casadi.SX.sym("veh", problem.stage_layout.num_rows, n)
-    params = casadi.vertcat(x0, u_prev, references, casadi.vec(per_stage))
+    x0, u_prev, y_ref, v_ref, per_stage, params = parameter_symbols(problem)
     objective, _, _ = expressions(
         problem, terminal_matrix, states, inputs, slacks, x0, u_prev, y_ref, v_ref, per_stage,
         previous_inputs=previous,
@@ -363,7 +352,7 @@ def stagewise_bounds(
     are free (the first stage's are fixed per solve, with the first state)."""
     low = layout.from_canonical(lbx, np.full(NU, -np.inf))
     high = layout.from_canonical(ubx, np.full(NU, np.inf))
-    _, previous_at, _, _ = layout.positions()
+    _, previous_at, _, _ = layout.positions
     low[previous_at.ravel()], high[previous_at.ravel()] = -np.inf, np.inf
     return low, high
 

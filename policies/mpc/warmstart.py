@@ -28,7 +28,8 @@ class Solution:
         speed_reference: the speed reference in m/s the plan tracked (``lc`` / ``rc``: the
             gap's, ``policies.mpc.gaps``); NaN for a guess or a failed solve.
         solver: what solved it: ``"ipopt"``, ``"sqp"`` (``MPCConfig.lane_change_solver``) or
-            ``"ipopt after sqp (<the SQP's status>)"`` where the SQP fell back.
+            ``"ipopt after sqp (<the SQP's status>)"`` where the SQP fell back; empty for a
+            guess (``shift``) and a controller that was not solved.
     """
 
     states: np.ndarray
@@ -43,7 +44,7 @@ class Solution:
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
     speed_reference: float = float("nan")
-    solver: str = "ipopt"
+    solver: str = ""
 
 
 def rollout(problem: LaneProblem, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
