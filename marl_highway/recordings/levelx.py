@@ -29,6 +29,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from marl_highway.recordings.errors import RecordingError
+from marl_highway.recordings.lanelet2 import read_lanelet_map, road_frame
+
 RECORDING_META = ("id", "frameRate", "upperLaneMarkings", "lowerLaneMarkings")
 """Columns of ``XX_recordingMeta.csv`` the reader needs."""
 TRACKS_META = ("id", "width", "height", "class", "drivingDirection")
@@ -37,21 +40,22 @@ TRACKS = ("frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity")
 """Columns of ``XX_tracks.csv`` the reader needs."""
 DIRECTIONS = (1, 2)
 """highD's ``drivingDirection``: 1 the upper lanes (towards ``-x``), 2 the lower (``+x``)."""
-TRUCK_CLASSES = ("Truck", "Bus")
-
-
-class RecordingError(ValueError):
-    """A recording that cannot be read: the ``path`` of the file, the ``column`` and the
-    ``row`` (1-based data row, None for the whole file), in the message too."""
-
-    def __init__(self, path: Path, column: str | None, row: int | None, problem: str) -> None:
-        where = str(path)
-        if column is not None:
-            where += f", column {column!r}"
-        if row is not None:
-            where += f", row {row}"
-        super().__init__(f"{where}: {problem}")
-        self.path, self.column, self.row = path, column, row
+TRUCK_CLASSES = ("truck", "bus")
+"""Classes of a truck, compared in lower case (highD's ``Truck`` / ``Bus``, exiD's ``truck``;
+exiD's ``van`` is a car)."""
+EXID_RECORDING_META = ("recordingId", "locationId", "frameRate", "xUtmOrigin", "yUtmOrigin")
+"""Columns of an exiD ``XX_recordingMeta.csv`` the reader needs."""
+EXID_TRACKS_META = ("trackId", "width", "length", "class")
+"""Columns of an exiD ``XX_tracksMeta.csv`` the reader needs."""
+EXID_TRACKS = ("trackId", "frame", "xCenter", "yCenter", "heading", "xVelocity", "yVelocity",
+               "laneletId")  # fmt: skip
+"""Columns of an exiD ``XX_tracks.csv`` the reader needs."""
+MAP_FOLDERS = ("../maps/lanelet2", "maps/lanelet2", ".")
+"""Folders, relative to an exiD recording's, searched for its site's map
+``location<locationId>.osm`` (the dataset's own layout first)."""
+MOVING_SPEED = 1.0
+"""m/s: at this speed or more an exiD vehicle's heading is its velocity's direction, below
+it the ``heading`` column's (the velocity's direction is noise when nearly standing)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,40 +188,64 @@ def _markings(path: Path, text: str, column: str) -> np.ndarray:
 
 
 class _Vehicles(NamedTuple):
-    """The vehicles of ``XX_tracksMeta.csv`` of the direction kept."""
+    """Vehicles of a tracks meta file: ``(V,)`` ids, truck flags, lengths and widths (m)."""
 
-    direction: int
     ids: np.ndarray
-    all_ids: frozenset[int]
     is_truck: np.ndarray
     length: np.ndarray
     width: np.ndarray
 
-
-def _vehicles(path: Path, direction: int | None) -> _Vehicles:
-    rows = _rows(path, TRACKS_META)
-    ids = _number(path, rows, "id", int)
-    directions = _number(path, rows, "drivingDirection", int)
-    for index, value in enumerate(directions, start=1):
-        if value not in DIRECTIONS:
-            problem = f"{value} is not a driving direction; expected 1 (upper lanes) or 2"
-            raise RecordingError(path, "drivingDirection", index, problem)
-    trucks = np.isin(np.array([row["class"].strip() for row in rows]), TRUCK_CLASSES)
-    if direction is None:
-        direction = int(directions[np.flatnonzero(trucks)[0]]) if trucks.any() else 2
-    if direction not in set(directions.tolist()):
-        present = sorted(set(directions.tolist()))
-        problem = f"direction {direction!r} has no vehicle; the recording has {present}"
-        raise RecordingError(path, "drivingDirection", None, problem)
-    kept = directions == direction
-    length = _number(path, rows, "width")  # highD: the box's width is the vehicle's length
-    width = _number(path, rows, "height")  # and its height the vehicle's width
-    return _Vehicles(
-        direction, ids[kept], frozenset(ids.tolist()), trucks[kept], length[kept], width[kept]
-    )
+    def kept(self, keep: np.ndarray) -> _Vehicles:
+        return _Vehicles(*(column[keep] for column in self))
 
 
-def _in_world_frame(
+class _Rows(NamedTuple):
+    """A recording's rows in the world's frame before they are put in arrays: ``frame``,
+    ``track`` ``(N,)`` int64, ``states`` ``(N, 4)`` and ``kept`` ``(N,)`` bool, the rows
+    of the direction or carriageway read (the vehicles those rows are of, among
+    ``vehicles``, are the recording's)."""
+
+    dataset: str
+    frame_rate: float
+    direction: int
+    lane_markings: np.ndarray
+    vehicles: _Vehicles
+    frame: np.ndarray
+    track: np.ndarray
+    states: np.ndarray
+    kept: np.ndarray
+    tracks_path: Path
+
+
+def _frame_rate(path: Path, meta: dict[str, str]) -> float:
+    frame_rate = float(_number(path, [meta], "frameRate")[0])
+    if frame_rate <= 0:
+        raise RecordingError(path, "frameRate", 1, f"{frame_rate!r}: expected > 0 (Hz)")
+    return frame_rate
+
+
+def _is_truck(rows: list[dict[str, str]]) -> np.ndarray:
+    return np.isin([row["class"].strip().lower() for row in rows], TRUCK_CLASSES)
+
+
+def _listed(tracks_path: Path, track: np.ndarray, ids: np.ndarray, column: str) -> None:
+    """Stop at the first row of ``tracks_path`` whose vehicle the meta file does not list."""
+    unknown = np.flatnonzero(~np.isin(track, ids))
+    if unknown.size:
+        meta = tracks_path.name.replace("_tracks.csv", "_tracksMeta.csv")
+        problem = f"vehicle {int(track[unknown[0]])} is not in {meta}"
+        raise RecordingError(tracks_path, column, int(unknown[0]) + 1, problem)
+
+
+def _first_of(ids: np.ndarray, is_truck: np.ndarray, vehicle: int | None) -> int:
+    """The row of the meta file of ``vehicle`` where it lists it, else of its first truck,
+    else its first row."""
+    if vehicle is not None and vehicle in ids:
+        return int(np.flatnonzero(ids == vehicle)[0])
+    return int(np.flatnonzero(is_truck)[0]) if is_truck.any() else 0
+
+
+def _highd_world_frame(
     path: Path, rows: list[dict[str, str]], direction: int, markings: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(N, 4)`` ``[p_x, p_y, v, theta]`` of every row of ``XX_tracks.csv`` in the world's
@@ -237,76 +265,214 @@ def _in_world_frame(
     return states, lane_markings
 
 
-def read_recording(
-    prefix: str | Path, direction: int | None = None, window: tuple[float, float] | None = None
-) -> Recording:
-    """The highD recording ``prefix`` (``DIR/XX``: the files ``DIR/XX_recordingMeta.csv``,
-    ``DIR/XX_tracksMeta.csv`` and ``DIR/XX_tracks.csv``) in the world's frame, for the
-    vehicles of ``direction`` (``DIRECTIONS``; None: that of the first truck, or 2 without
-    one), at the file's frame rate (``Recording.resampled`` gives the env's ``dt``). With
-    ``window`` ``(start, end)`` in s from the first frame, only those frames and the vehicles
-    present in them (a whole recording is ``(frames, vehicles, 4)`` floats: about 0.7 GB
-    for a 20-minute highD one).
-
-    Raises:
-        RecordingError: a file is missing, or a column (naming the file, the column and the
-            row), or ``direction`` is not one the recording has.
-    """
-    prefix = Path(prefix)
-    folder, name = prefix.parent, prefix.name
+def _read_highd(folder: Path, name: str, direction: int | None, vehicle: int | None) -> _Rows:
     meta_path = folder / f"{name}_recordingMeta.csv"
-    tracks_path = folder / f"{name}_tracks.csv"
     meta = _rows(meta_path, RECORDING_META)[0]
-    frame_rate = float(_number(meta_path, [meta], "frameRate")[0])
-    if frame_rate <= 0:
-        raise RecordingError(meta_path, "frameRate", 1, f"{frame_rate!r}: expected > 0 (Hz)")
-    vehicles = _vehicles(folder / f"{name}_tracksMeta.csv", direction)
-    side = "upperLaneMarkings" if vehicles.direction == 1 else "lowerLaneMarkings"
+    frame_rate = _frame_rate(meta_path, meta)
+    vehicles_path = folder / f"{name}_tracksMeta.csv"
+    vehicle_rows = _rows(vehicles_path, TRACKS_META)
+    ids = _number(vehicles_path, vehicle_rows, "id", int)
+    directions = _number(vehicles_path, vehicle_rows, "drivingDirection", int)
+    for index, value in enumerate(directions, start=1):
+        if value not in DIRECTIONS:
+            problem = f"{value} is not a driving direction; expected 1 (upper lanes) or 2"
+            raise RecordingError(vehicles_path, "drivingDirection", index, problem)
+    trucks = _is_truck(vehicle_rows)
+    if direction is None:
+        chosen = vehicle is not None and vehicle in ids
+        direction = (
+            int(directions[_first_of(ids, trucks, vehicle)]) if chosen or trucks.any() else 2
+        )
+    if direction not in set(directions.tolist()):
+        present = sorted(set(directions.tolist()))
+        problem = f"direction {direction!r} has no vehicle; the recording has {present}"
+        raise RecordingError(vehicles_path, "drivingDirection", None, problem)
+    side = "upperLaneMarkings" if direction == 1 else "lowerLaneMarkings"
     markings = _markings(meta_path, meta[side], side)
-
+    # highD: the box's width is the vehicle's length, its height the vehicle's width
+    vehicles = _Vehicles(ids, trucks, _number(vehicles_path, vehicle_rows, "width"),
+                         _number(vehicles_path, vehicle_rows, "height"))  # fmt: skip
+    tracks_path = folder / f"{name}_tracks.csv"
     rows = _rows(tracks_path, TRACKS)
     frame = _number(tracks_path, rows, "frame", int)
     track = _number(tracks_path, rows, "id", int)
-    unknown = np.flatnonzero(~np.isin(track, np.fromiter(vehicles.all_ids, np.int64)))
-    if unknown.size:
-        problem = f"vehicle {int(track[unknown[0]])} is not in {name}_tracksMeta.csv"
-        raise RecordingError(tracks_path, "id", int(unknown[0]) + 1, problem)
-    row_states, lane_markings = _in_world_frame(tracks_path, rows, vehicles.direction, markings)
+    _listed(tracks_path, track, ids, "id")
+    states, lane_markings = _highd_world_frame(tracks_path, rows, direction, markings)
+    kept = np.isin(track, ids[directions == direction])
+    return _Rows("highD", frame_rate, direction, lane_markings, vehicles, frame, track, states,
+                 kept, tracks_path)  # fmt: skip
+
+
+def _lanelet_of(path: Path, rows: list[dict[str, str]], row: int) -> int:
+    """The first lanelet of ``rows[row]``'s ``laneletId`` (a ``;``-separated list where a
+    vehicle is on two)."""
+    text = (rows[row].get("laneletId") or "").strip()
+    try:
+        return int(text.split(";")[0])
+    except ValueError:
+        problem = f"{text!r} is not a lanelet id (an integer or ';'-separated integers)"
+        raise RecordingError(path, "laneletId", row + 1, problem) from None
+
+
+def _map_path(folder: Path, location: int, meta_path: Path) -> Path:
+    name = f"location{location}.osm"
+    candidates = [folder / place / name for place in MAP_FOLDERS]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    problem = (
+        f"locationId {location}: no Lanelet2 map at {', '.join(map(str, candidates))}; "
+        "give its path (lanelet_map=, --map)"
+    )
+    raise RecordingError(meta_path, "locationId", 1, problem)
+
+
+def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path | None) -> _Rows:
+    meta_path = folder / f"{name}_recordingMeta.csv"
+    meta = [_rows(meta_path, EXID_RECORDING_META)[0]]
+    frame_rate = _frame_rate(meta_path, meta[0])
+    origin = (float(_number(meta_path, meta, "xUtmOrigin")[0]),
+              float(_number(meta_path, meta, "yUtmOrigin")[0]))  # fmt: skip
+    vehicles_path = folder / f"{name}_tracksMeta.csv"
+    vehicle_rows = _rows(vehicles_path, EXID_TRACKS_META)
+    ids = _number(vehicles_path, vehicle_rows, "trackId", int)
+    vehicles = _Vehicles(ids, _is_truck(vehicle_rows), _number(vehicles_path, vehicle_rows,
+                         "length"), _number(vehicles_path, vehicle_rows, "width"))  # fmt: skip
+    tracks_path = folder / f"{name}_tracks.csv"
+    rows = _rows(tracks_path, EXID_TRACKS)
+    frame = _number(tracks_path, rows, "frame", int)
+    track = _number(tracks_path, rows, "trackId", int)
+    _listed(tracks_path, track, ids, "trackId")
+    chosen = int(ids[_first_of(ids, vehicles.is_truck, vehicle)])
+    own = np.flatnonzero(track == chosen)
+    if not own.size:
+        raise RecordingError(tracks_path, "trackId", None, f"vehicle {chosen} has no rows")
+    first_row = int(own[np.argmin(frame[own])])
+    lanelet = _lanelet_of(tracks_path, rows, first_row)
+    if lanelet_map is None:
+        location = int(_number(meta_path, meta, "locationId", int)[0])
+        lanelet_map = _map_path(folder, location, meta_path)
+    lanelets = read_lanelet_map(lanelet_map, origin)
+    if lanelet not in lanelets.lanelets:
+        problem = f"lanelet {lanelet} of vehicle {chosen} is not in the map {lanelet_map}"
+        raise RecordingError(tracks_path, "laneletId", first_row + 1, problem)
+    frame_of_road = road_frame(lanelets, lanelet)
+    markings = frame_of_road.lane_markings
+    centre = np.stack([_number(tracks_path, rows, "xCenter"),
+                       _number(tracks_path, rows, "yCenter")], axis=-1)  # fmt: skip
+    along, right, road_heading = frame_of_road.project(centre)
+    velocity_x = _number(tracks_path, rows, "xVelocity")
+    velocity_y = _number(tracks_path, rows, "yVelocity")
+    speed = np.hypot(velocity_x, velocity_y)
+    heading = np.where(speed >= MOVING_SPEED, np.arctan2(velocity_y, velocity_x),
+                       np.radians(_number(tracks_path, rows, "heading")))  # fmt: skip
+    heading = np.angle(np.exp(1j * (heading - road_heading)))  # relative, in (-pi, pi]
+    lateral = markings[-1] - right
+    states = np.stack([along, lateral, speed, heading], axis=-1)
+    lane_widths = np.diff(markings)
+    kept = (
+        (lateral >= -0.5 * lane_widths[0])
+        & (lateral <= markings[-1] + 0.5 * lane_widths[-1])
+        & (np.abs(heading) < 0.5 * math.pi)
+    )
+    return _Rows("exiD", frame_rate, lanelet, markings, vehicles, frame, track, states, kept,
+                 tracks_path)  # fmt: skip
+
+
+def _header(path: Path) -> list[str]:
+    """The column names of CSV ``path`` (none where it is missing or empty)."""
+    if not path.is_file():
+        return []
+    with path.open(newline="") as handle:
+        return [name.strip() for name in next(csv.reader(handle), [])]
+
+
+def read_recording(
+    prefix: str | Path,
+    direction: int | None = None,
+    window: tuple[float, float] | None = None,
+    *,
+    vehicle: int | None = None,
+    lanelet_map: str | Path | None = None,
+) -> Recording:
+    """The levelX recording ``prefix`` (``DIR/XX``: the files ``DIR/XX_recordingMeta.csv``,
+    ``DIR/XX_tracksMeta.csv`` and ``DIR/XX_tracks.csv``; highD or exiD, told apart by the
+    tracks' columns) in the world's frame, at the file's frame rate
+    (``Recording.resampled`` gives the env's ``dt``).
+
+    highD: the vehicles of ``direction`` (``DIRECTIONS``; None: that of ``vehicle``, a track
+    id, else of the first truck, else 2). exiD: the vehicles on the carriageway of
+    ``vehicle`` (default the first truck, else the first vehicle), on the road of the
+    site's Lanelet2 map (``lanelet_map``; default ``location<locationId>.osm`` in
+    ``MAP_FOLDERS`` of ``DIR``), each where it is on that road (module docstring).
+
+    With ``window`` ``(start, end)`` in s from the first frame, only those frames and the
+    vehicles present in them (a whole recording is ``(frames, vehicles, 4)`` floats: about
+    0.7 GB for a 20-minute highD one).
+
+    Raises:
+        RecordingError: a file is missing, or a column (naming the file, the column and the
+            row), or ``direction`` is not one the recording has, or the map cannot be read.
+        ValueError: ``window`` is not ``0 <= start < end``, or an argument is given that the
+            recording's dataset has no use for (``direction`` for exiD, ``lanelet_map`` for
+            highD).
+        ImportError: an exiD recording without pyproj (the ``recordings`` extra).
+    """
+    prefix = Path(prefix)
+    folder, name = prefix.parent, prefix.name
+    if window is not None and not (0.0 <= window[0] < window[1]):
+        raise ValueError(f"window = {window!r} is not allowed; expected 0 <= start < end (s)")
+    header = _header(folder / f"{name}_tracks.csv")
+    if "xCenter" in header or "trackId" in header:
+        if direction is not None:
+            raise ValueError(
+                f"direction = {direction!r} is not allowed for the exiD recording {name!r}: "
+                "its carriageway is that of vehicle= (default the first truck)"
+            )
+        rows = _read_exid(folder, name, vehicle, None if lanelet_map is None else Path(lanelet_map))
+    else:
+        if lanelet_map is not None:
+            raise ValueError(
+                f"lanelet_map = {str(lanelet_map)!r} is not allowed for the highD recording "
+                f"{name!r}: its lanes are in its meta file"
+            )
+        rows = _read_highd(folder, name, direction, vehicle)
+    return _assembled(rows, name, window)
+
+
+def _assembled(rows: _Rows, name: str, window: tuple[float, float] | None) -> Recording:
+    """``rows`` put in arrays: the frames of ``window`` (s from the file's first frame), the
+    vehicles with a kept row in them."""
+    frame, track = rows.frame, rows.track
     first = int(frame.min())
-    mine = np.isin(track, vehicles.ids)
+    mine = rows.kept.copy()
     if window is not None:
         start, end = window
-        if not (0.0 <= start < end):
-            raise ValueError(f"window = {window!r} is not allowed; expected 0 <= start < end (s)")
-        mine &= (frame >= first + start * frame_rate) & (frame <= first + end * frame_rate)
-    kept = np.isin(vehicles.ids, track[mine])
-    vehicles = vehicles._replace(
-        ids=vehicles.ids[kept],
-        is_truck=vehicles.is_truck[kept],
-        length=vehicles.length[kept],
-        width=vehicles.width[kept],
-    )
+        mine &= (frame >= first + start * rows.frame_rate) & (
+            frame <= first + end * rows.frame_rate
+        )
     if not mine.any():
-        raise RecordingError(tracks_path, "frame", None, f"no frame in the window {window!r}")
+        raise RecordingError(rows.tracks_path, "frame", None, f"no frame in the window {window!r}")
+    vehicles = rows.vehicles.kept(np.isin(rows.vehicles.ids, track[mine]))
     frames = np.arange(int(frame[mine].min()), int(frame[mine].max()) + 1)
     states = np.full((len(frames), len(vehicles.ids), 4), np.nan)
     present = np.zeros((len(frames), len(vehicles.ids)), dtype=bool)
     at = frame[mine] - frames[0]
     order = np.argsort(vehicles.ids)
     slots = order[np.searchsorted(vehicles.ids, track[mine], sorter=order)]
-    states[at, slots] = row_states[mine]
+    states[at, slots] = rows.states[mine]
     present[at, slots] = True
     return Recording(
         name=name,
-        dataset="highD",
-        frame_rate=frame_rate,
-        direction=vehicles.direction,
-        lane_markings=lane_markings,
+        dataset=rows.dataset,
+        frame_rate=rows.frame_rate,
+        direction=rows.direction,
+        lane_markings=rows.lane_markings,
         track_ids=vehicles.ids,
         is_truck=vehicles.is_truck,
         length=vehicles.length,
         width=vehicles.width,
-        time=(frames - first) / frame_rate,  # from the recording's first frame
+        time=(frames - first) / rows.frame_rate,  # from the recording's first frame
         states=states,
         present=present,
     )

@@ -1,0 +1,326 @@
+"""Lanelet2 maps (OSM XML) of the levelX recordings, read as far as putting exiD's tracks on
+the world's straight road needs.
+
+A map is nodes (WGS84 ``lat`` / ``lon``), ways (lists of node references) and relations of
+``type=lanelet`` with a ``left`` and a ``right`` way member: a lanelet is the lane between
+its two boundaries, driven in their direction. Two lanelets are neighbours (side by side,
+in the same direction) when one's right boundary is the other's left one (the same way, as
+Lanelet2 requires for a lane change between them); a lanelet succeeds another when both its
+boundaries start where the other's end.
+
+A recording's local frame is the UTM projection of the map (WGS84 ellipsoid; the zone, of the
+nodes' longitude and its two neighbours, in which the map lies nearest the recording's
+origin) less the recording's ``xUtmOrigin`` / ``yUtmOrigin``; the projection is pyproj's (the
+``recordings`` extra). ``road_frame`` turns one carriageway into the world's straight road:
+its ``x`` is the arc length along the carriageway's left edge, its ``y`` the distance to the
+right of that edge counted up from the right edge of the rightmost lane.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+
+from marl_highway.recordings.errors import RecordingError
+
+JOINT_TOLERANCE = 0.1
+"""m: a lanelet succeeds another when each of its boundaries starts within this of where
+the other's ends (exact where the lanelets share the nodes, as levelX's maps do)."""
+PROJECTION_CHUNK = 4096
+"""Points projected onto the reference line at once (bounds the ``(points, segments)``
+arrays to a few tens of MB)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Lanelet:
+    """One lanelet: its ``left`` ``(N, 2)`` and ``right`` ``(M, 2)`` boundaries (m, in the
+    recording's local frame, both along its direction of travel: a left way that points
+    against the right one is reversed) and the ids of their ways."""
+
+    id: int
+    left_way: int
+    right_way: int
+    left: np.ndarray
+    right: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class LaneletMap:
+    """The lanelets of one map file (``path``) and their topology: ``left_of`` /
+    ``right_of`` the neighbour on that side (absent: none), ``successors`` /
+    ``predecessors`` the lanelets that continue it forwards / backwards."""
+
+    path: Path
+    lanelets: dict[int, Lanelet]
+    left_of: dict[int, int]
+    right_of: dict[int, int]
+    successors: dict[int, tuple[int, ...]]
+    predecessors: dict[int, tuple[int, ...]]
+
+    def leftmost(self, lanelet: int) -> int:
+        """The leftmost lanelet of ``lanelet``'s cross-section (its neighbours on the left,
+        followed to the last)."""
+        seen = {lanelet}
+        while lanelet in self.left_of and self.left_of[lanelet] not in seen:
+            lanelet = self.left_of[lanelet]
+            seen.add(lanelet)
+        return lanelet
+
+    def cross_section(self, lanelet: int) -> list[int]:
+        """``lanelet`` and its neighbours on the right, from left to right."""
+        lanes = [lanelet]
+        while lanes[-1] in self.right_of and self.right_of[lanes[-1]] not in lanes:
+            lanes.append(self.right_of[lanes[-1]])
+        return lanes
+
+
+def utm_coordinates(
+    latitude: np.ndarray, longitude: np.ndarray, origin: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(easting, northing)`` m of WGS84 ``latitude`` / ``longitude`` (degrees, same shape)
+    in the UTM zone, of their mean longitude's and its two neighbours, in which their mean
+    lies nearest ``origin`` (the recording's ``xUtmOrigin``, ``yUtmOrigin``, m).
+
+    Raises:
+        ImportError: pyproj is not installed (the ``recordings`` extra).
+    """
+    try:
+        from pyproj import Transformer
+    except ImportError:
+        raise ImportError(
+            "an exiD recording's map is in WGS84 and is projected to UTM with pyproj, which "
+            "is not installed: pip install 'marl-highway[recordings]'"
+        ) from None
+    hemisphere = 32600 if float(np.mean(latitude)) >= 0.0 else 32700
+    zone = int((float(np.mean(longitude)) + 180.0) // 6.0) + 1
+    best = None
+    for candidate in (zone, zone - 1, zone + 1):
+        if not 1 <= candidate <= 60:
+            continue
+        transformer = Transformer.from_crs("EPSG:4326", f"EPSG:{hemisphere + candidate}",
+                                           always_xy=True)  # fmt: skip
+        easting, northing = transformer.transform(longitude, latitude)
+        miss = math.hypot(np.mean(easting) - origin[0], np.mean(northing) - origin[1])
+        if best is None or miss < best[0]:
+            best = (miss, np.asarray(easting, np.float64), np.asarray(northing, np.float64))
+    return best[1], best[2]
+
+
+def _integer(path: Path, element: ElementTree.Element, key: str) -> int:
+    text = element.get(key)
+    try:
+        return int(text)
+    except (TypeError, ValueError):
+        problem = f"{element.tag} {element.get('id')!r}: {key} {text!r} is not an integer"
+        raise RecordingError(path, None, None, problem) from None
+
+
+def read_lanelet_map(path: str | Path, origin: tuple[float, float]) -> LaneletMap:
+    """The lanelets of the Lanelet2 map ``path`` in the local frame of a recording whose UTM
+    origin is ``origin`` (m; module docstring).
+
+    Raises:
+        RecordingError: the file is missing or not OSM XML, or an element of it is malformed
+            (a node without a numeric position, a lanelet without a left or right way, a
+            reference to an element the file does not have), named in the message.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(path, None, None, "no such file")
+    try:
+        root = ElementTree.parse(path).getroot()
+    except ElementTree.ParseError as error:
+        raise RecordingError(path, None, None, f"not OSM XML ({error})") from None
+    node_ids, latitude, longitude = [], [], []
+    for node in root.iter("node"):
+        node_ids.append(_integer(path, node, "id"))
+        try:
+            latitude.append(float(node.get("lat")))
+            longitude.append(float(node.get("lon")))
+        except (TypeError, ValueError):
+            problem = f"node {node.get('id')!r}: lat / lon {node.get('lat')!r}, "
+            problem += f"{node.get('lon')!r} are not numbers"
+            raise RecordingError(path, None, None, problem) from None
+    if not node_ids:
+        raise RecordingError(path, None, None, "no nodes")
+    easting, northing = utm_coordinates(np.array(latitude), np.array(longitude), origin)
+    local = np.stack([easting - origin[0], northing - origin[1]], axis=-1)
+    row_of = {node: row for row, node in enumerate(node_ids)}  # OSM: ids per element kind
+    ways = {
+        _integer(path, way, "id"): [_integer(path, nd, "ref") for nd in way.iter("nd")]
+        for way in root.iter("way")
+    }
+
+    def points(lanelet: int, way: int) -> np.ndarray:
+        if way not in ways:
+            raise RecordingError(path, None, None, f"lanelet {lanelet}: no way {way}")
+        missing = [node for node in ways[way] if node not in row_of]
+        if missing or len(ways[way]) < 2:
+            problem = f"way {way} of lanelet {lanelet}: "
+            problem += f"no node {missing[0]}" if missing else "fewer than two nodes"
+            raise RecordingError(path, None, None, problem)
+        return local[[row_of[node] for node in ways[way]]]
+
+    lanelets: dict[int, Lanelet] = {}
+    for relation in root.iter("relation"):
+        tags = {tag.get("k"): tag.get("v") for tag in relation.iter("tag")}
+        if tags.get("type") != "lanelet":
+            continue
+        identifier = _integer(path, relation, "id")
+        members = {
+            member.get("role"): _integer(path, member, "ref")
+            for member in relation.iter("member")
+            if member.get("type") == "way"
+        }
+        for side in ("left", "right"):
+            if side not in members:
+                problem = f"lanelet {identifier}: no {side!r} way member"
+                raise RecordingError(path, None, None, problem)
+        left, right = points(identifier, members["left"]), points(identifier, members["right"])
+        along = np.linalg.norm(left[0] - right[0]) + np.linalg.norm(left[-1] - right[-1])
+        against = np.linalg.norm(left[0] - right[-1]) + np.linalg.norm(left[-1] - right[0])
+        if against < along:
+            left = left[::-1]
+        lanelets[identifier] = Lanelet(identifier, members["left"], members["right"], left, right)
+    if not lanelets:
+        raise RecordingError(path, None, None, "no lanelet relations")
+    return LaneletMap(path, lanelets, *_topology(lanelets))
+
+
+def _topology(lanelets: dict[int, Lanelet]):
+    """``left_of``, ``right_of``, ``successors``, ``predecessors`` of ``LaneletMap``."""
+    by_left_way = {lanelet.left_way: lanelet.id for lanelet in lanelets.values()}
+    right_of, left_of = {}, {}
+    for lanelet in lanelets.values():
+        neighbour = by_left_way.get(lanelet.right_way)
+        if neighbour is not None and neighbour != lanelet.id:
+            right_of[lanelet.id] = neighbour
+            left_of[neighbour] = lanelet.id
+    ids = list(lanelets)
+    starts = np.array([[lanelets[i].left[0], lanelets[i].right[0]] for i in ids])
+    ends = np.array([[lanelets[i].left[-1], lanelets[i].right[-1]] for i in ids])
+    # (ending, starting): both boundaries joined
+    joined = np.linalg.norm(ends[:, None] - starts[None], axis=-1).max(axis=-1)
+    joined = joined <= JOINT_TOLERANCE
+    np.fill_diagonal(joined, False)
+    successors = {
+        i: tuple(ids[k] for k in np.flatnonzero(joined[row])) for row, i in enumerate(ids)
+    }
+    predecessors = {
+        i: tuple(ids[k] for k in np.flatnonzero(joined[:, column])) for column, i in enumerate(ids)
+    }
+    return left_of, right_of, successors, predecessors
+
+
+@dataclass(frozen=True, eq=False)
+class RoadFrame:
+    """One carriageway of a map as the world's straight road.
+
+    Attributes:
+        reference: ``(P, 2)`` m, the left edge of the carriageway along travel (the left
+            boundaries of its leftmost lanelets, in order): the world's ``x`` is the arc
+            length along it (a point beyond an end is measured along the end segment's
+            line).
+        lanelets: the leftmost lanelets the reference follows, in order.
+        lane_markings: ``(L + 1,)`` m, the world's ``y`` of the markings of the widest
+            cross-section along the reference, ascending from 0 (lane 0 the rightmost);
+            ``y = lane_markings[-1] - r`` for a point ``r`` m to the right of the reference.
+    """
+
+    reference: np.ndarray
+    lanelets: tuple[int, ...]
+    lane_markings: np.ndarray
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(s, r, heading)`` of ``points`` ``(N, 2)`` m: the arc length of the nearest
+        point of the reference (m), the distance to the right of it (m) and the reference's
+        heading there (rad), each ``(N,)``."""
+        start, end = self.reference[:-1], self.reference[1:]
+        length = np.linalg.norm(end - start, axis=-1)
+        unit = (end - start) / length[:, None]
+        arc = np.concatenate([[0.0], np.cumsum(length)])[:-1]
+        low, high = np.zeros_like(length), length.copy()
+        low[0], high[-1] = -np.inf, np.inf  # the end segments reach on along their lines
+        points = np.asarray(points, dtype=np.float64)
+        s, r, segment = (np.empty(len(points)), np.empty(len(points)),
+                         np.empty(len(points), dtype=np.int64))  # fmt: skip
+        for first in range(0, len(points), PROJECTION_CHUNK):
+            chunk = slice(first, first + PROJECTION_CHUNK)
+            offset = points[chunk, None, :] - start[None]
+            along = np.clip(np.einsum("psk,sk->ps", offset, unit), low, high)
+            miss = offset - along[..., None] * unit[None]
+            nearest = np.argmin(np.einsum("psk,psk->ps", miss, miss), axis=1)
+            rows = np.arange(len(nearest))
+            s[chunk] = arc[nearest] + along[rows, nearest]
+            picked, direction = offset[rows, nearest], unit[nearest]
+            r[chunk] = picked[:, 0] * direction[:, 1] - picked[:, 1] * direction[:, 0]
+            segment[chunk] = nearest
+        return s, r, np.arctan2(unit[segment, 1], unit[segment, 0])
+
+
+def _follow(lanelet_map: LaneletMap, lanelet: int, links: dict, seen: set[int]) -> list[int]:
+    """The leftmost lanelets reached from ``lanelet`` through ``links`` (successors or
+    predecessors; of several, one without a left neighbour first), each taken to the
+    leftmost of its cross-section, until none is left or one is in ``seen``."""
+    reached = []
+    while links[lanelet]:
+        following = sorted(links[lanelet], key=lambda i: i in lanelet_map.left_of)[0]
+        following = lanelet_map.leftmost(following)
+        if following in seen:
+            break
+        reached.append(following)
+        seen.add(following)
+        lanelet = following
+    return reached
+
+
+def _chain(lanelet_map: LaneletMap, lanelet: int) -> list[int]:
+    """The leftmost lanelets of ``lanelet``'s carriageway, in order of travel."""
+    middle = lanelet_map.leftmost(lanelet)
+    seen = {middle}
+    forward = _follow(lanelet_map, middle, lanelet_map.successors, seen)
+    backward = _follow(lanelet_map, middle, lanelet_map.predecessors, seen)
+    return [*backward[::-1], middle, *forward]
+
+
+def road_frame(lanelet_map: LaneletMap, lanelet: int) -> RoadFrame:
+    """The ``RoadFrame`` of the carriageway of ``lanelet`` (an id of ``lanelet_map``). Its
+    markings are those of the widest cross-section along the reference (the first of the
+    widest): each lane's right boundary at the median of its distances to the right of the
+    reference over the stretch beside that cross-section's leftmost lanelet.
+
+    Raises:
+        RecordingError: ``lanelet`` is not in the map, or the widest cross-section's lanes
+            do not lie side by side to the right of the reference.
+    """
+    if lanelet not in lanelet_map.lanelets:
+        raise RecordingError(lanelet_map.path, None, None, f"no lanelet {lanelet}")
+    chain = _chain(lanelet_map, lanelet)
+    reference = [lanelet_map.lanelets[chain[0]].left]
+    for identifier in chain[1:]:
+        left = lanelet_map.lanelets[identifier].left
+        joins = np.linalg.norm(left[0] - reference[-1][-1]) <= JOINT_TOLERANCE
+        reference.append(left[1:] if joins else left)
+    polyline = np.concatenate(reference)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(polyline, axis=0), axis=1) > 1e-6])
+    frame = RoadFrame(polyline[keep], tuple(chain), np.zeros(1))
+    sections = [lanelet_map.cross_section(identifier) for identifier in chain]
+    widest = max(range(len(chain)), key=lambda k: len(sections[k]))
+    stretch, _, _ = frame.project(lanelet_map.lanelets[chain[widest]].left[[0, -1]])
+    distances = [0.0]
+    for identifier in sections[widest]:
+        s, r, _ = frame.project(lanelet_map.lanelets[identifier].right)
+        beside = (s >= stretch[0] - 1e-6) & (s <= stretch[1] + 1e-6)
+        distances.append(float(np.median(r[beside] if beside.any() else r)))
+    distances = np.asarray(distances)
+    if np.any(np.diff(distances) <= 0.0):
+        problem = (
+            f"the lanes of lanelets {sections[widest]} do not lie side by side to the right "
+            f"of the carriageway's left edge (their right boundaries at {distances[1:]} m)"
+        )
+        raise RecordingError(lanelet_map.path, None, None, problem)
+    return RoadFrame(frame.reference, frame.lanelets, distances[-1] - distances[::-1])
