@@ -199,18 +199,22 @@ def replay(
     rule: TakeoverRule | None = None,
     record_frames: bool = False,
     seed: int = 0,
+    lanelet_map: str | Path | None = None,
 ) -> ReplayResult:
     """Replay recording ``prefix`` (``DIR/XX``) over ``window`` (s) with truck ``vehicle``
     driven by ``controller`` (a name of ``REPLAY_CONTROLLERS``, or any truck ``Policy``
     with ``reset(seed)`` and ``act(observation) -> [delta, a]``; planners on ``predictor`` at
     ``sigma``, tuned by ``tuning``), the cars replayed and handed over by ``rule`` (default
     ``TakeoverRule()``; module docstring). ``base`` gives everything the recording does not
-    (``dt``, the truck's and cars' limits, costs). Raises ``ValueError`` (a bad controller,
+    (``dt``, the truck's and cars' limits, costs); ``lanelet_map`` an exiD recording's map
+    (``read_recording``). Raises ``ValueError`` (a bad controller,
     vehicle or window) and ``RecordingError`` (a bad recording), each naming what is
     wrong."""
     named = check_controller(controller)
     rule = TakeoverRule() if rule is None else rule
-    recording = read_recording(prefix, window=window).resampled(base.dt)
+    recording = read_recording(
+        prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map
+    ).resampled(base.dt)
     column = truck_column(recording, vehicle)
     span = replay_span(recording, column)
     config = replay_config(recording, column, span, base)

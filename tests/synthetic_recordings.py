@@ -6,8 +6,11 @@ frames from 0 or from 1)."""
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 UPPER = (2.0, 5.75, 9.5, 13.25)
 """Image y of the upper lanes' markings (direction 1, towards -x), m."""
@@ -65,4 +68,219 @@ def write_highd(folder: Path, name: str, vehicles: list[Vehicle], first_frame: i
                 writer.writerow([first_frame + v.first + k, v.id, centre_x - v.length / 2,
                                  centre_y - v.width / 2, v.length, v.width, v.vx, v.vy, 0.0,
                                  0.0, 0, 0, 2])  # fmt: skip
+    return prefix
+
+
+# exiD: a carriageway of two lanes on a left-hand curve, an exit lane added on the right
+# that becomes a ramp leaving it, and an opposite carriageway beyond a median; its Lanelet2
+# map in WGS84, placed by the recording's UTM origin (zone 32, where exiD's sites are).
+
+EXID_ORIGIN = (294000.0, 5628000.0)
+"""``xUtmOrigin``, ``yUtmOrigin`` of the synthetic exiD recordings, m (UTM zone 32)."""
+EXID_LANE = 3.75
+SECTIONS = (0.0, 120.0, 240.0, 360.0)
+"""m along the left edge: two lanes, then the exit lane beside them, then the ramp."""
+RAMP_RADIUS = 200.0
+"""m: the ramp leaves the carriageway along ``r = (s - gore)^2 / (2 RAMP_RADIUS)``."""
+MEDIAN = 2.0
+
+
+@dataclass(frozen=True)
+class ExitRoad:
+    """The road of a synthetic exiD recording: its left edge starts at ``start`` (local m)
+    heading ``heading`` (rad) and turns at ``curvature`` (1/m, > 0 to the left)."""
+
+    start: tuple[float, float] = (-150.0, 40.0)
+    heading: float = -0.2
+    curvature: float = 1.0 / 1000.0
+
+    def point(self, s, r):
+        """Local ``(x, y)`` of the point ``r`` m right of the left edge at arc length ``s``
+        (arrays broadcast), and the edge's heading there."""
+        s, r = np.asarray(s, dtype=float), np.asarray(r, dtype=float)
+        psi = self.heading + self.curvature * s
+        if self.curvature == 0.0:
+            x = self.start[0] + s * np.cos(self.heading)
+            y = self.start[1] + s * np.sin(self.heading)
+        else:
+            x = self.start[0] + (np.sin(psi) - np.sin(self.heading)) / self.curvature
+            y = self.start[1] - (np.cos(psi) - np.cos(self.heading)) / self.curvature
+        return x + r * np.sin(psi), y - r * np.cos(psi), psi
+
+
+def ramp_offset(s):
+    """m the ramp has moved right of the exit lane at ``s``, and its slope."""
+    beyond = np.maximum(np.asarray(s, dtype=float) - SECTIONS[2], 0.0)
+    return beyond**2 / (2.0 * RAMP_RADIUS), beyond / RAMP_RADIUS
+
+
+@dataclass(frozen=True)
+class ExidVehicle:
+    """A vehicle of a synthetic exiD recording, driven in the road's own coordinates: arc
+    length ``s0 + speed * t`` along the left edge and ``r`` m to its right, moving from
+    ``r0`` to ``r1`` over ``[t0, t1]`` s (a smoothstep); ``exits``: it follows the ramp
+    past the gore. ``opposite``: on the other carriageway, driving the other way."""
+
+    id: int
+    kind: str  # "car", "truck" or "van"
+    length: float
+    width: float
+    s0: float
+    r0: float
+    speed: float
+    r1: float | None = None
+    t0: float = 0.0
+    t1: float = 1.0
+    exits: bool = False
+    opposite: bool = False
+    first: int = 0
+    frames: int = 100
+
+    def at(self, t, road: ExitRoad):
+        """Local centre ``(x, y)``, velocity ``(vx, vy)`` and the road coordinates
+        ``(s, r)`` at times ``t`` (s)."""
+        t = np.asarray(t, dtype=float)
+        sign = -1.0 if self.opposite else 1.0
+        s, s_dot = self.s0 + sign * self.speed * t, sign * self.speed * np.ones_like(t)
+        r, r_dot = np.full_like(t, self.r0), np.zeros_like(t)
+        if self.r1 is not None:
+            u = np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0)
+            inside = (u > 0.0) & (u < 1.0)
+            r = self.r0 + (self.r1 - self.r0) * u * u * (3.0 - 2.0 * u)
+            r_dot = np.where(inside, (self.r1 - self.r0) * 6.0 * u * (1.0 - u), 0.0)
+            r_dot = r_dot / (self.t1 - self.t0)
+        if self.exits:
+            offset, slope = ramp_offset(s)
+            r, r_dot = r + offset, r_dot + slope * s_dot
+        x, y, psi = road.point(s, r)
+        tangent = np.stack([np.cos(psi), np.sin(psi)])
+        normal = np.stack([np.sin(psi), -np.cos(psi)])  # to the right
+        velocity = s_dot * (1.0 + road.curvature * r) * tangent + r_dot * normal
+        return x, y, velocity[0], velocity[1], s, r
+
+
+def _exid_lanelet(s, r):
+    """The synthetic map's lanelet id under ``(s, r)`` (0 off its carriageway): section
+    ``k`` lane ``i`` (from the left) is ``100 (k + 1) + i``, the ramp 400."""
+    section = np.clip(np.searchsorted(SECTIONS, s, side="right") - 1, 0, 2)
+    lane = np.floor(np.asarray(r) / EXID_LANE).astype(int)
+    lanes = np.where(section == 1, 3, 2)
+    ids = 100 * (section + 1) + lane
+    ramp = (section == 2) & (lane >= 2)
+    return np.where(ramp, 400, np.where((lane >= 0) & (lane < lanes), ids, 0))
+
+
+def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
+    """Write the synthetic site's Lanelet2 map (OSM XML, WGS84 nodes) to ``path``."""
+    from pyproj import Transformer
+
+    to_wgs84 = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True)
+    nodes: dict[tuple[float, float], int] = {}  # (s, r) -> node id: joints share nodes
+    ways: list[tuple[int, list[int]]] = []
+    relations: list[tuple[int, int, int]] = []
+
+    def way(s_values, r_values) -> int:
+        refs = []
+        for s, r in zip(s_values, r_values, strict=True):
+            key = (round(float(s), 6), round(float(r), 6))
+            refs.append(nodes.setdefault(key, len(nodes) + 1))
+        ways.append((1000 + len(ways), refs))
+        return ways[-1][0]
+
+    for section in range(3):
+        s = np.linspace(SECTIONS[section], SECTIONS[section + 1], 25)
+        lanes = 3 if section == 1 else 2
+        lines = [way(s, np.full_like(s, b * EXID_LANE)) for b in range(lanes + 1)]
+        for lane in range(lanes):
+            relations.append((100 * (section + 1) + lane, lines[lane], lines[lane + 1]))
+        if section == 2:  # the ramp, continuing the exit lane
+            offset, _ = ramp_offset(s)
+            left = way(s, 2 * EXID_LANE + offset)
+            right = way(s, 3 * EXID_LANE + offset)
+            relations.append((400, left, right))
+        # the opposite carriageway, along -s: its left edge is at the median
+        back = s[::-1]
+        edge = [way(back, np.full_like(back, -MEDIAN - b * EXID_LANE)) for b in range(3)]
+        for lane in range(2):
+            relations.append((500 + 10 * section + lane, edge[lane], edge[lane + 1]))
+    keys = np.array(list(nodes))
+    x, y, _ = road.point(keys[:, 0], keys[:, 1])
+    lon, lat = to_wgs84.transform(x + origin[0], y + origin[1])
+    lines = ["<?xml version='1.0' encoding='UTF-8'?>", "<osm version='0.6' generator='test'>"]
+    for identifier, latitude, longitude in zip(
+        nodes.values(), lat.tolist(), lon.tolist(), strict=True
+    ):
+        lines.append(f"  <node id='{identifier}' lat='{latitude!r}' lon='{longitude!r}' />")
+    for identifier, refs in ways:  # way ids overlap node ids, as exiD's maps' do
+        lines.append(f"  <way id='{identifier - 999}'>")
+        lines += [f"    <nd ref='{ref}' />" for ref in refs]
+        lines += ["    <tag k='type' v='line_thin' />", "  </way>"]
+    for identifier, left, right in relations:
+        lines += [f"  <relation id='{identifier}'>",
+                  f"    <member type='way' ref='{left - 999}' role='left' />",
+                  f"    <member type='way' ref='{right - 999}' role='right' />",
+                  "    <tag k='type' v='lanelet' />", "    <tag k='subtype' v='highway' />",
+                  "  </relation>"]  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join([*lines, "</osm>"]) + "\n")
+    return path
+
+
+EXID_TRACK_COLUMNS = (
+    "recordingId", "trackId", "frame", "trackLifetime", "xCenter", "yCenter", "heading",
+    "width", "length", "xVelocity", "yVelocity", "xAcceleration", "yAcceleration",
+    "lonVelocity", "latVelocity", "lonAcceleration", "latAcceleration", "traveledDistance",
+    "latLaneCenterOffset", "laneWidth", "laneletId", "laneChange", "lonLaneletPos",
+    "laneletLength", "leadId", "rearId", "leftLeadId", "leftRearId", "leftAlongsideId",
+    "rightLeadId", "rightRearId", "rightAlongsideId",
+)  # fmt: skip
+
+
+def write_exid(folder: Path, name: str, vehicles: list[ExidVehicle], road: ExitRoad = ExitRoad(),
+               location: int = 3, frame_rate: float = 25.0,
+               first_frame: int = 0) -> Path:  # fmt: skip
+    """Write ``folder/name_*.csv`` in the exiD format, and the site's map to
+    ``folder/../maps/lanelet2/location<location>.osm`` (the dataset's layout); return the
+    prefix ``folder/name``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    write_lanelet_map(folder.parent / "maps" / "lanelet2" / f"location{location}.osm", road)
+    prefix = folder / name
+    with open(f"{prefix}_recordingMeta.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["recordingId", "locationId", "frameRate", "speedLimit", "weekday",
+                         "startTime", "duration", "numTracks", "numVehicles", "numVRUs",
+                         "latLocation", "lonLocation", "xUtmOrigin", "yUtmOrigin",
+                         "orthoPxToMeter"])  # fmt: skip
+        writer.writerow([int(name), location, frame_rate, -1, "Tuesday", 8, 10.0,
+                         len(vehicles), len(vehicles), 0, 50.77, 6.08, *EXID_ORIGIN,
+                         0.0127])  # fmt: skip
+    with open(f"{prefix}_tracksMeta.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["recordingId", "trackId", "initialFrame", "finalFrame", "numFrames",
+                         "width", "length", "class"])  # fmt: skip
+        for v in vehicles:
+            start = first_frame + v.first
+            writer.writerow([int(name), v.id, start, start + v.frames - 1, v.frames, v.width,
+                             v.length, v.kind])  # fmt: skip
+    with open(f"{prefix}_tracks.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(EXID_TRACK_COLUMNS)
+        for v in vehicles:
+            t = np.arange(v.frames) / frame_rate
+            x, y, vx, vy, s, r = v.at(t, road)
+            # on a boundary (within half its width) a vehicle is on two lanelets: ';' lists
+            here = _exid_lanelet(s, r - 0.5 * v.width)
+            there = _exid_lanelet(s, r + 0.5 * v.width)
+            for k in range(v.frames):
+                lanelet = str(here[k]) if here[k] == there[k] else f"{here[k]};{there[k]}"
+                if v.opposite:
+                    lanelet = "510"
+                heading = math.degrees(math.atan2(vy[k], vx[k])) % 360.0
+                lists = ";".join(["0.0"] * len(lanelet.split(";")))
+                writer.writerow([int(name), v.id, first_frame + v.first + k, k, x[k], y[k],
+                                 heading, v.width, v.length, vx[k], vy[k], 0.0, 0.0,
+                                 math.hypot(vx[k], vy[k]), 0.0, 0.0, 0.0, v.speed * t[k],
+                                 lists, ";".join([str(EXID_LANE)] * len(lanelet.split(";"))),
+                                 lanelet, 0, lists, lists, -1, -1, -1, -1, "", -1, -1,
+                                 ""])  # fmt: skip
     return prefix

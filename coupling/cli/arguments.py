@@ -98,8 +98,9 @@ def time_window(text: str) -> tuple[float, float]:
 
 
 def add_truck_choice(parser: argparse.ArgumentParser, note: str = "") -> None:
-    """``--vehicle`` (the recorded truck's track id) and ``--window`` (``START:END`` in s) of
-    the commands on a recording; ``note`` prefixes their help (``"with --recording: "``)."""
+    """``--vehicle`` (the recorded truck's track id), ``--window`` (``START:END`` in s) and
+    ``--map`` (an exiD recording's Lanelet2 map) of the commands on a recording; ``note``
+    prefixes their help (``"with --recording: "``)."""
     parser.add_argument(
         "--vehicle",
         type=integer(0),
@@ -107,6 +108,29 @@ def add_truck_choice(parser: argparse.ArgumentParser, note: str = "") -> None:
         help=f"{note}the truck's track id (default: the first truck)",
     )
     parser.add_argument("--window", type=time_window, default=None, help=f"{note}START:END in s")
+    parser.add_argument(
+        "--map",
+        default=None,
+        metavar="FILE.osm",
+        help=f"{note}an exiD recording's Lanelet2 map (default: its site's "
+        "maps/lanelet2/location<locationId>.osm beside the data folder)",
+    )
+
+
+def read_recording_argument(args: argparse.Namespace):
+    """The recording of ``--recording`` with ``--vehicle``, ``--window`` and ``--map``
+    (``marl_highway.recordings.read_recording``), or a ``UsageError`` naming the argument:
+    a bad file, column, value or map, pyproj missing for exiD, ``--map`` for highD."""
+    from marl_highway.recordings import RecordingError, read_recording
+
+    try:
+        return read_recording(
+            args.recording, window=args.window, vehicle=args.vehicle, lanelet_map=args.map
+        )
+    except (RecordingError, ImportError) as error:
+        raise UsageError(f"argument --recording: {error}") from None
+    except ValueError as error:
+        raise UsageError(f"argument --map: {error}") from None
 
 
 def numbers(text: str) -> list[float]:

@@ -18,6 +18,7 @@ from coupling.cli.arguments import (
     check_file,
     check_folder,
     integer,
+    read_recording_argument,
 )
 from coupling.cli.evaluate import Progress
 from marl_highway.evaluation import SettingsMismatch
@@ -93,17 +94,12 @@ def _train(args: argparse.Namespace) -> Callable[[], int]:
 
 
 def _judge_recording(args: argparse.Namespace) -> Callable[[], int]:
-    from marl_highway.recordings import RecordingError, read_recording
-
     if args.figure is not None:
         raise UsageError(
             "argument --figure: draws a held-out dataset's merge; not with --recording"
         )
     check_file("--out", args.out)
-    try:  # refused before anything is written: a missing file or column, a bad value
-        read_recording(args.recording, window=args.window)
-    except RecordingError as error:
-        raise UsageError(f"argument --recording: {error}") from None
+    read_recording_argument(args)  # refused before anything is written
 
     def run() -> int:
         from coupling.learned import LearnedPredictor
@@ -114,7 +110,12 @@ def _judge_recording(args: argparse.Namespace) -> Callable[[], int]:
         learned = LearnedPredictor(config) if weights is None else LearnedPredictor(config, weights)
         try:
             figures = judge_recording(
-                args.recording, config, args.vehicle, args.window, learned=learned
+                args.recording,
+                config,
+                args.vehicle,
+                args.window,
+                learned=learned,
+                lanelet_map=args.map,
             )
         except ValueError as error:
             raise UsageError(f"argument --vehicle: {error}") from None
@@ -132,8 +133,8 @@ def _judge(args: argparse.Namespace) -> Callable[[], int]:
         raise UsageError("argument --dataset / --recording: expected exactly one of them")
     if args.recording is not None:
         return _judge_recording(args)
-    if args.vehicle is not None or args.window is not None:
-        raise UsageError("argument --vehicle / --window: only with --recording")
+    if args.vehicle is not None or args.window is not None or args.map is not None:
+        raise UsageError("argument --vehicle / --window / --map: only with --recording")
     if not (Path(args.dataset) / "shards").is_dir():
         raise UsageError(f"argument --dataset: {args.dataset!r} holds no shards/")
     check_file("--out", args.out)
@@ -201,8 +202,8 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
     judge.add_argument(
         "--recording",
         metavar="DIR/XX",
-        help="a highD recording (the prefix of its three files): every predictor on its cars, "
-        "conditioned on a recorded truck's future (docs/recorded.md)",
+        help="a highD or exiD recording (the prefix of its three files): every predictor on "
+        "its cars, conditioned on a recorded truck's future (docs/recorded.md)",
     )
     add_truck_choice(judge, "with --recording: ")
     judge.add_argument(

@@ -13,6 +13,7 @@ from coupling.cli.arguments import (
     add_truck_choice,
     check_file,
     non_negative_number,
+    read_recording_argument,
 )
 from coupling.predictors import DEFAULT_SIGMA
 
@@ -20,7 +21,6 @@ from coupling.predictors import DEFAULT_SIGMA
 def _replay(args: argparse.Namespace) -> Callable[[], int]:
     from coupling.recorded import truck_column
     from coupling.replay import REPLAY_CONTROLLERS, replay, replay_span
-    from marl_highway.recordings import RecordingError, read_recording
 
     if args.controller not in REPLAY_CONTROLLERS:
         raise UsageError(
@@ -30,10 +30,8 @@ def _replay(args: argparse.Namespace) -> Callable[[], int]:
     if args.gif is not None:
         check_file("--gif", args.gif)
     config = marl_highway.make_config()
-    try:  # refused before anything runs or is written: a bad file, column, value or truck
-        recording = read_recording(args.recording, window=args.window).resampled(config.dt)
-    except RecordingError as error:
-        raise UsageError(f"argument --recording: {error}") from None
+    # refused before anything runs or is written: a bad file, column, value, map or truck
+    recording = read_recording_argument(args).resampled(config.dt)
     try:
         replay_span(recording, truck_column(recording, args.vehicle))
     except ValueError as error:
@@ -49,6 +47,7 @@ def _replay(args: argparse.Namespace) -> Callable[[], int]:
             args.vehicle,
             args.window,
             sigma=args.sigma,
+            lanelet_map=args.map,
             record_frames=args.gif is not None,
         )
         if args.gif is not None:
@@ -73,7 +72,7 @@ def add_replay_command(commands: argparse._SubParsersAction) -> None:
     """The ``replay`` subcommand's arguments."""
     parser = commands.add_parser(
         "replay",
-        help="replay a highD recording around a planning truck, the cars handing over to "
+        help="replay a highD or exiD recording around a planning truck, the cars handing over to "
         "cooperative IDM where its deviation makes their logs unsafe",
     )
     parser.add_argument(

@@ -1,4 +1,5 @@
-"""Recorded traffic: levelX recordings (highD) read into the world's frame (``levelx``) and
+"""Recorded traffic: levelX recordings (highD, exiD with its site's Lanelet2 map,
+``lanelet2``) read into the world's frame (``levelx``) and
 turned into the world's arrays (``scene``: fitted drivers, the ``World`` at a recorded time)."""
 
 from marl_highway.recordings.levelx import Recording, RecordingError, read_recording

@@ -1,8 +1,9 @@
-"""Reading one levelX recording (highD) into the world's frame.
+"""Reading one levelX recording (highD or exiD) into the world's frame.
 
 A recording is three CSV files that share a prefix ``DIR/XX``: ``XX_recordingMeta.csv``
 (one row), ``XX_tracksMeta.csv`` (one row per vehicle) and ``XX_tracks.csv`` (one row per
-vehicle and frame). The traps of the highD format, each handled here:
+vehicle and frame); exiD's tracks are told apart by their columns (``trackId``,
+``xCenter``). The traps of the highD format, each handled here:
 
 - ``x``, ``y`` are the **upper-left corner** of the vehicle's box, in an image frame whose
   ``+y`` points **down**; ``width`` is the box's extent along ``x`` (the vehicle's
@@ -12,6 +13,14 @@ vehicle and frame). The traps of the highD format, each handled here:
   image ``y`` of each side's markings;
 - there is no heading column (it is taken from the velocities); frames count from 1 (the
   reader takes frames as they come: time is ``(frame - first frame) / frameRate``).
+
+exiD's: ``xCenter`` / ``yCenter`` are box centres in the local frame of a curved site
+(``+y`` up), whose lanes, and where along the road they are, only the site's Lanelet2 map
+tells (``marl_highway.recordings.lanelet2``: the carriageway's left edge is the road's
+``x``, its widest cross-section its lanes); ``heading`` is in degrees; ``width`` and
+``length`` are as named; ``laneletId`` may be a ``;``-separated list; frames count from 0.
+A vehicle is on the road where its box is (``EDGE_MARGIN``): a ramp's vehicles join and
+leave it; the other carriageway is not read.
 
 Normalised to the world's frame (``marl_highway.world``): one direction of travel kept,
 ``+x`` along it, ``y`` up from the right edge of the rightmost lane (lane 0), every
@@ -23,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -53,6 +63,10 @@ EXID_TRACKS = ("trackId", "frame", "xCenter", "yCenter", "heading", "xVelocity",
 MAP_FOLDERS = ("../maps/lanelet2", "maps/lanelet2", ".")
 """Folders, relative to an exiD recording's, searched for its site's map
 ``location<locationId>.osm`` (the dataset's own layout first)."""
+EDGE_MARGIN = 0.25
+"""m: an exiD vehicle is on the straight road where its box keeps this inside the outer
+markings (so that the env's truck, a little longer or wider than a recorded one, is on the
+road wherever the recorded one was: the world's off-road rule has no margin)."""
 MOVING_SPEED = 1.0
 """m/s: at this speed or more an exiD vehicle's heading is its velocity's direction, below
 it the ``heading`` column's (the velocity's direction is noise when nearly standing)."""
@@ -65,9 +79,10 @@ class Recording:
 
     Attributes:
         name: the recording's prefix name (``"01"`` of ``DIR/01``).
-        dataset: ``"highD"``.
+        dataset: ``"highD"`` or ``"exiD"``.
         frame_rate: Hz of the samples (the file's, or the rate resampled to).
-        direction: the ``drivingDirection`` kept.
+        direction: highD: the ``drivingDirection`` kept; exiD: the carriageway's first
+            lanelet (of ``RoadFrame.lanelets``: the same for every vehicle on it).
         lane_markings: ``(L + 1,)`` m, ascending from 0: lane ``i`` lies between markings
             ``i`` and ``i + 1`` (lane 0 the rightmost).
         track_ids: ``(V,)`` int64 the file's vehicle ids.
@@ -308,15 +323,16 @@ def _lanelet_of(path: Path, rows: list[dict[str, str]], row: int) -> int:
     vehicle is on two)."""
     text = (rows[row].get("laneletId") or "").strip()
     try:
-        return int(text.split(";")[0])
+        lanelets = [int(part) for part in text.split(";")]  # every entry checked
     except ValueError:
         problem = f"{text!r} is not a lanelet id (an integer or ';'-separated integers)"
         raise RecordingError(path, "laneletId", row + 1, problem) from None
+    return lanelets[0]
 
 
 def _map_path(folder: Path, location: int, meta_path: Path) -> Path:
     name = f"location{location}.osm"
-    candidates = [folder / place / name for place in MAP_FOLDERS]
+    candidates = [Path(os.path.normpath(folder / place / name)) for place in MAP_FOLDERS]
     for candidate in candidates:
         if candidate.is_file():
             return candidate
@@ -336,8 +352,11 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
     vehicles_path = folder / f"{name}_tracksMeta.csv"
     vehicle_rows = _rows(vehicles_path, EXID_TRACKS_META)
     ids = _number(vehicles_path, vehicle_rows, "trackId", int)
+    order = np.argsort(ids)  # sorted, so that a row's vehicle is found by bisection
     vehicles = _Vehicles(ids, _is_truck(vehicle_rows), _number(vehicles_path, vehicle_rows,
                          "length"), _number(vehicles_path, vehicle_rows, "width"))  # fmt: skip
+    vehicles = vehicles.kept(order)
+    ids = vehicles.ids
     tracks_path = folder / f"{name}_tracks.csv"
     rows = _rows(tracks_path, EXID_TRACKS)
     frame = _number(tracks_path, rows, "frame", int)
@@ -369,13 +388,20 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
     heading = np.angle(np.exp(1j * (heading - road_heading)))  # relative, in (-pi, pi]
     lateral = markings[-1] - right
     states = np.stack([along, lateral, speed, heading], axis=-1)
-    lane_widths = np.diff(markings)
+    # on the straight road while its whole box is: a ramp's vehicles are on it from where
+    # they have merged in, to where they start to leave it, and never off its edges
+    slot = np.searchsorted(ids, track)
+    half_extent = 0.5 * (
+        vehicles.length[slot] * np.abs(np.sin(heading))
+        + vehicles.width[slot] * np.abs(np.cos(heading))
+    )
     kept = (
-        (lateral >= -0.5 * lane_widths[0])
-        & (lateral <= markings[-1] + 0.5 * lane_widths[-1])
+        (lateral - half_extent >= EDGE_MARGIN)
+        & (lateral + half_extent <= markings[-1] - EDGE_MARGIN)
         & (np.abs(heading) < 0.5 * math.pi)
     )
-    return _Rows("exiD", frame_rate, lanelet, markings, vehicles, frame, track, states, kept,
+    carriageway = frame_of_road.lanelets[0]
+    return _Rows("exiD", frame_rate, carriageway, markings, vehicles, frame, track, states, kept,
                  tracks_path)  # fmt: skip
 
 
