@@ -108,13 +108,16 @@ def judge_recording(
     horizon: int = 30,
     learned: Any = None,
     lanelet_map: str | Path | None = None,
+    recording: Recording | None = None,
 ) -> dict[str, Any]:
     """Open-loop ADE / FDE (m) of constant velocity, the model predictor (sigma 0, the fitted
     drivers) and ``learned`` (when given) on recording ``prefix`` around the recorded truck
     ``vehicle`` (its track id; default the first truck), over ``window`` (s), conditioned on
     the truck's recorded future (``lanelet_map``: an exiD recording's map,
-    ``read_recording``). Raises ``ValueError`` naming what is missing."""
-    recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
+    ``read_recording``; ``recording``: ``prefix`` already read with these arguments). Raises
+    ``ValueError`` naming what is missing."""
+    if recording is None:
+        recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
     column = truck_column(recording, vehicle)
     config = recording_config(recording, config)
     at_env_rate = recording.resampled(config.dt)

@@ -200,6 +200,7 @@ def replay(
     record_frames: bool = False,
     seed: int = 0,
     lanelet_map: str | Path | None = None,
+    recording: Recording | None = None,
 ) -> ReplayResult:
     """Replay recording ``prefix`` (``DIR/XX``) over ``window`` (s) with truck ``vehicle``
     driven by ``controller`` (a name of ``REPLAY_CONTROLLERS``, or any truck ``Policy``
@@ -207,14 +208,16 @@ def replay(
     ``sigma``, tuned by ``tuning``), the cars replayed and handed over by ``rule`` (default
     ``TakeoverRule()``; module docstring). ``base`` gives everything the recording does not
     (``dt``, the truck's and cars' limits, costs); ``lanelet_map`` an exiD recording's map
-    (``read_recording``). Raises ``ValueError`` (a bad controller,
+    (``read_recording``); ``recording``, when given, is ``prefix`` already read with these
+    arguments (a caller that checked it first: a whole recording takes seconds to read).
+    Raises ``ValueError`` (a bad controller,
     vehicle or window) and ``RecordingError`` (a bad recording), each naming what is
     wrong."""
     named = check_controller(controller)
     rule = TakeoverRule() if rule is None else rule
-    recording = read_recording(
-        prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map
-    ).resampled(base.dt)
+    if recording is None:
+        recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
+    recording = recording.resampled(base.dt)
     column = truck_column(recording, vehicle)
     span = replay_span(recording, column)
     config = replay_config(recording, column, span, base)

@@ -107,6 +107,7 @@ def test_resampling_to_the_envs_step_keeps_every_fifth_frame_and_interpolates_be
     [
         ("tracks", "xVelocity", None, "column 'xVelocity': missing"),
         ("tracks", "y", "fast", "column 'y', row 3: 'fast' is not a number"),
+        ("tracks", "x", "nan", "column 'x', row 3: 'nan' is not a finite number"),
         ("tracksMeta", "drivingDirection", "3", "row 3: 3 is not a driving direction"),
         ("tracksMeta", "id", "2.5", "column 'id', row 3: '2.5' is not an integer"),
         ("recordingMeta", "lowerLaneMarkings", "1;x", "is not ';'-separated numbers"),

@@ -99,7 +99,7 @@ def _judge_recording(args: argparse.Namespace) -> Callable[[], int]:
             "argument --figure: draws a held-out dataset's merge; not with --recording"
         )
     check_file("--out", args.out)
-    read_recording_argument(args)  # refused before anything is written
+    recording = read_recording_argument(args)  # refused before anything is written
 
     def run() -> int:
         from coupling.learned import LearnedPredictor
@@ -116,6 +116,7 @@ def _judge_recording(args: argparse.Namespace) -> Callable[[], int]:
                 args.window,
                 learned=learned,
                 lanelet_map=args.map,
+                recording=recording,
             )
         except ValueError as error:
             raise UsageError(f"argument --vehicle: {error}") from None

@@ -31,9 +31,9 @@ def _replay(args: argparse.Namespace) -> Callable[[], int]:
         check_file("--gif", args.gif)
     config = marl_highway.make_config()
     # refused before anything runs or is written: a bad file, column, value, map or truck
-    recording = read_recording_argument(args).resampled(config.dt)
+    recording = read_recording_argument(args)
     try:
-        replay_span(recording, truck_column(recording, args.vehicle))
+        replay_span(recording.resampled(config.dt), truck_column(recording, args.vehicle))
     except ValueError as error:
         raise UsageError(f"argument --vehicle: {error}") from None
 
@@ -48,6 +48,7 @@ def _replay(args: argparse.Namespace) -> Callable[[], int]:
             args.window,
             sigma=args.sigma,
             lanelet_map=args.map,
+            recording=recording,
             record_frames=args.gif is not None,
         )
         if args.gif is not None:

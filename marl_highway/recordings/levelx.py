@@ -157,38 +157,59 @@ def planar(states: np.ndarray) -> np.ndarray:
     )
 
 
-def _rows(path: Path, columns: tuple[str, ...]) -> list[dict[str, str]]:
-    """The data rows of CSV ``path`` as dicts, after checking that it has ``columns``."""
+class _Table(NamedTuple):
+    """The data rows of one CSV file (``path``): ``rows`` of cells, ``columns`` each name's
+    index."""
+
+    path: Path
+    columns: dict[str, int]
+    rows: list[list[str]]
+
+    def texts(self, column: str) -> list[str]:
+        """The cells of ``column``, one per row (blank where a row is short)."""
+        index = self.columns[column]
+        return [row[index] if index < len(row) else "" for row in self.rows]
+
+
+def _table(path: Path, columns: tuple[str, ...]) -> _Table:
+    """The data rows of CSV ``path``, after checking that it has ``columns``."""
     if not path.is_file():
         raise RecordingError(path, None, None, "no such file")
     with path.open(newline="") as handle:
-        reader = csv.DictReader(handle)
-        header = [name.strip() for name in reader.fieldnames or []]
+        reader = csv.reader(handle)
+        header = [name.strip() for name in next(reader, [])]
         missing = [c for c in columns if c not in header]
         if missing:
             raise RecordingError(path, missing[0], None, f"missing; the file has {header}")
-        reader.fieldnames = header
-        rows = list(reader)
+        rows = [row for row in reader if row]
     if not rows:
         raise RecordingError(path, None, None, "no data rows")
-    return rows
+    return _Table(path, {name: index for index, name in enumerate(header)}, rows)
 
 
-def _number(path: Path, rows: list[dict[str, str]], column: str, kind=float) -> np.ndarray:
-    """Column ``column`` of ``rows`` as float64 (or int64 with ``kind=int``), every entry
+def _number(table: _Table, column: str, kind=float) -> np.ndarray:
+    """Column ``column`` of ``table`` as float64 (or int64 with ``kind=int``), every entry
     checked: a blank or non-numeric value is a ``RecordingError`` naming its row."""
-    values = []
-    for index, row in enumerate(rows, start=1):
-        text = (row.get(column) or "").strip()
+    texts = table.texts(column)
+    try:  # numpy parses the whole column at once; a bad entry is then looked for row by row
+        values = np.array(texts, dtype=np.float64)
+    except ValueError:
+        values = None
+    if values is not None and np.all(np.isfinite(values)):
+        if kind is not int:
+            return values
+        if np.all(values == np.round(values)):
+            return values.astype(np.int64)
+    for index, text in enumerate(texts, start=1):
+        text = text.strip()
         try:
             value = float(text)
         except ValueError:
-            raise RecordingError(path, column, index, f"{text!r} is not a number") from None
+            raise RecordingError(table.path, column, index, f"{text!r} is not a number") from None
         if not math.isfinite(value) or (kind is int and value != int(value)):
             expected = "an integer" if kind is int else "a finite number"
-            raise RecordingError(path, column, index, f"{text!r} is not {expected}")
-        values.append(value)
-    return np.asarray(values, dtype=np.int64 if kind is int else np.float64)
+            raise RecordingError(table.path, column, index, f"{text!r} is not {expected}")
+    raise AssertionError("unreachable: numpy refused a column that every row's float took")
 
 
 def _markings(path: Path, text: str, column: str) -> np.ndarray:
@@ -232,15 +253,15 @@ class _Rows(NamedTuple):
     tracks_path: Path
 
 
-def _frame_rate(path: Path, meta: dict[str, str]) -> float:
-    frame_rate = float(_number(path, [meta], "frameRate")[0])
+def _frame_rate(meta: _Table) -> float:
+    frame_rate = float(_number(meta, "frameRate")[0])
     if frame_rate <= 0:
-        raise RecordingError(path, "frameRate", 1, f"{frame_rate!r}: expected > 0 (Hz)")
+        raise RecordingError(meta.path, "frameRate", 1, f"{frame_rate!r}: expected > 0 (Hz)")
     return frame_rate
 
 
-def _is_truck(rows: list[dict[str, str]]) -> np.ndarray:
-    return np.isin([row["class"].strip().lower() for row in rows], TRUCK_CLASSES)
+def _is_truck(vehicles: _Table) -> np.ndarray:
+    return np.isin([text.strip().lower() for text in vehicles.texts("class")], TRUCK_CLASSES)
 
 
 def _listed(tracks_path: Path, track: np.ndarray, ids: np.ndarray, column: str) -> None:
@@ -261,15 +282,15 @@ def _first_of(ids: np.ndarray, is_truck: np.ndarray, vehicle: int | None) -> int
 
 
 def _highd_world_frame(
-    path: Path, rows: list[dict[str, str]], direction: int, markings: np.ndarray
+    rows: _Table, direction: int, markings: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(N, 4)`` ``[p_x, p_y, v, theta]`` of every row of ``XX_tracks.csv`` in the world's
     frame for ``direction`` (box centres, ``y`` from the right edge of travel), and the
     lane markings ``(L + 1,)`` ascending from 0, from the image ``markings`` of its side."""
-    corner_x, corner_y = _number(path, rows, "x"), _number(path, rows, "y")
-    centre_x = corner_x + 0.5 * _number(path, rows, "width")
-    centre_y = corner_y + 0.5 * _number(path, rows, "height")
-    velocity_x, velocity_y = _number(path, rows, "xVelocity"), _number(path, rows, "yVelocity")
+    corner_x, corner_y = _number(rows, "x"), _number(rows, "y")
+    centre_x = corner_x + 0.5 * _number(rows, "width")
+    centre_y = corner_y + 0.5 * _number(rows, "height")
+    velocity_x, velocity_y = _number(rows, "xVelocity"), _number(rows, "yVelocity")
     if direction == 2:  # towards +x; image y grows down, to the right of travel
         x, y, v_x, v_y = centre_x, markings[-1] - centre_y, velocity_x, -velocity_y
         lane_markings = markings[-1] - markings[::-1]
@@ -282,12 +303,12 @@ def _highd_world_frame(
 
 def _read_highd(folder: Path, name: str, direction: int | None, vehicle: int | None) -> _Rows:
     meta_path = folder / f"{name}_recordingMeta.csv"
-    meta = _rows(meta_path, RECORDING_META)[0]
-    frame_rate = _frame_rate(meta_path, meta)
+    meta = _table(meta_path, RECORDING_META)
+    frame_rate = _frame_rate(meta)
     vehicles_path = folder / f"{name}_tracksMeta.csv"
-    vehicle_rows = _rows(vehicles_path, TRACKS_META)
-    ids = _number(vehicles_path, vehicle_rows, "id", int)
-    directions = _number(vehicles_path, vehicle_rows, "drivingDirection", int)
+    vehicle_rows = _table(vehicles_path, TRACKS_META)
+    ids = _number(vehicle_rows, "id", int)
+    directions = _number(vehicle_rows, "drivingDirection", int)
     for index, value in enumerate(directions, start=1):
         if value not in DIRECTIONS:
             problem = f"{value} is not a driving direction; expected 1 (upper lanes) or 2"
@@ -303,30 +324,31 @@ def _read_highd(folder: Path, name: str, direction: int | None, vehicle: int | N
         problem = f"direction {direction!r} has no vehicle; the recording has {present}"
         raise RecordingError(vehicles_path, "drivingDirection", None, problem)
     side = "upperLaneMarkings" if direction == 1 else "lowerLaneMarkings"
-    markings = _markings(meta_path, meta[side], side)
+    markings = _markings(meta_path, meta.texts(side)[0], side)
     # highD: the box's width is the vehicle's length, its height the vehicle's width
-    vehicles = _Vehicles(ids, trucks, _number(vehicles_path, vehicle_rows, "width"),
-                         _number(vehicles_path, vehicle_rows, "height"))  # fmt: skip
+    vehicles = _Vehicles(ids, trucks, _number(vehicle_rows, "width"),
+                         _number(vehicle_rows, "height"))  # fmt: skip
     tracks_path = folder / f"{name}_tracks.csv"
-    rows = _rows(tracks_path, TRACKS)
-    frame = _number(tracks_path, rows, "frame", int)
-    track = _number(tracks_path, rows, "id", int)
+    rows = _table(tracks_path, TRACKS)
+    frame = _number(rows, "frame", int)
+    track = _number(rows, "id", int)
     _listed(tracks_path, track, ids, "id")
-    states, lane_markings = _highd_world_frame(tracks_path, rows, direction, markings)
+    states, lane_markings = _highd_world_frame(rows, direction, markings)
     kept = np.isin(track, ids[directions == direction])
     return _Rows("highD", frame_rate, direction, lane_markings, vehicles, frame, track, states,
                  kept, tracks_path)  # fmt: skip
 
 
-def _lanelet_of(path: Path, rows: list[dict[str, str]], row: int) -> int:
-    """The first lanelet of ``rows[row]``'s ``laneletId`` (a ``;``-separated list where a
-    vehicle is on two)."""
-    text = (rows[row].get("laneletId") or "").strip()
+def _lanelet_of(rows: _Table, row: int) -> int:
+    """The first lanelet of row ``row`` (0-based) of ``laneletId`` (a ``;``-separated list
+    where a vehicle is on two)."""
+    cells, index = rows.rows[row], rows.columns["laneletId"]
+    text = cells[index].strip() if index < len(cells) else ""
     try:
         lanelets = [int(part) for part in text.split(";")]  # every entry checked
     except ValueError:
         problem = f"{text!r} is not a lanelet id (an integer or ';'-separated integers)"
-        raise RecordingError(path, "laneletId", row + 1, problem) from None
+        raise RecordingError(rows.path, "laneletId", row + 1, problem) from None
     return lanelets[0]
 
 
@@ -345,31 +367,31 @@ def _map_path(folder: Path, location: int, meta_path: Path) -> Path:
 
 def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path | None) -> _Rows:
     meta_path = folder / f"{name}_recordingMeta.csv"
-    meta = [_rows(meta_path, EXID_RECORDING_META)[0]]
-    frame_rate = _frame_rate(meta_path, meta[0])
-    origin = (float(_number(meta_path, meta, "xUtmOrigin")[0]),
-              float(_number(meta_path, meta, "yUtmOrigin")[0]))  # fmt: skip
+    meta = _table(meta_path, EXID_RECORDING_META)
+    frame_rate = _frame_rate(meta)
+    origin = (float(_number(meta, "xUtmOrigin")[0]),
+              float(_number(meta, "yUtmOrigin")[0]))  # fmt: skip
     vehicles_path = folder / f"{name}_tracksMeta.csv"
-    vehicle_rows = _rows(vehicles_path, EXID_TRACKS_META)
-    ids = _number(vehicles_path, vehicle_rows, "trackId", int)
+    vehicle_rows = _table(vehicles_path, EXID_TRACKS_META)
+    ids = _number(vehicle_rows, "trackId", int)
     order = np.argsort(ids)  # sorted, so that a row's vehicle is found by bisection
-    vehicles = _Vehicles(ids, _is_truck(vehicle_rows), _number(vehicles_path, vehicle_rows,
-                         "length"), _number(vehicles_path, vehicle_rows, "width"))  # fmt: skip
+    vehicles = _Vehicles(ids, _is_truck(vehicle_rows), _number(vehicle_rows, "length"),
+                         _number(vehicle_rows, "width"))  # fmt: skip
     vehicles = vehicles.kept(order)
     ids = vehicles.ids
     tracks_path = folder / f"{name}_tracks.csv"
-    rows = _rows(tracks_path, EXID_TRACKS)
-    frame = _number(tracks_path, rows, "frame", int)
-    track = _number(tracks_path, rows, "trackId", int)
+    rows = _table(tracks_path, EXID_TRACKS)
+    frame = _number(rows, "frame", int)
+    track = _number(rows, "trackId", int)
     _listed(tracks_path, track, ids, "trackId")
     chosen = int(ids[_first_of(ids, vehicles.is_truck, vehicle)])
     own = np.flatnonzero(track == chosen)
     if not own.size:
         raise RecordingError(tracks_path, "trackId", None, f"vehicle {chosen} has no rows")
     first_row = int(own[np.argmin(frame[own])])
-    lanelet = _lanelet_of(tracks_path, rows, first_row)
+    lanelet = _lanelet_of(rows, first_row)
     if lanelet_map is None:
-        location = int(_number(meta_path, meta, "locationId", int)[0])
+        location = int(_number(meta, "locationId", int)[0])
         lanelet_map = _map_path(folder, location, meta_path)
     lanelets = read_lanelet_map(lanelet_map, origin)
     if lanelet not in lanelets.lanelets:
@@ -377,14 +399,14 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
         raise RecordingError(tracks_path, "laneletId", first_row + 1, problem)
     frame_of_road = road_frame(lanelets, lanelet)
     markings = frame_of_road.lane_markings
-    centre = np.stack([_number(tracks_path, rows, "xCenter"),
-                       _number(tracks_path, rows, "yCenter")], axis=-1)  # fmt: skip
+    centre = np.stack([_number(rows, "xCenter"),
+                       _number(rows, "yCenter")], axis=-1)  # fmt: skip
     along, right, road_heading = frame_of_road.project(centre)
-    velocity_x = _number(tracks_path, rows, "xVelocity")
-    velocity_y = _number(tracks_path, rows, "yVelocity")
+    velocity_x = _number(rows, "xVelocity")
+    velocity_y = _number(rows, "yVelocity")
     speed = np.hypot(velocity_x, velocity_y)
     heading = np.where(speed >= MOVING_SPEED, np.arctan2(velocity_y, velocity_x),
-                       np.radians(_number(tracks_path, rows, "heading")))  # fmt: skip
+                       np.radians(_number(rows, "heading")))  # fmt: skip
     heading = np.angle(np.exp(1j * (heading - road_heading)))  # relative, in (-pi, pi]
     lateral = markings[-1] - right
     states = np.stack([along, lateral, speed, heading], axis=-1)
