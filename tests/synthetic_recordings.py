@@ -71,6 +71,21 @@ def write_highd(folder: Path, name: str, vehicles: list[Vehicle], first_frame: i
     return prefix
 
 
+def corrupt(path: Path, column: str, change: str | None, row: int) -> None:
+    """Rewrite CSV ``path`` with ``column`` dropped (``change`` None) or its cell of data row
+    ``row`` (1-based) set to ``change``."""
+    lines = path.read_text().splitlines()
+    index = lines[0].split(",").index(column)
+    if change is None:
+        cells = [line.split(",") for line in lines]
+        lines = [",".join(line[:index] + line[index + 1 :]) for line in cells]
+    else:
+        cells = lines[row].split(",")
+        cells[index] = change
+        lines[row] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+
+
 # exiD: a carriageway of two lanes on a left-hand curve, an exit lane added on the right
 # that becomes a ramp leaving it, and an opposite carriageway beyond a median; its Lanelet2
 # map in WGS84, placed by the recording's UTM origin (zone 32, where exiD's sites are).

@@ -18,6 +18,7 @@ from tests.synthetic_recordings import (
     SECTIONS,
     ExidVehicle,
     ExitRoad,
+    corrupt,
     write_exid,
 )
 
@@ -156,17 +157,7 @@ def test_a_malformed_exid_recording_names_the_file_the_column_and_the_row(
     recording, file, column, change, message
 ):
     path = recording.parent / f"00_{file}.csv"
-    lines = path.read_text().splitlines()
-    index = lines[0].split(",").index(column)
-    if change is None:
-        rows = [line.split(",") for line in lines]
-        lines = [",".join(row[:index] + row[index + 1 :]) for row in rows]
-    else:
-        row = 2 if column == "yVelocity" else 1
-        cells = lines[row].split(",")
-        cells[index] = change
-        lines[row] = ",".join(cells)
-    path.write_text("\n".join(lines) + "\n")
+    corrupt(path, column, change, row=2 if column == "yVelocity" else 1)
     with pytest.raises(RecordingError, match=message) as raised:
         read_recording(recording)
     assert raised.value.path == path

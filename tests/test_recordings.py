@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from marl_highway.recordings import RecordingError, read_recording
-from tests.synthetic_recordings import LOWER, UPPER, Vehicle, write_highd
+from tests.synthetic_recordings import LOWER, UPPER, Vehicle, corrupt, write_highd
 
 LANE = 3.75
 
@@ -118,18 +118,7 @@ def test_a_malformed_recording_names_the_file_the_column_and_the_row(
 ):
     prefix = write_highd(tmp_path, "04", VEHICLES)
     path = tmp_path / f"04_{file}.csv"
-    lines = path.read_text().splitlines()
-    header = lines[0].split(",")
-    index = header.index(column)
-    if change is None:
-        rows = [line.split(",") for line in lines]
-        lines = [",".join(r[:index] + r[index + 1 :]) for r in rows]
-    else:
-        row = min(3, len(lines) - 1)
-        cells = lines[row].split(",")
-        cells[index] = change
-        lines[row] = ",".join(cells)
-    path.write_text("\n".join(lines) + "\n")
+    corrupt(path, column, change, row=1 if file == "recordingMeta" else 3)
     with pytest.raises(RecordingError, match=message) as raised:
         read_recording(prefix)
     assert raised.value.path == path and str(path) in str(raised.value)
