@@ -86,17 +86,20 @@ def corrupt(path: Path, column: str, change: str | None, row: int) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-# exiD: a carriageway of two lanes on a left-hand curve, an exit lane added on the right
-# that becomes a ramp leaving it, and an opposite carriageway beyond a median; its Lanelet2
-# map in WGS84, placed by the recording's UTM origin (zone 32, where exiD's sites are).
+# exiD: a carriageway of two lanes on a left-hand curve, with an exit (a lane added on the
+# right that becomes a ramp leaving it) or an entry (a ramp that joins it as a lane added on
+# the right), and an opposite carriageway beyond a median; its Lanelet2 map in WGS84, placed
+# by the recording's UTM origin (zone 32, where exiD's sites are).
 
 EXID_ORIGIN = (294000.0, 5628000.0)
 """``xUtmOrigin``, ``yUtmOrigin`` of the synthetic exiD recordings, m (UTM zone 32)."""
 EXID_LANE = 3.75
 SECTIONS = (0.0, 120.0, 240.0, 360.0)
-"""m along the left edge: two lanes, then the exit lane beside them, then the ramp."""
+"""m along the left edge: two lanes (an entry's ramp beside them), then a third lane on the
+right (an exit's or the entry's), then two lanes (an exit's ramp beside them)."""
 RAMP_RADIUS = 200.0
-"""m: the ramp leaves the carriageway along ``r = (s - gore)^2 / (2 RAMP_RADIUS)``."""
+"""m: a ramp lies ``d^2 / (2 RAMP_RADIUS)`` right of the added lane at ``d`` m from where
+it leaves (the gore) or joins it."""
 MEDIAN = 2.0
 
 
@@ -108,6 +111,7 @@ class ExitRoad:
     start: tuple[float, float] = (-150.0, 40.0)
     heading: float = -0.2
     curvature: float = 1.0 / 1000.0
+    ramp: str = "exit"  # or "entry"
 
     def point(self, s, r):
         """Local ``(x, y)`` of the point ``r`` m right of the left edge at arc length ``s``
@@ -123,18 +127,23 @@ class ExitRoad:
         return x + r * np.sin(psi), y - r * np.cos(psi), psi
 
 
-def ramp_offset(s):
-    """m the ramp has moved right of the exit lane at ``s``, and its slope."""
-    beyond = np.maximum(np.asarray(s, dtype=float) - SECTIONS[2], 0.0)
-    return beyond**2 / (2.0 * RAMP_RADIUS), beyond / RAMP_RADIUS
+def ramp_offset(s, ramp: str = "exit"):
+    """m the ramp lies right of the added lane at ``s``, and its slope ``dr / ds``."""
+    s = np.asarray(s, dtype=float)
+    if ramp == "exit":
+        beyond = np.maximum(s - SECTIONS[2], 0.0)
+        return beyond**2 / (2.0 * RAMP_RADIUS), beyond / RAMP_RADIUS
+    before = np.maximum(SECTIONS[1] - s, 0.0)
+    return before**2 / (2.0 * RAMP_RADIUS), -before / RAMP_RADIUS
 
 
 @dataclass(frozen=True)
 class ExidVehicle:
     """A vehicle of a synthetic exiD recording, driven in the road's own coordinates: arc
     length ``s0 + speed * t`` along the left edge and ``r`` m to its right, moving from
-    ``r0`` to ``r1`` over ``[t0, t1]`` s (a smoothstep); ``exits``: it follows the ramp
-    past the gore. ``opposite``: on the other carriageway, driving the other way."""
+    ``r0`` to ``r1`` over ``[t0, t1]`` s (a smoothstep); ``ramp``: it follows the road's
+    ramp where it has one (an exit's past the gore, an entry's before it joins);
+    ``opposite``: on the other carriageway, driving the other way."""
 
     id: int
     kind: str  # "car", "truck" or "van"
@@ -146,7 +155,7 @@ class ExidVehicle:
     r1: float | None = None
     t0: float = 0.0
     t1: float = 1.0
-    exits: bool = False
+    ramp: bool = False
     opposite: bool = False
     first: int = 0
     frames: int = 100
@@ -164,8 +173,8 @@ class ExidVehicle:
             r = self.r0 + (self.r1 - self.r0) * u * u * (3.0 - 2.0 * u)
             r_dot = np.where(inside, (self.r1 - self.r0) * 6.0 * u * (1.0 - u), 0.0)
             r_dot = r_dot / (self.t1 - self.t0)
-        if self.exits:
-            offset, slope = ramp_offset(s)
+        if self.ramp:
+            offset, slope = ramp_offset(s, road.ramp)
             r, r_dot = r + offset, r_dot + slope * s_dot
         x, y, psi = road.point(s, r)
         tangent = np.stack([np.cos(psi), np.sin(psi)])
@@ -174,15 +183,15 @@ class ExidVehicle:
         return x, y, velocity[0], velocity[1], s, r
 
 
-def _exid_lanelet(s, r):
+def _exid_lanelet(s, r, ramp: str):
     """The synthetic map's lanelet id under ``(s, r)`` (0 off its carriageway): section
     ``k`` lane ``i`` (from the left) is ``100 (k + 1) + i``, the ramp 400."""
     section = np.clip(np.searchsorted(SECTIONS, s, side="right") - 1, 0, 2)
     lane = np.floor(np.asarray(r) / EXID_LANE).astype(int)
     lanes = np.where(section == 1, 3, 2)
     ids = 100 * (section + 1) + lane
-    ramp = (section == 2) & (lane >= 2)
-    return np.where(ramp, 400, np.where((lane >= 0) & (lane < lanes), ids, 0))
+    on_ramp = (section == (2 if ramp == "exit" else 0)) & (lane >= 2)
+    return np.where(on_ramp, 400, np.where((lane >= 0) & (lane < lanes), ids, 0))
 
 
 def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
@@ -208,8 +217,8 @@ def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
         lines = [way(s, np.full_like(s, b * EXID_LANE)) for b in range(lanes + 1)]
         for lane in range(lanes):
             relations.append((100 * (section + 1) + lane, lines[lane], lines[lane + 1]))
-        if section == 2:  # the ramp, continuing the exit lane
-            offset, _ = ramp_offset(s)
+        if section == (2 if road.ramp == "exit" else 0):  # continuing, or becoming, lane 2
+            offset, _ = ramp_offset(s, road.ramp)
             left = way(s, 2 * EXID_LANE + offset)
             right = way(s, 3 * EXID_LANE + offset)
             relations.append((400, left, right))
@@ -284,8 +293,8 @@ def write_exid(folder: Path, name: str, vehicles: list[ExidVehicle], road: ExitR
             t = np.arange(v.frames) / frame_rate
             x, y, vx, vy, s, r = v.at(t, road)
             # on a boundary (within half its width) a vehicle is on two lanelets: ';' lists
-            here = _exid_lanelet(s, r - 0.5 * v.width)
-            there = _exid_lanelet(s, r + 0.5 * v.width)
+            here = _exid_lanelet(s, r - 0.5 * v.width, road.ramp)
+            there = _exid_lanelet(s, r + 0.5 * v.width, road.ramp)
             for k in range(v.frames):
                 lanelet = str(here[k]) if here[k] == there[k] else f"{here[k]};{there[k]}"
                 if v.opposite:

@@ -29,7 +29,7 @@ TOP = 3 * LANE  # the widest cross-section: two lanes and the exit lane
 ROAD = ExitRoad()
 
 TRUCK = ExidVehicle(1, "truck", 16.0, 2.5, s0=20.0, r0=1.5 * LANE, speed=22.0, r1=2.5 * LANE,
-                    t0=2.0, t1=6.0, exits=True, frames=400)  # fmt: skip
+                    t0=2.0, t1=6.0, ramp=True, frames=400)  # fmt: skip
 """From the right lane of the two into the exit lane, then onto the ramp."""
 CAR = ExidVehicle(2, "car", 4.5, 1.8, s0=50.0, r0=0.5 * LANE, speed=30.0, frames=250)
 VAN = ExidVehicle(3, "van", 5.2, 2.0, s0=90.0, r0=1.0 * LANE, speed=26.0, first=20, frames=150)
@@ -90,6 +90,25 @@ def test_the_exiting_truck_changes_into_the_exit_lane_and_leaves_the_road(record
 
     assert lowest_corner(read.time[last]) >= 0.25 - 0.02
     assert lowest_corner(read.time[last] + 0.04) < 0.25 + 0.02
+
+
+def test_a_truck_from_an_on_ramp_gets_the_carriageway_it_joins(tmp_path):
+    """The truck starts on an entry's ramp (its own left edge, a chain of its own): the road
+    is the carriageway's; the truck appears once it is on it, in the lane the ramp becomes,
+    and changes into the right lane before that lane ends."""
+    road = ExitRoad(ramp="entry")
+    merging = ExidVehicle(1, "truck", 16.0, 2.5, s0=20.0, r0=2.5 * LANE, speed=22.0,
+                          r1=1.5 * LANE, t0=6.0, t1=9.0, ramp=True, frames=370)  # fmt: skip
+    read = read_recording(write_exid(tmp_path / "data", "06", [merging, CAR], road))
+    assert read.direction == 100 and read.num_lanes == 3
+    np.testing.assert_array_equal(read.track_ids, [1, 2])
+    present = read.present[:, 0]
+    assert not present[0] and present.sum() > 200  # on the ramp first: not on the road
+    lanes = read.lane_of(read.states[present, 0, 1])
+    assert lanes[0] == 0 and lanes[-1] == 1 and np.all(np.diff(lanes) >= 0)
+    _, _, _, _, s, r = merging.at(read.time[present], road)
+    np.testing.assert_allclose(read.states[present, 0, 0], s, atol=0.05)
+    np.testing.assert_allclose(read.states[present, 0, 1], TOP - r, atol=0.05)
 
 
 def test_a_vehicle_chooses_its_carriageway(recording):

@@ -262,44 +262,50 @@ class RoadFrame:
         return s, r, np.arctan2(unit[segment, 1], unit[segment, 0])
 
 
-def _follow(lanelet_map: LaneletMap, lanelet: int, links: dict, seen: set[int]) -> list[int]:
-    """The leftmost lanelets reached from ``lanelet`` through ``links`` (successors or
-    predecessors; of several, one without a left neighbour first), each taken to the
-    leftmost of its cross-section, until none is left or one is in ``seen``."""
-    reached = []
-    while links[lanelet]:
-        following = sorted(links[lanelet], key=lambda i: i in lanelet_map.left_of)[0]
-        following = lanelet_map.leftmost(following)
-        if following in seen:
-            break
-        reached.append(following)
-        seen.add(following)
-        lanelet = following
+def _connected(lanelet_map: LaneletMap, lanelet: int) -> set[int]:
+    """The lanelets reached from ``lanelet`` through successors, predecessors and
+    neighbours: its carriageway with the ramps that join or leave it."""
+    reached, frontier = {lanelet}, [lanelet]
+    while frontier:
+        current = frontier.pop()
+        linked = [*lanelet_map.successors[current], *lanelet_map.predecessors[current]]
+        linked += [side[current] for side in (lanelet_map.left_of, lanelet_map.right_of)
+                   if current in side]  # fmt: skip
+        for other in linked:
+            if other not in reached:
+                reached.add(other)
+                frontier.append(other)
     return reached
 
 
-def _chain(lanelet_map: LaneletMap, lanelet: int) -> list[int]:
-    """The leftmost lanelets of ``lanelet``'s carriageway, in order of travel."""
-    middle = lanelet_map.leftmost(lanelet)
-    seen = {middle}
-    forward = _follow(lanelet_map, middle, lanelet_map.successors, seen)
-    backward = _follow(lanelet_map, middle, lanelet_map.predecessors, seen)
-    return [*backward[::-1], middle, *forward]
+def _left_edges(lanelet_map: LaneletMap, lanelets: set[int]) -> list[list[int]]:
+    """The chains of ``lanelets`` without a left neighbour, each the successor of the one
+    before (of two, the lower id), from one that succeeds none of them: the left edges of a
+    carriageway and of its ramps where they run apart from it."""
+    leftmost = {lanelet for lanelet in lanelets if lanelet not in lanelet_map.left_of}
+    heads = sorted(
+        lanelet
+        for lanelet in leftmost
+        if not any(before in leftmost for before in lanelet_map.predecessors[lanelet])
+    )
+    chains, used = [], set()
+    for head in [*heads, *sorted(leftmost)]:  # the rest: a ring has no head
+        if head in used:
+            continue
+        chain = [head]
+        used.add(head)
+        while True:
+            following = sorted(set(lanelet_map.successors[chain[-1]]) & leftmost - used)
+            if not following:
+                break
+            chain.append(following[0])
+            used.add(following[0])
+        chains.append(chain)
+    return chains
 
 
-def road_frame(lanelet_map: LaneletMap, lanelet: int) -> RoadFrame:
-    """The ``RoadFrame`` of the carriageway of ``lanelet`` (an id of ``lanelet_map``). Its
-    markings are those of the widest cross-section along the reference (the first of the
-    widest): each lane's right boundary at the median of its distances to the right of the
-    reference over the stretch beside that cross-section's leftmost lanelet.
-
-    Raises:
-        RecordingError: ``lanelet`` is not in the map, or the widest cross-section's lanes
-            do not lie side by side to the right of the reference.
-    """
-    if lanelet not in lanelet_map.lanelets:
-        raise RecordingError(lanelet_map.path, None, None, f"no lanelet {lanelet}")
-    chain = _chain(lanelet_map, lanelet)
+def _frame_of(lanelet_map: LaneletMap, chain: list[int]) -> RoadFrame:
+    """The ``RoadFrame`` along ``chain`` (leftmost lanelets in order of travel)."""
     reference = [lanelet_map.lanelets[chain[0]].left]
     for identifier in chain[1:]:
         left = lanelet_map.lanelets[identifier].left
@@ -324,3 +330,42 @@ def road_frame(lanelet_map: LaneletMap, lanelet: int) -> RoadFrame:
         )
         raise RecordingError(lanelet_map.path, None, None, problem)
     return RoadFrame(frame.reference, frame.lanelets, distances[-1] - distances[::-1])
+
+
+def road_frame(
+    lanelet_map: LaneletMap,
+    lanelet: int,
+    path: np.ndarray | None = None,
+    heading: np.ndarray | None = None,
+) -> RoadFrame:
+    """The ``RoadFrame`` of the carriageway of ``lanelet`` (an id of ``lanelet_map``).
+
+    Of the left edges of the lanelets connected to ``lanelet`` (the carriageway's, and a
+    ramp's where it runs apart), the one the vehicle of ``path`` ``(P, 2)`` m and ``heading``
+    ``(P,)`` rad (its recorded centres and headings, local frame) drives along most: on the
+    road to its right and in its direction (without a path, or on a tie, the left edge of
+    ``lanelet``'s own cross-section). A truck that enters from an on-ramp so gets the
+    carriageway it merges into. The markings are those of the widest cross-section along the
+    edge (the first of the widest): each lane's right boundary at the median of its
+    distances to the right of the edge beside that cross-section's leftmost lanelet.
+
+    Raises:
+        RecordingError: ``lanelet`` is not in the map, or the widest cross-section's lanes
+            do not lie side by side to the right of the edge.
+    """
+    if lanelet not in lanelet_map.lanelets:
+        raise RecordingError(lanelet_map.path, None, None, f"no lanelet {lanelet}")
+    own = lanelet_map.leftmost(lanelet)
+    chains = _left_edges(lanelet_map, _connected(lanelet_map, lanelet))
+    frames = [_frame_of(lanelet_map, chain) for chain in chains]
+    if path is None:
+        return next(f for f in frames if own in f.lanelets)
+
+    def driven(frame: RoadFrame) -> tuple[int, bool]:
+        s, r, edge_heading = frame.project(path)
+        along = np.abs(np.angle(np.exp(1j * (heading - edge_heading)))) < 0.5 * math.pi
+        length = float(np.sum(np.linalg.norm(np.diff(frame.reference, axis=0), axis=1)))
+        on = (r >= 0.0) & (r <= frame.lane_markings[-1]) & (s >= 0.0) & (s <= length) & along
+        return int(on.sum()), own in frame.lanelets
+
+    return max(frames, key=driven)

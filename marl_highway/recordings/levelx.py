@@ -397,16 +397,17 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
     if lanelet not in lanelets.lanelets:
         problem = f"lanelet {lanelet} of vehicle {chosen} is not in the map {lanelet_map}"
         raise RecordingError(tracks_path, "laneletId", first_row + 1, problem)
-    frame_of_road = road_frame(lanelets, lanelet)
-    markings = frame_of_road.lane_markings
     centre = np.stack([_number(rows, "xCenter"),
                        _number(rows, "yCenter")], axis=-1)  # fmt: skip
-    along, right, road_heading = frame_of_road.project(centre)
     velocity_x = _number(rows, "xVelocity")
     velocity_y = _number(rows, "yVelocity")
     speed = np.hypot(velocity_x, velocity_y)
     heading = np.where(speed >= MOVING_SPEED, np.arctan2(velocity_y, velocity_x),
                        np.radians(_number(rows, "heading")))  # fmt: skip
+    # the carriageway the chosen vehicle drives along most (from an on-ramp: the one it joins)
+    frame_of_road = road_frame(lanelets, lanelet, centre[own], heading[own])
+    markings = frame_of_road.lane_markings
+    along, right, road_heading = frame_of_road.project(centre)
     heading = np.angle(np.exp(1j * (heading - road_heading)))  # relative, in (-pi, pi]
     lateral = markings[-1] - right
     states = np.stack([along, lateral, speed, heading], axis=-1)
