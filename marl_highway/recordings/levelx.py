@@ -50,9 +50,9 @@ TRACKS = ("frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity")
 """Columns of ``XX_tracks.csv`` the reader needs."""
 DIRECTIONS = (1, 2)
 """highD's ``drivingDirection``: 1 the upper lanes (towards ``-x``), 2 the lower (``+x``)."""
-TRUCK_CLASSES = ("truck", "bus")
-"""Classes of a truck, compared in lower case (highD's ``Truck`` / ``Bus``, exiD's ``truck``;
-exiD's ``van`` is a car)."""
+TRUCK_CLASSES = ("truck", "bus", "truck_bus")
+"""Classes of a truck, compared in lower case (highD's ``Truck`` / ``Bus``, exiD's ``truck``,
+the ``truck_bus`` of levelX's other datasets; exiD's ``van`` is a car)."""
 EXID_RECORDING_META = ("recordingId", "locationId", "frameRate", "xUtmOrigin", "yUtmOrigin")
 """Columns of an exiD ``XX_recordingMeta.csv`` the reader needs."""
 EXID_TRACKS_META = ("trackId", "width", "length", "class")
