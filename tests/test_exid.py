@@ -5,6 +5,7 @@ malformed ones are refused with the file, column and row, or the map's element."
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -201,6 +202,21 @@ def test_a_missing_or_malformed_map_is_named(recording, tmp_path):
     broken.write_text(text.replace("<relation id='101'>", "<relation id='901'>"))
     with pytest.raises(RecordingError, match=r"laneletId', row 1: lanelet 101 of vehicle 1"):
         read_recording(recording, lanelet_map=broken)
+    # every way reversed: the lanelets point against the traffic
+    reversed_ways = re.sub(
+        r"(<way id='\d+'>\n)((?:    <nd ref='\d+' />\n)+)",
+        lambda m: m.group(1) + "".join(reversed(m.group(2).splitlines(keepends=True))),
+        text,
+    )
+    assert reversed_ways != text
+    broken.write_text(reversed_ways)
+    with pytest.raises(RecordingError, match=r"lanes of lanelets \[200, 201, 202\] do not lie"):
+        read_recording(recording, lanelet_map=broken)
+    # a vehicle said to be on a lanelet it drives against
+    tracks = recording.parent / "00_tracks.csv"
+    tracks.write_text(tracks.read_text().replace(",510,", ",100,"))
+    with pytest.raises(RecordingError, match="vehicle 4 is never on the road of its lanelet 100"):
+        read_recording(recording, vehicle=4, lanelet_map=elsewhere)
     with pytest.raises(ValueError, match="direction = 2 is not allowed for the exiD"):
         read_recording(recording, direction=2, lanelet_map=elsewhere)
 

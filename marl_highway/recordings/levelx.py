@@ -423,6 +423,13 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
         & (lateral + half_extent <= markings[-1] - EDGE_MARGIN)
         & (np.abs(heading) < 0.5 * math.pi)
     )
+    if not kept[own].any():
+        problem = (
+            f"vehicle {chosen} is never on the road of its lanelet {lanelet}'s carriageway "
+            f"(the left edge of lanelets {list(frame_of_road.lanelets)} of {lanelet_map}) "
+            "in its direction of travel: do the map's lanelets point against the traffic?"
+        )
+        raise RecordingError(tracks_path, "laneletId", first_row + 1, problem)
     carriageway = frame_of_road.lanelets[0]
     return _Rows("exiD", frame_rate, carriageway, markings, vehicles, frame, track, states, kept,
                  tracks_path)  # fmt: skip
