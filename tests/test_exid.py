@@ -195,6 +195,9 @@ def test_a_missing_or_malformed_map_is_named(recording, tmp_path):
     broken.write_text(text.replace("role='right'", "role='kerb'", 1))
     with pytest.raises(RecordingError, match=r"broken\.osm: lanelet \d+: no 'right' way"):
         read_recording(recording, lanelet_map=broken)
+    broken.write_text(re.sub(r"lat='[^']*'", "lat='north'", text, count=1))
+    with pytest.raises(RecordingError, match=r"node '1': lat / lon 'north', .* are not numbers"):
+        read_recording(recording, lanelet_map=broken)
     broken.write_text(text[: len(text) // 2])
     with pytest.raises(RecordingError, match=r"broken\.osm: not OSM XML"):
         read_recording(recording, lanelet_map=broken)

@@ -119,6 +119,28 @@ def _integer(path: Path, element: ElementTree.Element, key: str) -> int:
         raise RecordingError(path, None, None, problem) from None
 
 
+def _nodes(
+    path: Path, root: ElementTree.Element, origin: tuple[float, float]
+) -> tuple[np.ndarray, dict[int, int]]:
+    """``(K, 2)`` local positions (m) of the map's nodes and each node id's row (OSM numbers
+    each kind of element on its own: a node and a way may share an id)."""
+    node_ids, latitude, longitude = [], [], []
+    for node in root.iter("node"):
+        node_ids.append(_integer(path, node, "id"))
+        try:
+            latitude.append(float(node.get("lat")))
+            longitude.append(float(node.get("lon")))
+        except (TypeError, ValueError):
+            problem = f"node {node.get('id')!r}: lat / lon {node.get('lat')!r}, "
+            problem += f"{node.get('lon')!r} are not numbers"
+            raise RecordingError(path, None, None, problem) from None
+    if not node_ids:
+        raise RecordingError(path, None, None, "no nodes")
+    easting, northing = utm_coordinates(np.array(latitude), np.array(longitude), origin)
+    local = np.stack([easting - origin[0], northing - origin[1]], axis=-1)
+    return local, {node: row for row, node in enumerate(node_ids)}
+
+
 def read_lanelet_map(path: str | Path, origin: tuple[float, float]) -> LaneletMap:
     """The lanelets of the Lanelet2 map ``path`` in the local frame of a recording whose UTM
     origin is ``origin`` (m; module docstring).
@@ -135,21 +157,7 @@ def read_lanelet_map(path: str | Path, origin: tuple[float, float]) -> LaneletMa
         root = ElementTree.parse(path).getroot()
     except ElementTree.ParseError as error:
         raise RecordingError(path, None, None, f"not OSM XML ({error})") from None
-    node_ids, latitude, longitude = [], [], []
-    for node in root.iter("node"):
-        node_ids.append(_integer(path, node, "id"))
-        try:
-            latitude.append(float(node.get("lat")))
-            longitude.append(float(node.get("lon")))
-        except (TypeError, ValueError):
-            problem = f"node {node.get('id')!r}: lat / lon {node.get('lat')!r}, "
-            problem += f"{node.get('lon')!r} are not numbers"
-            raise RecordingError(path, None, None, problem) from None
-    if not node_ids:
-        raise RecordingError(path, None, None, "no nodes")
-    easting, northing = utm_coordinates(np.array(latitude), np.array(longitude), origin)
-    local = np.stack([easting - origin[0], northing - origin[1]], axis=-1)
-    row_of = {node: row for row, node in enumerate(node_ids)}  # OSM: ids per element kind
+    local, row_of = _nodes(path, root, origin)
     ways = {
         _integer(path, way, "id"): [_integer(path, nd, "ref") for nd in way.iter("nd")]
         for way in root.iter("way")

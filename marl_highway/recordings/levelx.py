@@ -365,19 +365,43 @@ def _map_path(folder: Path, location: int, meta_path: Path) -> Path:
     raise RecordingError(meta_path, "locationId", 1, problem)
 
 
+def _exid_vehicles(path: Path) -> _Vehicles:
+    """The vehicles of an exiD ``XX_tracksMeta.csv``, sorted by id (so that a row's vehicle
+    is found by bisection)."""
+    table = _table(path, EXID_TRACKS_META)
+    ids = _number(table, "trackId", int)
+    vehicles = _Vehicles(ids, _is_truck(table), _number(table, "length"),
+                         _number(table, "width"))  # fmt: skip
+    return vehicles.kept(np.argsort(ids))
+
+
+def _on_road(
+    states: np.ndarray, vehicles: _Vehicles, track: np.ndarray, markings: np.ndarray
+) -> np.ndarray:
+    """``(N,)`` bool: the rows ``states`` ``(N, 4)`` (world frame) of vehicles ``track``
+    ``(N,)`` whose whole box keeps ``EDGE_MARGIN`` inside the outer ``markings`` and that
+    drive along the road: a ramp's vehicles are on it from where they have merged in to where
+    they start to leave it, and never off its edges."""
+    slot = np.searchsorted(vehicles.ids, track)
+    lateral, heading = states[:, 1], states[:, 3]
+    half_extent = 0.5 * (
+        vehicles.length[slot] * np.abs(np.sin(heading))
+        + vehicles.width[slot] * np.abs(np.cos(heading))
+    )
+    return (
+        (lateral - half_extent >= EDGE_MARGIN)
+        & (lateral + half_extent <= markings[-1] - EDGE_MARGIN)
+        & (np.abs(heading) < 0.5 * math.pi)
+    )
+
+
 def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path | None) -> _Rows:
     meta_path = folder / f"{name}_recordingMeta.csv"
     meta = _table(meta_path, EXID_RECORDING_META)
     frame_rate = _frame_rate(meta)
     origin = (float(_number(meta, "xUtmOrigin")[0]),
               float(_number(meta, "yUtmOrigin")[0]))  # fmt: skip
-    vehicles_path = folder / f"{name}_tracksMeta.csv"
-    vehicle_rows = _table(vehicles_path, EXID_TRACKS_META)
-    ids = _number(vehicle_rows, "trackId", int)
-    order = np.argsort(ids)  # sorted, so that a row's vehicle is found by bisection
-    vehicles = _Vehicles(ids, _is_truck(vehicle_rows), _number(vehicle_rows, "length"),
-                         _number(vehicle_rows, "width"))  # fmt: skip
-    vehicles = vehicles.kept(order)
+    vehicles = _exid_vehicles(folder / f"{name}_tracksMeta.csv")
     ids = vehicles.ids
     tracks_path = folder / f"{name}_tracks.csv"
     rows = _table(tracks_path, EXID_TRACKS)
@@ -409,20 +433,8 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
     markings = frame_of_road.lane_markings
     along, right, road_heading = frame_of_road.project(centre)
     heading = np.angle(np.exp(1j * (heading - road_heading)))  # relative, in (-pi, pi]
-    lateral = markings[-1] - right
-    states = np.stack([along, lateral, speed, heading], axis=-1)
-    # on the straight road while its whole box is: a ramp's vehicles are on it from where
-    # they have merged in, to where they start to leave it, and never off its edges
-    slot = np.searchsorted(ids, track)
-    half_extent = 0.5 * (
-        vehicles.length[slot] * np.abs(np.sin(heading))
-        + vehicles.width[slot] * np.abs(np.cos(heading))
-    )
-    kept = (
-        (lateral - half_extent >= EDGE_MARGIN)
-        & (lateral + half_extent <= markings[-1] - EDGE_MARGIN)
-        & (np.abs(heading) < 0.5 * math.pi)
-    )
+    states = np.stack([along, markings[-1] - right, speed, heading], axis=-1)
+    kept = _on_road(states, vehicles, track, markings)
     if not kept[own].any():
         problem = (
             f"vehicle {chosen} is never on the road of its lanelet {lanelet}'s carriageway "
