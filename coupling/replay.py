@@ -186,6 +186,28 @@ def _logged(recording: Recording, index: int, order: np.ndarray, config: EnvConf
     return logged, recording.present[index, order]
 
 
+def _truck_policy(
+    controller: str | Any,
+    config: EnvConfig,
+    planner: tuple[str, float, Tuning],
+    cars: CooperativeIDMPolicy,
+    world: World,
+    seed: int,
+) -> Any:
+    """The truck's policy, reset with ``seed``: None for ``"log"``, a named controller built
+    on ``planner`` ``(predictor, sigma, tuning)`` whose predictor's car policies are
+    ``cars``, or the given policy object."""
+    if controller == "log":
+        return None
+    truck = controller
+    if isinstance(controller, str):
+        predictor, sigma, tuning = planner
+        car_policies = {agent_name(s, 1): cars for s in range(1, world.num_vehicles)}
+        truck = make_truck_policy(controller, config, predictor, sigma, car_policies, tuning)
+    truck.reset(seed=seed)
+    return truck
+
+
 def replay(
     prefix: str | Path,
     base: EnvConfig,
@@ -210,9 +232,8 @@ def replay(
     (``dt``, the truck's and cars' limits, costs); ``lanelet_map`` an exiD recording's map
     (``read_recording``); ``recording``, when given, is ``prefix`` already read with these
     arguments (a caller that checked it first: a whole recording takes seconds to read).
-    Raises ``ValueError`` (a bad controller,
-    vehicle or window) and ``RecordingError`` (a bad recording), each naming what is
-    wrong."""
+    Raises ``ValueError`` (a bad controller, vehicle or window) and ``RecordingError`` (a
+    bad recording), each naming what is wrong."""
     named = check_controller(controller)
     rule = TakeoverRule() if rule is None else rule
     if recording is None:
@@ -228,12 +249,7 @@ def replay(
     first, last = span
     world = recorded_world(recording, first, column, config, drivers)
     cars = CooperativeIDMPolicy(road=config.road, config=tuning.idm)
-    truck = None if controller == "log" else controller
-    if named and controller != "log":
-        car_policies = {agent_name(s, 1): cars for s in range(1, world.num_vehicles)}
-        truck = make_truck_policy(controller, config, predictor, sigma, car_policies, tuning)
-    if truck is not None:
-        truck.reset(seed=seed)
+    truck = _truck_policy(controller, config, (predictor, sigma, tuning), cars, world, seed)
     replaying = np.ones(world.num_vehicles, dtype=bool)
     replaying[0] = truck is None
     handed: dict[int, float] = {}
