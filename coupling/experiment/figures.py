@@ -216,7 +216,9 @@ def _draw_iterate_changes(axis: Any, iterates: Any, car: int, dt: float) -> None
     last = len(plans) - 1
     axis.set_title(f"what iterating changed: iterates p = 1 (light) to {last} (dark) less p = 0",
                    fontsize=8)  # fmt: skip
-    axis.legend(fontsize=7, loc="lower left")
+    # below the axis: inside it, any corner covers some iterate's curve
+    axis.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=2,
+                frameon=False)  # fmt: skip
 
 
 def matplotlib_colours(count: int) -> list:
