@@ -215,8 +215,22 @@ def test_a_missing_or_malformed_map_is_named(recording, tmp_path):
     broken.write_text(reversed_ways)
     with pytest.raises(RecordingError, match=r"lanes of lanelets \[200, 201, 202\] do not lie"):
         read_recording(recording, lanelet_map=broken)
-    # a vehicle said to be on a lanelet it drives against
+    # a first row beside every lane (no lanelet) is passed over; a vehicle on none is named
     tracks = recording.parent / "00_tracks.csv"
+    original = tracks.read_text()
+    corrupt(tracks, "laneletId", "", row=1)
+    assert read_recording(recording, lanelet_map=elsewhere).direction == 100
+    lines = tracks.read_text().splitlines()
+    column = lines[0].split(",").index("laneletId")
+    for row in range(1, TRUCK.frames + 1):  # the truck's rows come first
+        cells = lines[row].split(",")
+        cells[column] = ""
+        lines[row] = ",".join(cells)
+    tracks.write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingError, match="vehicle 1 is on no lanelet in any of its rows"):
+        read_recording(recording, lanelet_map=elsewhere)
+    tracks.write_text(original)
+    # a vehicle said to be on a lanelet it drives against
     tracks.write_text(tracks.read_text().replace(",510,", ",100,"))
     with pytest.raises(RecordingError, match="vehicle 4 is never on the road of its lanelet 100"):
         read_recording(recording, vehicle=4, lanelet_map=elsewhere)

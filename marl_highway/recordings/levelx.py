@@ -339,17 +339,25 @@ def _read_highd(folder: Path, name: str, direction: int | None, vehicle: int | N
                  kept, tracks_path)  # fmt: skip
 
 
-def _lanelet_of(rows: _Table, row: int) -> int:
-    """The first lanelet of row ``row`` (0-based) of ``laneletId`` (a ``;``-separated list
-    where a vehicle is on two)."""
-    cells, index = rows.rows[row], rows.columns["laneletId"]
-    text = cells[index].strip() if index < len(cells) else ""
-    try:
-        lanelets = [int(part) for part in text.split(";")]  # every entry checked
-    except ValueError:
-        problem = f"{text!r} is not a lanelet id (an integer or ';'-separated integers)"
-        raise RecordingError(rows.path, "laneletId", row + 1, problem) from None
-    return lanelets[0]
+def _first_lanelet(rows: _Table, own: np.ndarray) -> tuple[int, int]:
+    """``(row, lanelet)``: the first of the rows ``own`` (0-based, in order of time) whose
+    ``laneletId`` is not blank (a vehicle beside every lane has none), and its first lanelet
+    (a ``;``-separated list where a vehicle is on two; every entry checked)."""
+    index = rows.columns["laneletId"]
+    for row in own.tolist():
+        cells = rows.rows[row]
+        text = cells[index].strip() if index < len(cells) else ""
+        if not text:
+            continue
+        try:
+            lanelets = [int(part) for part in text.split(";")]
+        except ValueError:
+            problem = f"{text!r} is not a lanelet id (an integer or ';'-separated integers)"
+            raise RecordingError(rows.path, "laneletId", row + 1, problem) from None
+        return row, lanelets[0]
+    vehicle = rows.rows[int(own[0])][rows.columns["trackId"]]
+    problem = f"vehicle {vehicle} is on no lanelet in any of its rows"
+    raise RecordingError(rows.path, "laneletId", None, problem)
 
 
 def _map_path(folder: Path, location: int, meta_path: Path) -> Path:
@@ -412,8 +420,7 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
     own = np.flatnonzero(track == chosen)
     if not own.size:
         raise RecordingError(tracks_path, "trackId", None, f"vehicle {chosen} has no rows")
-    first_row = int(own[np.argmin(frame[own])])
-    lanelet = _lanelet_of(rows, first_row)
+    first_row, lanelet = _first_lanelet(rows, own[np.argsort(frame[own], kind="stable")])
     if lanelet_map is None:
         location = int(_number(meta, "locationId", int)[0])
         lanelet_map = _map_path(folder, location, meta_path)
