@@ -201,7 +201,7 @@ def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
     to_wgs84 = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True)
     nodes: dict[tuple[float, float], int] = {}  # (s, r) -> node id: joints share nodes
     ways: list[tuple[int, list[int]]] = []
-    relations: list[tuple[int, int, int]] = []
+    relations: list[tuple[int, int, int, str]] = []
 
     def way(s_values, r_values) -> int:
         refs = []
@@ -216,17 +216,19 @@ def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
         lanes = 3 if section == 1 else 2
         lines = [way(s, np.full_like(s, b * EXID_LANE)) for b in range(lanes + 1)]
         for lane in range(lanes):
-            relations.append((100 * (section + 1) + lane, lines[lane], lines[lane + 1]))
+            relations.append((100 * (section + 1) + lane, lines[lane], lines[lane + 1], "highway"))
         if section == (2 if road.ramp == "exit" else 0):  # continuing, or becoming, lane 2
             offset, _ = ramp_offset(s, road.ramp)
             left = way(s, 2 * EXID_LANE + offset)
             right = way(s, 3 * EXID_LANE + offset)
-            relations.append((400, left, right))
+            relations.append((400, left, right, "highway"))
         # the opposite carriageway, along -s: its left edge is at the median
         back = s[::-1]
         edge = [way(back, np.full_like(back, -MEDIAN - b * EXID_LANE)) for b in range(3)]
         for lane in range(2):
-            relations.append((500 + 10 * section + lane, edge[lane], edge[lane + 1]))
+            relations.append((500 + 10 * section + lane, edge[lane], edge[lane + 1], "highway"))
+        if section == 0:  # a walkway in the median, beside the left edge: not a road
+            relations.append((600, way(s, np.full_like(s, -0.5 * MEDIAN)), lines[0], "walkway"))
     keys = np.array(list(nodes))
     x, y, _ = road.point(keys[:, 0], keys[:, 1])
     lon, lat = to_wgs84.transform(x + origin[0], y + origin[1])
@@ -239,12 +241,16 @@ def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
         lines.append(f"  <way id='{identifier - 999}'>")
         lines += [f"    <nd ref='{ref}' />" for ref in refs]
         lines += ["    <tag k='type' v='line_thin' />", "  </way>"]
-    for identifier, left, right in relations:
+    for identifier, left, right, subtype in relations:
         lines += [f"  <relation id='{identifier}'>",
                   f"    <member type='way' ref='{left - 999}' role='left' />",
                   f"    <member type='way' ref='{right - 999}' role='right' />",
-                  "    <tag k='type' v='lanelet' />", "    <tag k='subtype' v='highway' />",
+                  "    <tag k='type' v='lanelet' />", f"    <tag k='subtype' v='{subtype}' />",
                   "  </relation>"]  # fmt: skip
+    lines += ["  <relation id='700'>",  # a speed limit: neither a lanelet nor read
+              f"    <member type='way' ref='{ways[0][0] - 999}' role='refers' />",
+              "    <tag k='type' v='regulatory_element' />",
+              "    <tag k='subtype' v='speed_limit' />", "  </relation>"]  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join([*lines, "</osm>"]) + "\n")
     return path

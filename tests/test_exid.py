@@ -205,16 +205,28 @@ def test_a_missing_or_malformed_map_is_named(recording, tmp_path):
     broken.write_text(text.replace("<relation id='101'>", "<relation id='901'>"))
     with pytest.raises(RecordingError, match=r"laneletId', row 1: lanelet 101 of vehicle 1"):
         read_recording(recording, lanelet_map=broken)
-    # every way reversed: the lanelets point against the traffic
+    # every way reversed: Lanelet2 aligns a lanelet's bounds so that its left one is on its
+    # left, whichever way the file's ways point: the same road
     reversed_ways = re.sub(
         r"(<way id='\d+'>\n)((?:    <nd ref='\d+' />\n)+)",
         lambda m: m.group(1) + "".join(reversed(m.group(2).splitlines(keepends=True))),
         text,
     )
-    assert reversed_ways != text
-    broken.write_text(reversed_ways)
-    with pytest.raises(RecordingError, match=r"lanes of lanelets \[200, 201, 202\] do not lie"):
-        read_recording(recording, lanelet_map=broken)
+    original = read_recording(recording, lanelet_map=elsewhere)
+    # one way reversed: the right bound of lanelet 100, the left one of lanelet 101
+    line = re.search(r"<relation id='100'>\n.*\n    <member type='way' ref='(\d+)' role='right'",
+                     text).group(1)  # fmt: skip
+    one_reversed = re.sub(
+        rf"(<way id='{line}'>\n)((?:    <nd ref='\d+' />\n)+)",
+        lambda m: m.group(1) + "".join(reversed(m.group(2).splitlines(keepends=True))),
+        text,
+    )
+    for variant in (reversed_ways, one_reversed):
+        assert variant != text
+        broken.write_text(variant)
+        same = read_recording(recording, lanelet_map=broken)
+        np.testing.assert_allclose(same.states, original.states, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(same.lane_markings, original.lane_markings, atol=1e-9)
     # a first row beside every lane (no lanelet) is passed over; a vehicle on none is named
     tracks = recording.parent / "00_tracks.csv"
     original = tracks.read_text()

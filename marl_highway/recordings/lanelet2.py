@@ -30,6 +30,9 @@ from marl_highway.recordings.errors import RecordingError
 JOINT_TOLERANCE = 0.1
 """m: a lanelet succeeds another when each of its boundaries starts within this of where
 the other's ends (exact where the lanelets share the nodes, as levelX's maps do)."""
+VEHICLE_SUBTYPES = ("road", "highway", "play_street", "emergency_lane", "bus_lane")
+"""Lanelet2's lanelet subtypes that vehicles drive on (a lanelet without a subtype is a
+road); a crosswalk's, walkway's, bicycle lane's or rail's lanelets are not read."""
 PROJECTION_CHUNK = 4096
 """Points projected onto the reference line at once (bounds the ``(points, segments)``
 arrays to a few tens of MB)."""
@@ -188,15 +191,30 @@ def read_lanelet_map(path: str | Path, origin: tuple[float, float]) -> LaneletMa
             if side not in members:
                 problem = f"lanelet {identifier}: no {side!r} way member"
                 raise RecordingError(path, None, None, problem)
-        left, right = points(identifier, members["left"]), points(identifier, members["right"])
-        along = np.linalg.norm(left[0] - right[0]) + np.linalg.norm(left[-1] - right[-1])
-        against = np.linalg.norm(left[0] - right[-1]) + np.linalg.norm(left[-1] - right[0])
-        if against < along:
-            left = left[::-1]
+        if tags.get("subtype", "road") not in VEHICLE_SUBTYPES:
+            continue
+        left, right = _aligned(points(identifier, members["left"]),
+                               points(identifier, members["right"]))  # fmt: skip
         lanelets[identifier] = Lanelet(identifier, members["left"], members["right"], left, right)
     if not lanelets:
         raise RecordingError(path, None, None, "no lanelet relations")
     return LaneletMap(path, lanelets, *_topology(lanelets))
+
+
+def _aligned(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``left`` and ``right`` boundaries ``(N, 2)``, ``(M, 2)`` turned, as Lanelet2 aligns a
+    lanelet's bounds, to run side by side in the one direction in which the designated left
+    one lies on the left: a way of the file may point either way."""
+    along = np.linalg.norm(left[0] - right[0]) + np.linalg.norm(left[-1] - right[-1])
+    against = np.linalg.norm(left[0] - right[-1]) + np.linalg.norm(left[-1] - right[0])
+    if against < along:
+        left = left[::-1]
+    # the outline along the right bound and back along the left one is counter-clockwise
+    # (positive area) exactly when the left bound lies on the left of that direction
+    outline = np.concatenate([right, left[::-1]])
+    x, y = outline[:, 0], outline[:, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    return (left[::-1], right[::-1]) if area < 0.0 else (left, right)
 
 
 def _topology(lanelets: dict[int, Lanelet]):
@@ -359,15 +377,23 @@ def road_frame(
 
     Raises:
         RecordingError: ``lanelet`` is not in the map, or the widest cross-section's lanes
-            do not lie side by side to the right of the edge.
+            of the edge chosen (of ``lanelet``'s own, where no edge serves) do not lie side
+            by side to the right of it.
     """
     if lanelet not in lanelet_map.lanelets:
         raise RecordingError(lanelet_map.path, None, None, f"no lanelet {lanelet}")
     own = lanelet_map.leftmost(lanelet)
-    chains = _left_edges(lanelet_map, _connected(lanelet_map, lanelet))
-    frames = [_frame_of(lanelet_map, chain) for chain in chains]
-    if path is None:
-        return next(f for f in frames if own in f.lanelets)
+    frames, refused = [], None
+    for chain in _left_edges(lanelet_map, _connected(lanelet_map, lanelet)):
+        try:
+            frames.append(_frame_of(lanelet_map, chain))
+        except RecordingError as error:  # another edge of the network may still serve
+            refused = error if own in chain else refused
+    owns = [frame for frame in frames if own in frame.lanelets]
+    if path is None or not frames:
+        if not owns:
+            raise refused
+        return owns[0]
 
     def driven(frame: RoadFrame) -> tuple[int, bool]:
         s, r, edge_heading = frame.project(path)
