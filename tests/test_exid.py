@@ -60,13 +60,14 @@ def test_an_exid_recording_reads_onto_the_straight_road_of_its_carriageway(recor
         assert recorded.sum() > 100
         _, _, _, _, s, r = vehicle.at(read.time[recorded] - vehicle.first / 25.0, ROAD)
         # x is the arc length along the left edge, y measured up from the exit lane's edge
-        np.testing.assert_allclose(read.states[recorded, column, 0], s, atol=0.05)
-        np.testing.assert_allclose(read.states[recorded, column, 1], TOP - r, atol=0.05)
+        np.testing.assert_allclose(read.states[recorded, column, 0], s, atol=0.005)
+        np.testing.assert_allclose(read.states[recorded, column, 1], TOP - r, atol=0.005)
     car = read.states[read.present[:, 1], 1]
-    # the car keeps the left lane and the road's direction; its speed is its own
+    # the car keeps the left lane and the road's direction; its speed is that along the
+    # straight road (its own, 30 (1 + r / R) m/s on the curve's outside, over 1 + r / R)
     np.testing.assert_array_equal(read.lane_of(car[:, 1]), 2)
-    np.testing.assert_allclose(car[:, 3], 0.0, atol=3e-3)
-    np.testing.assert_allclose(car[:, 2], 30.0 * (1.0 + ROAD.curvature * 0.5 * LANE))
+    np.testing.assert_allclose(car[:, 3], 0.0, atol=1e-4)
+    np.testing.assert_allclose(car[:, 2], 30.0, rtol=1e-4)
 
 
 def test_the_exiting_truck_changes_into_the_exit_lane_and_leaves_the_road(recording):
@@ -108,8 +109,8 @@ def test_a_truck_from_an_on_ramp_gets_the_carriageway_it_joins(tmp_path):
     lanes = read.lane_of(read.states[present, 0, 1])
     assert lanes[0] == 0 and lanes[-1] == 1 and np.all(np.diff(lanes) >= 0)
     _, _, _, _, s, r = merging.at(read.time[present], road)
-    np.testing.assert_allclose(read.states[present, 0, 0], s, atol=0.05)
-    np.testing.assert_allclose(read.states[present, 0, 1], TOP - r, atol=0.05)
+    np.testing.assert_allclose(read.states[present, 0, 0], s, atol=0.005)
+    np.testing.assert_allclose(read.states[present, 0, 1], TOP - r, atol=0.005)
 
 
 def test_a_vehicle_chooses_its_carriageway(recording):
@@ -118,7 +119,7 @@ def test_a_vehicle_chooses_its_carriageway(recording):
     assert oncoming.direction == 520  # its carriageway's first lanelet, along its travel
     np.testing.assert_allclose(oncoming.lane_markings, [0.0, LANE, 2 * LANE], atol=1e-3)
     states = oncoming.states[oncoming.present[:, 0], 0]
-    np.testing.assert_allclose(states[:, 3], 0.0, atol=3e-3)  # along +x on its own road
+    np.testing.assert_allclose(states[:, 3], 0.0, atol=1e-4)  # along +x on its own road
     assert np.all(np.diff(states[:, 0]) > 0) and np.all(oncoming.lane_of(states[:, 1]) == 1)
     # the van's first row is on two lanelets ('100;101'): its first one gives the road
     van = read_recording(recording, vehicle=3)
@@ -134,11 +135,16 @@ def test_a_box_beyond_an_outer_marking_is_off_the_road(tmp_path):
     np.testing.assert_array_equal(read.track_ids, [1, 6])
 
 
-def test_speeds_from_position_deltas_match_the_velocity_columns(tmp_path):
-    """On a straight site (any bearing) the road frame is rigid: the reader's speed and
-    heading are those of its positions' deltas."""
+@pytest.mark.parametrize(
+    ("curvature", "tolerance"), [(0.0, 1e-6), (1.0 / 1000.0, 1e-3), (-1.0 / 400.0, 1e-3)]
+)
+def test_speeds_from_position_deltas_match_the_velocity_columns(tmp_path, curvature, tolerance):
+    """On a site at any bearing, straight or curved either way: the reader's speed and
+    heading (the velocity columns' on the straightened road) are those of its positions'
+    deltas (exact on a straight site; on a curve to the reader's arcs through the map's
+    nodes, 5 m apart)."""
     rng = np.random.default_rng(3)
-    road = ExitRoad(heading=float(rng.uniform(-np.pi, np.pi)), curvature=0.0)
+    road = ExitRoad(heading=float(rng.uniform(-np.pi, np.pi)), curvature=curvature)
     vehicles = [
         ExidVehicle(k + 1, "truck" if k == 0 else "car", 4.5, 1.8, s0=rng.uniform(0, 200),
                     r0=LANE * rng.uniform(0.4, 1.6), speed=rng.uniform(15, 40), frames=60)
@@ -150,8 +156,8 @@ def test_speeds_from_position_deltas_match_the_velocity_columns(tmp_path):
     both = read.present[1:] & read.present[:-1]
     speed = np.hypot(velocity[..., 0], velocity[..., 1])
     heading = np.arctan2(velocity[..., 1], velocity[..., 0])
-    np.testing.assert_allclose(speed[both], read.states[1:, :, 2][both], rtol=1e-6)
-    np.testing.assert_allclose(heading[both], read.states[1:, :, 3][both], atol=1e-6)
+    np.testing.assert_allclose(speed[both], read.states[1:, :, 2][both], rtol=tolerance)
+    np.testing.assert_allclose(heading[both], read.states[1:, :, 3][both], atol=tolerance)
 
 
 def test_frames_from_zero_and_a_window_keep_their_times(tmp_path):

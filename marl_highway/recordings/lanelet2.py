@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 from xml.etree import ElementTree
 
 import numpy as np
@@ -33,6 +34,8 @@ the other's ends (exact where the lanelets share the nodes, as levelX's maps do)
 VEHICLE_SUBTYPES = ("road", "highway", "play_street", "emergency_lane", "bus_lane")
 """Lanelet2's lanelet subtypes that vehicles drive on (a lanelet without a subtype is a
 road); a crosswalk's, walkway's, bicycle lane's or rail's lanelets are not read."""
+CURVATURE_WINDOW = 20.0
+"""m of arc over which a reference line's curvature is taken (``curvature``)."""
 PROJECTION_CHUNK = 4096
 """Points projected onto the reference line at once (bounds the ``(points, segments)``
 arrays to a few tens of MB)."""
@@ -242,6 +245,33 @@ def _topology(lanelets: dict[int, Lanelet]):
     return left_of, right_of, successors, predecessors
 
 
+class Projection(NamedTuple):
+    """Points on a ``RoadFrame``, each ``(N,)``: ``s`` the arc length of the nearest point of
+    the reference (m), ``r`` the distance to the right of it (m), ``heading`` the reference's
+    there (rad) and ``curvature`` its curvature there (1/m, > 0 turning left)."""
+
+    s: np.ndarray
+    r: np.ndarray
+    heading: np.ndarray
+    curvature: np.ndarray
+
+
+def curvature(reference: np.ndarray, window: float = CURVATURE_WINDOW) -> np.ndarray:
+    """``(P - 1,)`` 1/m: the curvature of polyline ``reference`` ``(P, 2)`` at each segment,
+    its heading's turn over ``window`` m of arc around the segment's middle (the heading
+    taken as linear between segment middles; the window clipped to the middles' span), over
+    that span: exact on an arc, smooth over a map's node-to-node noise."""
+    step = np.diff(reference, axis=0)
+    length = np.linalg.norm(step, axis=-1)
+    heading = np.unwrap(np.arctan2(step[:, 1], step[:, 0]))
+    middle = np.cumsum(length) - 0.5 * length
+    low = np.clip(middle - 0.5 * window, middle[0], middle[-1])
+    high = np.clip(middle + 0.5 * window, middle[0], middle[-1])
+    span = high - low
+    turn = np.interp(high, middle, heading) - np.interp(low, middle, heading)
+    return np.where(span > 0.0, turn / np.where(span > 0.0, span, 1.0), 0.0)
+
+
 @dataclass(frozen=True, eq=False)
 class RoadFrame:
     """One carriageway of a map as the world's straight road.
@@ -261,31 +291,86 @@ class RoadFrame:
     lanelets: tuple[int, ...]
     lane_markings: np.ndarray
 
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(s, r, heading)`` of ``points`` ``(N, 2)`` m: the arc length of the nearest
-        point of the reference (m), the distance to the right of it (m) and the reference's
-        heading there (rad), each ``(N,)``."""
-        start, end = self.reference[:-1], self.reference[1:]
-        length = np.linalg.norm(end - start, axis=-1)
-        unit = (end - start) / length[:, None]
-        arc = np.concatenate([[0.0], np.cumsum(length)])[:-1]
-        low, high = np.zeros_like(length), length.copy()
-        low[0], high[-1] = -np.inf, np.inf  # the end segments reach on along their lines
+    def project(self, points: np.ndarray) -> Projection:
+        """The ``Projection`` of ``points`` ``(N, 2)`` m (local frame) onto the reference.
+
+        A point is on the segment nearest it, at the distance ``r`` from the segment's line,
+        and at the arc length where the line through it along the segment's normal,
+        turned linearly from one end's mitre to the other's, meets the segment: so that
+        ``(s, r)`` run on continuously across a node (a point beside a bend neither stalls
+        nor jumps there), and the parallels of the reference are the lines of constant
+        ``r``. Beyond an end the end segment's line continues it."""
         points = np.asarray(points, dtype=np.float64)
-        s, r, segment = (np.empty(len(points)), np.empty(len(points)),
-                         np.empty(len(points), dtype=np.int64))  # fmt: skip
+        start, end = self.reference[:-1], self.reference[1:]
+        step = end - start
+        length = np.linalg.norm(step, axis=-1)
+        unit = step / length[:, None]
+        normal = np.stack([-unit[:, 1], unit[:, 0]], axis=-1)  # to the left
+        mitre = np.empty((len(self.reference), 2))
+        mitre[0], mitre[-1] = normal[0], normal[-1]
+        between = normal[:-1] + normal[1:]
+        mitre[1:-1] = between / np.einsum("sk,sk->s", between, normal[1:])[:, None]
+        arc = np.concatenate([[0.0], np.cumsum(length)])[:-1]
+        nearest = self._nearest_segments(points, start, unit, length)
+        last = len(length) - 1
+        offset = points - start[nearest]
+        along = np.einsum("pk,pk->p", offset, unit[nearest]) / length[nearest]
+        # just past a node the nearest segment's fraction runs a little beyond 0 or 1; its
+        # mitres turn on smoothly there, so the root stands (no hop to the next segment)
+        fraction = self._along_mitres(offset, step[nearest], mitre, nearest, along)
+        # beyond an end, the end segment's line (its end's mitre is its normal)
+        beyond = ((fraction < 0.0) & (nearest == 0)) | ((fraction > 1.0) & (nearest == last))
+        fraction = np.where(beyond, along, fraction)
+        s = arc[nearest] + fraction * length[nearest]
+        bend = curvature(self.reference)[nearest]
+        # the road between two nodes is the arc of its curvature through them, which bows
+        # k len^2 t (1 - t) / 2 to the right of the chord on a left bend
+        bow = (
+            0.5
+            * bend
+            * length[nearest] ** 2
+            * np.clip(fraction, 0.0, 1.0)
+            * np.clip(1.0 - fraction, 0.0, 1.0)
+        )
+        r = -np.einsum("pk,pk->p", offset, normal[nearest]) - bow
+        turned = (1.0 - fraction[:, None]) * mitre[nearest] + fraction[:, None] * mitre[nearest + 1]
+        heading = np.arctan2(-turned[:, 0], turned[:, 1])
+        return Projection(s, r, heading, bend)
+
+    @staticmethod
+    def _nearest_segments(points, start, unit, length) -> np.ndarray:
+        """``(N,)`` int64: the segment nearest each point (the end segments reaching on
+        along their lines), in chunks of ``PROJECTION_CHUNK`` points."""
+        low, high = np.zeros_like(length), length.copy()
+        low[0], high[-1] = -np.inf, np.inf
+        nearest = np.empty(len(points), dtype=np.int64)
         for first in range(0, len(points), PROJECTION_CHUNK):
             chunk = slice(first, first + PROJECTION_CHUNK)
             offset = points[chunk, None, :] - start[None]
             along = np.clip(np.einsum("psk,sk->ps", offset, unit), low, high)
             miss = offset - along[..., None] * unit[None]
-            nearest = np.argmin(np.einsum("psk,psk->ps", miss, miss), axis=1)
-            rows = np.arange(len(nearest))
-            s[chunk] = arc[nearest] + along[rows, nearest]
-            picked, direction = offset[rows, nearest], unit[nearest]
-            r[chunk] = picked[:, 0] * direction[:, 1] - picked[:, 1] * direction[:, 0]
-            segment[chunk] = nearest
-        return s, r, np.arctan2(unit[segment, 1], unit[segment, 0])
+            nearest[chunk] = np.argmin(np.einsum("psk,psk->ps", miss, miss), axis=1)
+        return nearest
+
+    @staticmethod
+    def _along_mitres(offset, step, mitre, nearest, along) -> np.ndarray:
+        """``(N,)``: the fraction ``t`` of its segment at which each point's line along the
+        turned mitre ``m(t) = (1 - t) m_a + t m_b`` meets it, the root of
+        ``cross(offset - t step, m(t)) = 0`` nearest the orthogonal ``along``."""
+
+        def cross(u, v):
+            return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+
+        first, turn = mitre[nearest], mitre[nearest + 1] - mitre[nearest]
+        a = -cross(step, turn)
+        b = cross(offset, turn) - cross(step, first)
+        c = cross(offset, first)
+        root = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
+        q = -0.5 * (b + np.where(b >= 0.0, root, -root))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            roots = np.stack([np.where(q != 0.0, c / q, along), np.where(a != 0.0, q / a, np.inf)])
+        pick = np.argmin(np.abs(roots - along), axis=0)
+        return roots[pick, np.arange(len(along))]
 
 
 def _connected(lanelet_map: LaneletMap, lanelet: int) -> set[int]:
@@ -342,10 +427,10 @@ def _frame_of(lanelet_map: LaneletMap, chain: list[int]) -> RoadFrame:
     frame = RoadFrame(polyline[keep], tuple(chain), np.zeros(1))
     sections = [lanelet_map.cross_section(identifier) for identifier in chain]
     widest = max(range(len(chain)), key=lambda k: len(sections[k]))
-    stretch, _, _ = frame.project(lanelet_map.lanelets[chain[widest]].left[[0, -1]])
+    stretch = frame.project(lanelet_map.lanelets[chain[widest]].left[[0, -1]]).s
     distances = [0.0]
     for identifier in sections[widest]:
-        s, r, _ = frame.project(lanelet_map.lanelets[identifier].right)
+        s, r, _, _ = frame.project(lanelet_map.lanelets[identifier].right)
         beside = (s >= stretch[0] - 1e-6) & (s <= stretch[1] + 1e-6)
         distances.append(float(np.median(r[beside] if beside.any() else r)))
     distances = np.asarray(distances)
@@ -396,7 +481,7 @@ def road_frame(
         return owns[0]
 
     def driven(frame: RoadFrame) -> tuple[int, bool]:
-        s, r, edge_heading = frame.project(path)
+        s, r, edge_heading, _ = frame.project(path)
         along = np.abs(np.angle(np.exp(1j * (heading - edge_heading)))) < 0.5 * math.pi
         length = float(np.sum(np.linalg.norm(np.diff(frame.reference, axis=0), axis=1)))
         on = (r >= 0.0) & (r <= frame.lane_markings[-1]) & (s >= 0.0) & (s <= length) & along

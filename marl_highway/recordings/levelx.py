@@ -67,6 +67,9 @@ EDGE_MARGIN = 0.25
 """m: an exiD vehicle is on the straight road where its box keeps this inside the outer
 markings (so that the env's truck, a little longer or wider than a recorded one, is on the
 road wherever the recorded one was: the world's off-road rule has no margin)."""
+MIN_STRETCH = 0.5
+"""The least ratio of a point's own arc to the reference's taken (a point as far inside a
+curve as half its radius; beyond that the straightened frame means nothing)."""
 MOVING_SPEED = 1.0
 """m/s: at this speed or more an exiD vehicle's heading is its velocity's direction, below
 it the ``heading`` column's (the velocity's direction is noise when nearly standing)."""
@@ -438,9 +441,15 @@ def _read_exid(folder: Path, name: str, vehicle: int | None, lanelet_map: Path |
     # the carriageway the chosen vehicle drives along most (from an on-ramp: the one it joins)
     frame_of_road = road_frame(lanelets, lanelet, centre[own], heading[own])
     markings = frame_of_road.lane_markings
-    along, right, road_heading = frame_of_road.project(centre)
-    heading = np.angle(np.exp(1j * (heading - road_heading)))  # relative, in (-pi, pi]
-    states = np.stack([along, markings[-1] - right, speed, heading], axis=-1)
+    on_road = frame_of_road.project(centre)
+    relative = heading - on_road.heading
+    # the straight road's velocity: along it, a point r m right of a curve of curvature k
+    # covers (1 + k r) m of its own for each m of the reference's arc
+    stretch = np.maximum(1.0 + on_road.curvature * on_road.r, MIN_STRETCH)
+    along_x, across_y = np.cos(relative) / stretch, np.sin(relative)
+    heading = np.arctan2(across_y, along_x)
+    speed = speed * np.hypot(along_x, across_y)
+    states = np.stack([on_road.s, markings[-1] - on_road.r, speed, heading], axis=-1)
     kept = _on_road(states, vehicles, track, markings)
     if not kept[own].any():
         problem = (
