@@ -309,7 +309,10 @@ class RoadFrame:
         mitre = np.empty((len(self.reference), 2))
         mitre[0], mitre[-1] = normal[0], normal[-1]
         between = normal[:-1] + normal[1:]
-        mitre[1:-1] = between / np.einsum("sk,sk->s", between, normal[1:])[:, None]
+        reach = np.einsum("sk,sk->s", between, normal[1:])  # 1 + cos(turn)
+        # a node where the line turns back on itself has no mitre: the next normal serves
+        mitre[1:-1] = np.where((reach > 0.1)[:, None],
+                               between / np.maximum(reach, 0.1)[:, None], normal[1:])  # fmt: skip
         arc = np.concatenate([[0.0], np.cumsum(length)])[:-1]
         nearest = self._nearest_segments(points, start, unit, length)
         last = len(length) - 1
