@@ -336,3 +336,49 @@ def test_a_gap_as_short_as_the_logs_own_is_no_reason_to_hand_over(tmp_path):
     result = replay(write_highd(tmp_path, "21", vehicles), marl_highway.make_config(), "keep-lane")
     assert result.truck_deviation_m < 0.5
     assert result.takeovers == {}
+
+
+def test_replay_all_trucks_replays_the_lane_changes_under_each_controller(tmp_path, capsys):
+    """``replay --all-trucks``: the truck that changes lanes is replayed (the one that keeps
+    its lane is not) under each controller; its log reaches the goal lane, a truck that
+    keeps its lane does not; bad combinations exit with code 2 and write nothing."""
+    import json
+
+    from coupling.cli import main
+
+    middle, left = LOWER[0] + 1.5 * LANE, LOWER[0] + 0.5 * LANE
+    vehicles = [
+        # image y grows to the right of travel: +0.4 m/s takes it from lane 1 into lane 0
+        Vehicle(1, "Truck", 2, 16.0, 2.5, x0=100.0, y0=middle, vx=22.0, vy=0.4, frames=250),
+        Vehicle(2, "Truck", 2, 16.0, 2.5, x0=40.0, y0=left, vx=22.0, frames=250),
+        Vehicle(3, "Car", 2, 4.5, 1.8, x0=160.0, y0=middle, vx=22.0, frames=250),
+    ]
+    prefix = str(write_highd(tmp_path, "30", vehicles))
+    out = tmp_path / "all.json"
+    command = ["replay", "--recording", prefix, "--all-trucks", "--controller", "log,keep-lane"]
+    assert main([*command, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "1 lane-changing truck(s)" in printed and "keep-lane" in printed
+    figures = json.loads(out.read_text())
+    assert figures["trucks"] == [1]
+    assert [(row["vehicle"], row["controller"]) for row in figures["rows"]] == [
+        (1, "log"),
+        (1, "keep-lane"),
+    ]
+    assert figures["summary"]["log"]["success"] == 1
+    assert figures["summary"]["log"]["median_deviation_m"] <= 0.05
+    assert figures["summary"]["keep-lane"]["success"] == 0
+    assert [line["success_rate"] for line in figures["summary"].values()] == [1.0, 0.0]
+    assert figures["rows"][0]["goal_lane"] == 0
+    refused = tmp_path / "refused.json"
+    for arguments, message in [
+        (["--gif", str(tmp_path / "x.gif")], "argument --gif: one replay's"),
+        (["--controller", "log,autopilot"], "argument --controller: 'autopilot' is not"),
+    ]:
+        assert main([*command, "--out", str(refused), *arguments]) == 2
+        assert message in capsys.readouterr().err
+    assert main(["replay", "--recording", prefix, "--controller", "log,keep-lane"]) == 2
+    assert "one controller, or several with --all-trucks" in capsys.readouterr().err
+    assert main(["replay", "--recording", prefix, "--out", str(refused)]) == 2
+    assert "argument --out" in capsys.readouterr().err
+    assert not refused.exists() and not (tmp_path / "x.gif").exists()

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 from collections.abc import Callable
+from pathlib import Path
 
 import marl_highway
 from coupling.cli.arguments import (
@@ -22,11 +24,22 @@ def _replay(args: argparse.Namespace) -> Callable[[], int]:
     from coupling.recorded import truck_column
     from coupling.replay import REPLAY_CONTROLLERS, replay, replay_span
 
-    if args.controller not in REPLAY_CONTROLLERS:
+    controllers = [name.strip() for name in args.controller.split(",") if name.strip()]
+    for name in controllers or [args.controller]:
+        if name not in REPLAY_CONTROLLERS:
+            raise UsageError(
+                f"argument --controller: {name!r} is not allowed; expected one of "
+                f"{', '.join(REPLAY_CONTROLLERS)}"
+            )
+    if args.all_trucks:
+        return _replay_all(args, controllers)
+    if len(controllers) != 1:
         raise UsageError(
-            f"argument --controller: {args.controller!r} is not allowed; expected one of "
-            f"{', '.join(REPLAY_CONTROLLERS)}"
+            f"argument --controller: {args.controller!r}: one controller, or several with "
+            "--all-trucks"
         )
+    if args.out is not None:
+        raise UsageError("argument --out: the rows of --all-trucks; not for one replay")
     if args.gif is not None:
         check_file("--gif", args.gif)
     config = marl_highway.make_config()
@@ -69,6 +82,77 @@ def _replay(args: argparse.Namespace) -> Callable[[], int]:
     return run
 
 
+TABLE_COLUMNS = (
+    ("runs", "runs", "d"),
+    ("success", "success", "d"),
+    ("collision", "collision", "d"),
+    ("off_road", "off road", "d"),
+    ("timeout", "timeout", "d"),
+    ("takeovers_per_run", "takeovers/run", ".2f"),
+    ("median_deviation_m", "deviation (m)", ".2f"),
+)
+"""The columns of ``replay --all-trucks``'s table: the summary's key, its heading, format."""
+
+
+def summary_table(summary: dict[str, dict]) -> str:
+    """``coupling.replays.replay_summary``'s figures, a line per controller."""
+    lines = ["controller".ljust(24) + "".join(f" {title:>13s}" for _, title, _ in TABLE_COLUMNS)]
+    for name, figures in summary.items():
+        cells = "".join(f" {figures[key]:>13{form}}" for key, _, form in TABLE_COLUMNS)
+        lines.append(name.ljust(24) + cells)
+    return "\n".join(lines)
+
+
+def _replay_all(args: argparse.Namespace, controllers: list[str]) -> Callable[[], int]:
+    """``replay --all-trucks``: every lane-changing truck under each controller
+    (``coupling.replays``), a table per controller, the rows and the table to ``--out``."""
+    from coupling.cli.evaluate import Progress
+    from coupling.replays import lane_changing_trucks, replay_summary, replay_trucks
+
+    if args.gif is not None:
+        raise UsageError("argument --gif: one replay's; not with --all-trucks")
+    if args.out is not None:
+        check_file("--out", args.out)
+    config = marl_highway.make_config()
+    recording = read_recording_argument(args)
+    trucks = lane_changing_trucks(recording, config)
+
+    def run() -> int:
+        progress = Progress(len(trucks) * len(controllers))
+
+        def on_row(row: dict) -> None:
+            progress({**row, "key": f"{row['vehicle']}/{row['controller']}", "error": None})
+
+        try:
+            rows = replay_trucks(args.recording, config, controllers, args.window,
+                                 recording=recording, trucks=trucks, sigma=args.sigma,
+                                 on_row=on_row)  # fmt: skip
+        finally:
+            progress.close()
+        figures = {
+            "command": shlex.join(["marl-highway", *args.argv]),
+            "recording": str(args.recording),
+            "direction": recording.direction,
+            "trucks": trucks,
+            "summary": replay_summary(rows),
+            "rows": rows,
+        }
+        if args.out is not None:
+            Path(args.out).write_text(json.dumps(figures, indent=2) + "\n")
+        if args.json:
+            print(json.dumps(figures))
+            return 0
+        if not trucks:
+            print(f"no truck of {args.recording} (direction {recording.direction}) changes "
+                  "lanes in this window")  # fmt: skip
+            return 0
+        print(f"{len(trucks)} lane-changing truck(s) of {args.recording}: {trucks}")
+        print(summary_table(figures["summary"]))
+        return 0
+
+    return run
+
+
 def add_replay_command(commands: argparse._SubParsersAction) -> None:
     """The ``replay`` subcommand's arguments."""
     parser = commands.add_parser(
@@ -93,5 +177,15 @@ def add_replay_command(commands: argparse._SubParsersAction) -> None:
         help="the model predictor's noise, m/s^2",
     )
     parser.add_argument("--gif", default=None, help="write the replay to this GIF file")
+    parser.add_argument(
+        "--all-trucks",
+        action="store_true",
+        help="replay every truck that changes lanes in the window (of the direction or "
+        "carriageway of --vehicle, default the first truck's) under each controller of "
+        "--controller (a comma-separated list), and print a table per controller",
+    )
+    parser.add_argument(
+        "--out", default=None, help="with --all-trucks: write the rows and the table (JSON)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead")
     parser.set_defaults(handler=_replay)

@@ -1,0 +1,96 @@
+"""Every lane-changing truck of a recording replayed with each of several controllers
+(``marl-highway replay --all-trucks``): what a controller achieves on the recorded traffic's
+own lane changes, against the same trucks driven by their logs.
+
+A truck counts when the lane it ends its longest recorded stretch of the window in (the
+replay's goal lane, ``coupling.replay.replay_config``) is not the lane it starts it in: a
+truck that keeps its lane poses no lane change. The trucks are those of the direction
+(highD) or carriageway (exiD) read: ``vehicle`` chooses it, as in ``read_recording``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coupling.replay import check_controller, replay, replay_config, replay_span
+from marl_highway.config import EnvConfig
+from marl_highway.recordings import Recording, read_recording
+from marl_highway.recordings.scene import truck_states
+
+OUTCOMES = ("success", "collision", "off_road", "timeout")
+
+
+def lane_changing_trucks(recording: Recording, base: EnvConfig) -> list[int]:
+    """Track ids, in the recording's order, of its trucks whose goal lane in a replay (at
+    ``base.dt``) differs from the lane their joint starts in."""
+    at_env_rate = recording.resampled(base.dt)
+    trucks = []
+    for column in np.flatnonzero(at_env_rate.is_truck):
+        try:
+            span = replay_span(at_env_rate, int(column))
+        except ValueError:  # recorded on fewer than two steps of the window
+            continue
+        config = replay_config(at_env_rate, int(column), span, base)
+        joint = truck_states(at_env_rate.states[span[0], column], config)
+        start = int(config.road.lane_of(np.array([joint[1]]))[0])
+        if start != config.road.goal_lane:
+            trucks.append(int(at_env_rate.track_ids[column]))
+    return trucks
+
+
+def replay_trucks(
+    prefix: str | Path,
+    base: EnvConfig,
+    controllers: Sequence[str],
+    window: tuple[float, float] | None = None,
+    *,
+    vehicle: int | None = None,
+    lanelet_map: str | Path | None = None,
+    recording: Recording | None = None,
+    trucks: Sequence[int] | None = None,
+    on_row: Callable[[dict], None] | None = None,
+    **options: Any,
+) -> list[dict[str, Any]]:
+    """``ReplayResult.as_dict()`` rows of every lane-changing truck (``lane_changing_trucks``)
+    of recording ``prefix`` (or of ``trucks``, track ids) under each of ``controllers``
+    (names of ``REPLAY_CONTROLLERS``), truck by truck; ``recording`` is ``prefix`` already
+    read (``read_recording`` with ``window``, ``vehicle``, ``lanelet_map``); ``options`` go
+    to ``replay`` (``sigma``, ``tuning``, ``rule``, ...), and ``on_row`` sees each row as it
+    is made. Raises ``ValueError`` naming a bad controller."""
+    for controller in controllers:
+        if not isinstance(controller, str):
+            raise ValueError(f"controllers: {controller!r} is not a controller's name")
+        check_controller(controller)
+    if recording is None:
+        recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
+    rows = []
+    for truck in lane_changing_trucks(recording, base) if trucks is None else trucks:
+        for controller in controllers:
+            result = replay(prefix, base, controller, truck, window, recording=recording,
+                            **options)  # fmt: skip
+            rows.append(result.as_dict())
+            if on_row is not None:
+                on_row(rows[-1])
+    return rows
+
+
+def replay_summary(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per controller, in the rows' order: ``runs``, the count of each of ``OUTCOMES``,
+    ``success_rate``, ``takeovers_per_run`` (vehicles handed over, mean) and
+    ``median_deviation_m`` (the truck's largest distance from its log, median)."""
+    summary: dict[str, dict[str, Any]] = {}
+    for controller in dict.fromkeys(row["controller"] for row in rows):
+        mine = [row for row in rows if row["controller"] == controller]
+        counts = {outcome: sum(row["outcome"] == outcome for row in mine) for outcome in OUTCOMES}
+        summary[controller] = {
+            "runs": len(mine),
+            **counts,
+            "success_rate": counts["success"] / len(mine),
+            "takeovers_per_run": float(np.mean([len(row["takeovers"]) for row in mine])),
+            "median_deviation_m": float(np.median([row["truck_deviation_m"] for row in mine])),
+        }
+    return summary
