@@ -96,9 +96,9 @@ TABLE_COLUMNS = (
 
 def summary_table(summary: dict[str, dict]) -> str:
     """``coupling.replays.replay_summary``'s figures, a line per controller."""
-    lines = ["controller".ljust(24) + "".join(f" {title:>13s}" for _, title, _ in TABLE_COLUMNS)]
+    lines = ["controller".ljust(24) + "".join(f"  {title}" for _, title, _ in TABLE_COLUMNS)]
     for name, figures in summary.items():
-        cells = "".join(f" {figures[key]:>13{form}}" for key, _, form in TABLE_COLUMNS)
+        cells = "".join(f"  {figures[k]:>{len(t)}{form}}" for k, t, form in TABLE_COLUMNS)
         lines.append(name.ljust(24) + cells)
     return "\n".join(lines)
 
