@@ -374,6 +374,7 @@ def test_replay_all_trucks_replays_the_lane_changes_under_each_controller(tmp_pa
     for arguments, message in [
         (["--gif", str(tmp_path / "x.gif")], "argument --gif: one replay's"),
         (["--controller", "log,autopilot"], "argument --controller: 'autopilot' is not"),
+        (["--vehicle", "9"], "argument --vehicle: vehicle = 9 is not in recording '30'"),
     ]:
         assert main([*command, "--out", str(refused), *arguments]) == 2
         assert message in capsys.readouterr().err

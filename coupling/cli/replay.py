@@ -115,6 +115,12 @@ def _replay_all(args: argparse.Namespace, controllers: list[str]) -> Callable[[]
         check_file("--out", args.out)
     config = marl_highway.make_config()
     recording = read_recording_argument(args)
+    if args.vehicle is not None and args.vehicle not in recording.track_ids:
+        raise UsageError(
+            f"argument --vehicle: vehicle = {args.vehicle} is not in recording "
+            f"{recording.name!r}; expected one of its track ids (it chooses the direction or "
+            "carriageway)"
+        )
     trucks = lane_changing_trucks(recording, config)
 
     def run() -> int:
