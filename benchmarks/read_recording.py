@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from marl_highway.recordings import read_recording
-from tests.synthetic_recordings import (
+from marl_highway.recordings.synthetic import (
     EXID_LANE,
     LOWER,
     ExidVehicle,

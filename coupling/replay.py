@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import FunctionType
 from typing import Any
 
 import numpy as np
@@ -126,16 +127,27 @@ def replay_config(recording: Recording, column: int, span: tuple[int, int], base
 
 def check_controller(controller: Any) -> bool:
     """Whether ``controller`` is a name (checked against ``REPLAY_CONTROLLERS``); otherwise
-    it must be a ``Policy`` (``reset``, ``act``). Raises ``ValueError`` naming it."""
+    it must be a ``Policy`` (``reset``, ``act``) or a function of the replay's ``EnvConfig``
+    that returns one. Raises ``ValueError`` naming it."""
     if isinstance(controller, str):
         check_choice("replay", "controller", controller, REPLAY_CONTROLLERS)
         return True
-    if not isinstance(controller, Policy):
+    if not (isinstance(controller, Policy) or callable(controller)):
         raise ValueError(
             f"replay: controller = {controller!r} is not allowed; expected one of "
-            f"{', '.join(REPLAY_CONTROLLERS)} or a policy with reset(seed) and act(observation)"
+            f"{', '.join(REPLAY_CONTROLLERS)}, a policy with reset(seed) and act(observation), "
+            "or a function of the replay's EnvConfig that returns one"
         )
     return False
+
+
+def controller_name(controller: Any) -> str:
+    """How a result names ``controller``: its name, a function's name, a policy's class."""
+    if isinstance(controller, str):
+        return controller
+    if isinstance(controller, Policy):
+        return type(controller).__name__
+    return controller.__name__ if isinstance(controller, FunctionType) else repr(controller)
 
 
 def reached_goal(world: World, config: EnvConfig) -> bool:
@@ -196,10 +208,17 @@ def _truck_policy(
 ) -> Any:
     """The truck's policy, reset with ``seed``: None for ``"log"``, a named controller built
     on ``planner`` ``(predictor, sigma, tuning)`` whose predictor's car policies are
-    ``cars``, or the given policy object."""
+    ``cars``, the given policy object, or what a given function makes of ``config``."""
     if controller == "log":
         return None
     truck = controller
+    if not isinstance(controller, (str, Policy)):
+        truck = controller(config)
+        if not isinstance(truck, Policy):
+            raise ValueError(
+                f"replay: controller {controller_name(controller)} returned {truck!r}; "
+                "expected a policy with reset(seed) and act(observation)"
+            )
     if isinstance(controller, str):
         predictor, sigma, tuning = planner
         car_policies = {agent_name(s, 1): cars for s in range(1, world.num_vehicles)}
@@ -225,16 +244,18 @@ def replay(
     recording: Recording | None = None,
 ) -> ReplayResult:
     """Replay recording ``prefix`` (``DIR/XX``) over ``window`` (s) with truck ``vehicle``
-    driven by ``controller`` (a name of ``REPLAY_CONTROLLERS``, or any truck ``Policy``
-    with ``reset(seed)`` and ``act(observation) -> [delta, a]``; planners on ``predictor`` at
-    ``sigma``, tuned by ``tuning``), the cars replayed and handed over by ``rule`` (default
-    ``TakeoverRule()``; module docstring). ``base`` gives everything the recording does not
-    (``dt``, the truck's and cars' limits, costs); ``lanelet_map`` an exiD recording's map
-    (``read_recording``); ``recording``, when given, is ``prefix`` already read with these
-    arguments (a caller that checked it first: a whole recording takes seconds to read).
+    driven by ``controller`` (a name of ``REPLAY_CONTROLLERS``, any truck ``Policy`` with
+    ``reset(seed)`` and ``act(observation) -> [delta, a]``, or a function of the replay's
+    ``EnvConfig`` that returns one, for a planner on a predictor of your own; named planners
+    on ``predictor`` at ``sigma``, tuned by ``tuning``), the cars replayed and handed over by
+    ``rule`` (default ``TakeoverRule()``; module docstring). ``base`` gives everything the
+    recording does not (``dt``, the truck's and cars' limits, costs); ``lanelet_map`` an exiD
+    recording's map (``read_recording``); ``recording``, when given, is ``prefix`` already
+    read with these arguments (a caller that checked it first: a whole recording takes
+    seconds to read).
     Raises ``ValueError`` (a bad controller, vehicle or window) and ``RecordingError`` (a
     bad recording), each naming what is wrong."""
-    named = check_controller(controller)
+    check_controller(controller)
     rule = TakeoverRule() if rule is None else rule
     if recording is None:
         recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
@@ -283,7 +304,7 @@ def replay(
     return ReplayResult(
         recording=str(prefix),
         vehicle=int(recording.track_ids[column]),
-        controller=controller if named else type(controller).__name__,
+        controller=controller_name(controller),
         window=(float(recording.time[first]), float(recording.time[last])),
         outcome=outcome,
         time_s=round(float(world.time - recording.time[first]), 9),

@@ -45,7 +45,7 @@ def lane_changing_trucks(recording: Recording, base: EnvConfig) -> list[int]:
 def replay_trucks(
     prefix: str | Path,
     base: EnvConfig,
-    controllers: Sequence[str],
+    controllers: Sequence[Any],
     window: tuple[float, float] | None = None,
     *,
     vehicle: int | None = None,
@@ -56,14 +56,13 @@ def replay_trucks(
     **options: Any,
 ) -> list[dict[str, Any]]:
     """``ReplayResult.as_dict()`` rows of every lane-changing truck (``lane_changing_trucks``)
-    of recording ``prefix`` (or of ``trucks``, track ids) under each of ``controllers``
-    (names of ``REPLAY_CONTROLLERS``), truck by truck; ``recording`` is ``prefix`` already
+    of recording ``prefix`` (or of ``trucks``, track ids) under each of ``controllers`` (as
+    ``replay`` takes them: names of ``REPLAY_CONTROLLERS``, policies, or functions of the
+    replay's ``EnvConfig`` that make one), truck by truck; ``recording`` is ``prefix`` already
     read (``read_recording`` with ``window``, ``vehicle``, ``lanelet_map``); ``options`` go
     to ``replay`` (``sigma``, ``tuning``, ``rule``, ...), and ``on_row`` sees each row as it
     is made. Raises ``ValueError`` naming a bad controller."""
     for controller in controllers:
-        if not isinstance(controller, str):
-            raise ValueError(f"controllers: {controller!r} is not a controller's name")
         check_controller(controller)
     if recording is None:
         recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from marl_highway.recordings import RecordingError, read_recording
-from tests.synthetic_recordings import (
+from marl_highway.recordings.synthetic import (
     EXID_LANE,
     EXID_ORIGIN,
     MEDIAN,
@@ -303,7 +303,7 @@ def test_replay_of_an_exid_recording_along_its_log(tmp_path, capsys):
     assert "none.osm: no such file" in capsys.readouterr().err and not refused.exists()
     assert main(["judge", "--dataset", str(tmp_path), "--out", str(refused), *site_map]) == 2
     assert "only with --recording" in capsys.readouterr().err
-    from tests.synthetic_recordings import LOWER, Vehicle, write_highd
+    from marl_highway.recordings.synthetic import LOWER, Vehicle, write_highd
 
     highd = write_highd(tmp_path / "highd", "04", [Vehicle(1, "Truck", 2, 16.0, 2.5, 50.0,
                                                            LOWER[0] + 2.0, 22.0)])  # fmt: skip

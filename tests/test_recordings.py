@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from marl_highway.recordings import RecordingError, read_recording
-from tests.synthetic_recordings import LOWER, UPPER, Vehicle, corrupt, write_highd
+from marl_highway.recordings.synthetic import LOWER, UPPER, Vehicle, corrupt, write_highd
 
 LANE = 3.75
 
@@ -271,6 +271,28 @@ def test_a_deviating_truck_hands_over_only_the_vehicles_it_affects(tmp_path):
     assert list(result.takeovers) == [2]
     assert result.replay_collisions == [] and result.outcome != "collision"
     assert result.max_replay_error_m <= 0.05 and result.truck_deviation_m > 20.0
+
+
+def test_a_function_of_the_replays_config_makes_the_truck(tmp_path):
+    """A controller may be a function of the replay's EnvConfig (for a planner on a
+    predictor of one's own): it sees the recording's road and goal, and drives as the
+    policy it returns; the result is named after it."""
+    import marl_highway
+    from coupling.replay import replay
+
+    seen = []
+
+    def braking_truck(config):
+        seen.append((config.road.num_lanes, config.road.goal_lane))
+        return Braking()
+
+    prefix = platoon_recording(tmp_path)
+    made = replay(prefix, marl_highway.make_config(), braking_truck)
+    given = replay(prefix, marl_highway.make_config(), Braking())
+    assert seen == [(3, 1)] and made.controller == "braking_truck"
+    assert made.takeovers == given.takeovers and made.outcome == given.outcome
+    with pytest.raises(ValueError, match="controller <lambda> returned None; expected a policy"):
+        replay(prefix, marl_highway.make_config(), lambda config: seen.append(1) and None)
 
 
 def test_a_handed_over_vehicle_hands_its_follower_over_in_turn(tmp_path):

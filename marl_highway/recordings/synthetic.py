@@ -1,7 +1,15 @@
-"""Small synthetic recordings in the highD format (nothing licensed is committed): written
-at test time, with the format's traps (both directions, the width / height swap, the box's
-upper-left corner in an image frame with +y down, ';'-separated markings, 0 neighbours,
-frames from 0 or from 1)."""
+"""Small synthetic recordings in the levelX formats, written on demand (nothing licensed is
+shipped): for the tests, which read them back, and for trying the recorded-traffic commands
+without the datasets (``write_demo``).
+
+highD (``write_highd``): both directions, the width / height swap, the box's upper-left
+corner in an image frame with +y down, ';'-separated markings, 0 neighbours, frames from 0
+or from 1. exiD (``write_exid``, with its site's Lanelet2 map in WGS84; pyproj, the
+``recordings`` extra): a curved site with an exit or an entry, an opposite carriageway, a
+walkway, a regulatory element, ';' lanelet lists, -1 and blank neighbours, frames from 0.
+Vehicles drive at constant velocity (highD) or along the road's own coordinates (exiD); they
+are not traffic, only the formats' geometry.
+"""
 
 from __future__ import annotations
 
@@ -314,3 +322,35 @@ def write_exid(folder: Path, name: str, vehicles: list[ExidVehicle], road: ExitR
                                  lanelet, 0, lists, lists, -1, -1, -1, -1, "", -1, -1,
                                  ""])  # fmt: skip
     return prefix
+
+
+def write_demo(folder: str | Path) -> dict[str, Path]:
+    """Write a small highD and a small exiD recording below ``folder`` and return their
+    prefixes ``{"highD": ..., "exiD": ...}`` (for ``marl-highway replay --recording``):
+    in each a truck changes into the right lane among cars (on exiD into the exit lane, then
+    leaves by the ramp); 20 s at 25 Hz."""
+    folder = Path(folder)
+    lane = 3.75
+    lower = LOWER[0]
+    highd = [
+        # image y grows to the right of travel: +0.2 m/s takes the truck into lane 0
+        Vehicle(1, "Truck", 2, 16.5, 2.55, x0=120.0, y0=lower + 1.5 * lane, vx=23.0, vy=0.2,
+                frames=500),
+        Vehicle(2, "Car", 2, 4.6, 1.9, x0=60.0, y0=lower + 0.5 * lane, vx=25.0, frames=500),
+        Vehicle(3, "Car", 2, 4.4, 1.8, x0=200.0, y0=lower + 0.5 * lane, vx=24.0, frames=500),
+        Vehicle(4, "Car", 2, 4.5, 1.8, x0=90.0, y0=lower + 1.5 * lane, vx=23.5, frames=500),
+        Vehicle(5, "Car", 2, 4.7, 1.9, x0=40.0, y0=lower + 2.5 * lane, vx=31.0, frames=500),
+        Vehicle(6, "Car", 2, 4.3, 1.8, x0=170.0, y0=lower + 1.5 * lane, vx=23.0, frames=500),
+    ]  # fmt: skip
+    exid = [
+        ExidVehicle(1, "truck", 16.0, 2.5, s0=20.0, r0=1.5 * EXID_LANE, speed=22.0,
+                    r1=2.5 * EXID_LANE, t0=2.0, t1=6.0, ramp=True, frames=400),
+        ExidVehicle(2, "car", 4.5, 1.8, s0=5.0, r0=2.5 * EXID_LANE, speed=24.0, frames=400),
+        ExidVehicle(3, "car", 4.5, 1.8, s0=60.0, r0=1.5 * EXID_LANE, speed=22.0, frames=400),
+        ExidVehicle(4, "car", 4.5, 1.8, s0=-10.0, r0=1.5 * EXID_LANE, speed=22.5, frames=400),
+        ExidVehicle(5, "van", 5.0, 2.0, s0=30.0, r0=0.5 * EXID_LANE, speed=29.0, frames=400),
+    ]  # fmt: skip
+    return {
+        "highD": write_highd(folder / "highD", "01", highd),
+        "exiD": write_exid(folder / "exiD" / "data", "00", exid),
+    }
