@@ -3,10 +3,11 @@ the world's straight road needs.
 
 A map is nodes (WGS84 ``lat`` / ``lon``), ways (lists of node references) and relations of
 ``type=lanelet`` with a ``left`` and a ``right`` way member: a lanelet is the lane between
-its two boundaries, driven in their direction. Two lanelets are neighbours (side by side,
-in the same direction) when one's right boundary is the other's left one (the same way, as
-Lanelet2 requires for a lane change between them); a lanelet succeeds another when both its
-boundaries start where the other's end.
+its two boundaries, driven in the direction in which the left one lies on its left (the
+ways themselves may point either way; Lanelet2 aligns them so). Two lanelets are neighbours
+(side by side, in the same direction) when one's right boundary is the other's left one
+(the same way, as Lanelet2 requires for a lane change between them); a lanelet succeeds
+another when both its boundaries start where the other's end.
 
 A recording's local frame is the UTM projection of the map (WGS84 ellipsoid; the zone, of the
 nodes' longitude and its two neighbours, in which the map lies nearest the recording's
@@ -44,8 +45,8 @@ arrays to a few tens of MB)."""
 @dataclass(frozen=True, eq=False)
 class Lanelet:
     """One lanelet: its ``left`` ``(N, 2)`` and ``right`` ``(M, 2)`` boundaries (m, in the
-    recording's local frame, both along its direction of travel: a left way that points
-    against the right one is reversed) and the ids of their ways."""
+    recording's local frame, both along its direction of travel, ``_aligned``) and the ids
+    of their ways."""
 
     id: int
     left_way: int
