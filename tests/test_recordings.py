@@ -52,6 +52,8 @@ def test_the_lower_lanes_read_into_the_worlds_frame(recording):
 
 def test_the_upper_lanes_are_turned_to_travel_along_plus_x(recording):
     upper = read_recording(recording, direction=1)
+    # a vehicle chooses its direction: vehicle 3 drives in the upper lanes
+    np.testing.assert_array_equal(read_recording(recording, vehicle=3).track_ids, [3, 4])
     np.testing.assert_array_equal(upper.track_ids, [3, 4])
     truck, car = upper.states[:50, 0], upper.states[:, 1]
     np.testing.assert_allclose(truck[:, 0], -(300.0 - 21.0 * upper.time[:50]))
