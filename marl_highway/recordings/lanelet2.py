@@ -246,6 +246,20 @@ def _topology(lanelets: dict[int, Lanelet]):
     return left_of, right_of, successors, predecessors
 
 
+def _mitres(normal: np.ndarray) -> np.ndarray:
+    """``(S + 1, 2)``: at each node of a polyline whose ``S`` segments have the unit left
+    ``normal`` ``(S, 2)``, the mitre (the bisector, scaled to reach each side's parallel at
+    distance 1); an end node's is its segment's normal."""
+    mitre = np.empty((len(normal) + 1, 2))
+    mitre[0], mitre[-1] = normal[0], normal[-1]
+    between = normal[:-1] + normal[1:]
+    reach = np.einsum("sk,sk->s", between, normal[1:])  # 1 + cos(turn)
+    # a node where the line turns back on itself has no mitre: the next normal serves
+    mitre[1:-1] = np.where((reach > 0.1)[:, None],
+                           between / np.maximum(reach, 0.1)[:, None], normal[1:])  # fmt: skip
+    return mitre
+
+
 class Projection(NamedTuple):
     """Points on a ``RoadFrame``, each ``(N,)``: ``s`` the arc length of the nearest point of
     the reference (m), ``r`` the distance to the right of it (m), ``heading`` the reference's
@@ -295,25 +309,19 @@ class RoadFrame:
     def project(self, points: np.ndarray) -> Projection:
         """The ``Projection`` of ``points`` ``(N, 2)`` m (local frame) onto the reference.
 
-        A point is on the segment nearest it, at the distance ``r`` from the segment's line,
-        and at the arc length where the line through it along the segment's normal,
-        turned linearly from one end's mitre to the other's, meets the segment: so that
-        ``(s, r)`` run on continuously across a node (a point beside a bend neither stalls
-        nor jumps there), and the parallels of the reference are the lines of constant
-        ``r``. Beyond an end the end segment's line continues it."""
+        A point is on the segment nearest it, at the arc length where the line through it
+        along the segment's normal, turned linearly from one node's mitre to the other's,
+        meets the segment, and at its distance from the segment's line less the bow of the
+        arc of the reference's curvature through the two nodes: so that ``(s, r)`` run on
+        smoothly across a node (a point beside a bend neither stalls nor jumps there) and
+        are exact on an arc. Beyond an end the end segment's line continues it."""
         points = np.asarray(points, dtype=np.float64)
         start, end = self.reference[:-1], self.reference[1:]
         step = end - start
         length = np.linalg.norm(step, axis=-1)
         unit = step / length[:, None]
         normal = np.stack([-unit[:, 1], unit[:, 0]], axis=-1)  # to the left
-        mitre = np.empty((len(self.reference), 2))
-        mitre[0], mitre[-1] = normal[0], normal[-1]
-        between = normal[:-1] + normal[1:]
-        reach = np.einsum("sk,sk->s", between, normal[1:])  # 1 + cos(turn)
-        # a node where the line turns back on itself has no mitre: the next normal serves
-        mitre[1:-1] = np.where((reach > 0.1)[:, None],
-                               between / np.maximum(reach, 0.1)[:, None], normal[1:])  # fmt: skip
+        mitre = _mitres(normal)
         arc = np.concatenate([[0.0], np.cumsum(length)])[:-1]
         nearest = self._nearest_segments(points, start, unit, length)
         last = len(length) - 1
