@@ -4,7 +4,8 @@
 
 With no argument it writes two small synthetic recordings, one in highD's format and one
 in exiD's with its site's map (``marl_highway.recordings.synthetic.write_demo``; no licensed
-data needed); give prefixes of your own highD or exiD copies instead. In each, every truck
+data needed; exiD's map needs pyproj, ``pip install '.[recordings]'``, else only highD's is
+written); give prefixes of your own highD or exiD copies instead. In each, every truck
 that changes lanes is replayed along its log, as DC-MPC, and as a PP-DMPC truck whose
 predictor is yours: a function of the replay's configuration that returns the truck's policy
 (the replay builds the road, the goal and the reference speed from the recording first).
@@ -12,6 +13,7 @@ The other vehicles replay their logs and hand over to cooperative IDM where the 
 truck's deviation makes their logs unsafe.
 """
 
+import importlib.util
 import sys
 import tempfile
 
@@ -29,7 +31,8 @@ def pp_dmpc_on_constant_velocity(config):
 
 base = marl_highway.make_config()
 with tempfile.TemporaryDirectory() as scratch:
-    prefixes = sys.argv[1:] or list(write_demo(scratch).values())
+    datasets = ("highD", "exiD") if importlib.util.find_spec("pyproj") else ("highD",)
+    prefixes = sys.argv[1:] or list(write_demo(scratch, datasets).values())
     for prefix in prefixes:
         rows = replay_trucks(prefix, base, ["log", "dc-mpc", pp_dmpc_on_constant_velocity])
         print(f"{prefix}: {len({row['vehicle'] for row in rows})} lane-changing truck(s)")

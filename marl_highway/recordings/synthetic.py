@@ -203,8 +203,15 @@ def _exid_lanelet(s, r, ramp: str):
 
 
 def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
-    """Write the synthetic site's Lanelet2 map (OSM XML, WGS84 nodes) to ``path``."""
-    from pyproj import Transformer
+    """Write the synthetic site's Lanelet2 map (OSM XML, WGS84 nodes) to ``path``. Raises
+    ``ImportError`` naming the extra without pyproj."""
+    try:
+        from pyproj import Transformer
+    except ImportError:
+        raise ImportError(
+            "a synthetic exiD site's map is written in WGS84 with pyproj, which is not "
+            "installed: pip install 'marl-highway[recordings]'"
+        ) from None
 
     to_wgs84 = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True)
     nodes: dict[tuple[float, float], int] = {}  # (s, r) -> node id: joints share nodes
@@ -324,11 +331,17 @@ def write_exid(folder: Path, name: str, vehicles: list[ExidVehicle], road: ExitR
     return prefix
 
 
-def write_demo(folder: str | Path) -> dict[str, Path]:
-    """Write a small highD and a small exiD recording below ``folder`` and return their
-    prefixes ``{"highD": ..., "exiD": ...}`` (for ``marl-highway replay --recording``):
-    in each a truck changes into the right lane among cars (on exiD into the exit lane, then
-    leaves by the ramp); 20 s at 25 Hz."""
+def write_demo(
+    folder: str | Path, datasets: tuple[str, ...] = ("highD", "exiD")
+) -> dict[str, Path]:
+    """Write a small recording of each of ``datasets`` (``"highD"``, ``"exiD"``) below
+    ``folder`` and return their prefixes by dataset (for ``marl-highway replay
+    --recording``): in each a truck changes into the right lane among cars (on exiD into the
+    exit lane, then leaves by the ramp), 16-20 s at 25 Hz. exiD's needs pyproj (the
+    ``recordings`` extra). Raises ``ValueError`` for another dataset."""
+    for dataset in datasets:
+        if dataset not in ("highD", "exiD"):
+            raise ValueError(f"datasets: {dataset!r} is not allowed; expected 'highD' or 'exiD'")
     folder = Path(folder)
     lane = 3.75
     lower = LOWER[0]
@@ -350,7 +363,8 @@ def write_demo(folder: str | Path) -> dict[str, Path]:
         ExidVehicle(4, "car", 4.5, 1.8, s0=-10.0, r0=1.5 * EXID_LANE, speed=22.5, frames=400),
         ExidVehicle(5, "van", 5.0, 2.0, s0=30.0, r0=0.5 * EXID_LANE, speed=29.0, frames=400),
     ]  # fmt: skip
-    return {
-        "highD": write_highd(folder / "highD", "01", highd),
-        "exiD": write_exid(folder / "exiD" / "data", "00", exid),
+    writers = {
+        "highD": lambda: write_highd(folder / "highD", "01", highd),
+        "exiD": lambda: write_exid(folder / "exiD" / "data", "00", exid),
     }
+    return {dataset: writers[dataset]() for dataset in datasets}
