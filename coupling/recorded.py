@@ -109,19 +109,38 @@ def judge_recording(
     learned: Any = None,
     lanelet_map: str | Path | None = None,
     recording: Recording | None = None,
+    all_trucks: bool = False,
 ) -> dict[str, Any]:
     """Open-loop ADE / FDE (m) of constant velocity, the model predictor (sigma 0, the fitted
     drivers) and ``learned`` (when given) on recording ``prefix`` around the recorded truck
-    ``vehicle`` (its track id; default the first truck), over ``window`` (s), conditioned on
-    the truck's recorded future (``lanelet_map``: an exiD recording's map,
-    ``read_recording``; ``recording``: ``prefix`` already read with these arguments). Raises
-    ``ValueError`` naming what is missing."""
+    ``vehicle`` (its track id; default the first truck), or with ``all_trucks`` around every
+    truck of its direction or carriageway recorded over a full horizon (the samples of all
+    pooled), over ``window`` (s), conditioned on the truck's recorded future
+    (``lanelet_map``: an exiD recording's map, ``read_recording``; ``recording``: ``prefix``
+    already read with these arguments). Raises ``ValueError`` naming what is missing."""
     if recording is None:
         recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
-    column = truck_column(recording, vehicle)
+    if all_trucks:
+        columns = [int(column) for column in np.flatnonzero(recording.is_truck)]
+    else:
+        columns = [truck_column(recording, vehicle)]
     config = recording_config(recording, config)
     at_env_rate = recording.resampled(config.dt)
-    data = recording_samples(at_env_rate, column, config, horizon, stride)
+    parts, judged = [], []
+    for column in columns:
+        try:
+            parts.append(recording_samples(at_env_rate, column, config, horizon, stride))
+        except ValueError:
+            if not all_trucks:
+                raise
+            continue  # recorded over no full horizon: nothing to judge around it
+        judged.append(int(recording.track_ids[column]))
+    if not parts:
+        raise ValueError(
+            f"no truck of recording {recording.name!r} (direction {recording.direction}) is "
+            f"recorded over a full horizon ({horizon * config.dt:g} s)"
+        )
+    data = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
     predictors: dict[str, Any] = {
         "constant velocity": ConstantVelocityPredictor(config.dt),
         "model": ModelPredictor(config, sigma=0.0),
@@ -131,7 +150,8 @@ def judge_recording(
     errors, _, _ = displacement_errors(data, predictors)
     return {
         "recording": str(prefix),
-        "vehicle": int(recording.track_ids[column]),
+        "vehicle": None if all_trucks else judged[0],
+        "vehicles": judged,
         "direction": recording.direction,
         "samples": int(data["index"].shape[0]),
         "cars": int(data["valid"].sum()),

@@ -407,3 +407,31 @@ def test_replay_all_trucks_replays_the_lane_changes_under_each_controller(tmp_pa
     assert main(["replay", "--recording", prefix, "--out", str(refused)]) == 2
     assert "argument --out" in capsys.readouterr().err
     assert not refused.exists() and not (tmp_path / "x.gif").exists()
+
+
+def test_judge_around_every_truck_pools_each_trucks_samples(tmp_path):
+    """``judge --recording --all-trucks``: the samples around each truck recorded over a
+    full horizon, pooled (a truck recorded for less is passed over)."""
+    import json
+
+    from coupling.cli import main
+
+    y = LOWER[0] + 1.5 * LANE
+    vehicles = [
+        Vehicle(1, "Truck", 2, 16.0, 2.5, x0=60.0, y0=y, vx=22.0, frames=250),
+        Vehicle(2, "Truck", 2, 16.0, 2.5, x0=30.0, y0=LOWER[0] + 0.5 * LANE, vx=24.0,
+                frames=250),
+        Vehicle(3, "Truck", 2, 16.0, 2.5, x0=150.0, y0=y, vx=22.0, frames=100),  # 4 s
+        Vehicle(4, "Car", 2, 4.5, 1.8, x0=95.0, y0=y, vx=22.0, frames=250),
+    ]  # fmt: skip
+    prefix = str(write_highd(tmp_path, "31", vehicles))
+    figures = {}
+    for name, arguments in [("1", ["--vehicle", "1"]), ("2", ["--vehicle", "2"]),
+                            ("all", ["--all-trucks"])]:  # fmt: skip
+        out = tmp_path / f"judge-{name}.json"
+        assert main(["judge", "--recording", prefix, "--out", str(out), *arguments]) == 0
+        figures[name] = json.loads(out.read_text())
+    pooled = figures["all"]
+    assert pooled["vehicles"] == [1, 2] and pooled["vehicle"] is None
+    assert pooled["samples"] == figures["1"]["samples"] + figures["2"]["samples"]
+    assert pooled["cars"] == figures["1"]["cars"] + figures["2"]["cars"]

@@ -117,6 +117,7 @@ def _judge_recording(args: argparse.Namespace) -> Callable[[], int]:
                 learned=learned,
                 lanelet_map=args.map,
                 recording=recording,
+                all_trucks=args.all_trucks,
             )
         except ValueError as error:
             raise UsageError(f"argument --vehicle: {error}") from None
@@ -136,6 +137,8 @@ def _judge(args: argparse.Namespace) -> Callable[[], int]:
         return _judge_recording(args)
     if args.vehicle is not None or args.window is not None or args.map is not None:
         raise UsageError("argument --vehicle / --window / --map: only with --recording")
+    if args.all_trucks:
+        raise UsageError("argument --all-trucks: only with --recording")
     if not (Path(args.dataset) / "shards").is_dir():
         raise UsageError(f"argument --dataset: {args.dataset!r} holds no shards/")
     check_file("--out", args.out)
@@ -207,6 +210,12 @@ def add_learned_commands(commands: argparse._SubParsersAction) -> None:
         "its cars, conditioned on a recorded truck's future (docs/recorded.md)",
     )
     add_truck_choice(judge, "with --recording: ")
+    judge.add_argument(
+        "--all-trucks",
+        action="store_true",
+        help="with --recording: around every truck of the direction or carriageway (of "
+        "--vehicle, default the first truck's), the samples pooled",
+    )
     judge.add_argument(
         "--weights", default=None, help="weights file (default: the shipped weights)"
     )
