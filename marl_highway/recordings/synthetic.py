@@ -247,12 +247,22 @@ def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
     keys = np.array(list(nodes))
     x, y, _ = road.point(keys[:, 0], keys[:, 1])
     lon, lat = to_wgs84.transform(x + origin[0], y + origin[1])
+    lines = _osm_lines(list(zip(nodes.values(), lat.tolist(), lon.tolist(), strict=True)),
+                       ways, relations)  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _osm_lines(nodes: list[tuple[int, float, float]], ways: list[tuple[int, list[int]]],
+               relations: list[tuple[int, int, int, str]]) -> list[str]:  # fmt: skip
+    """The OSM XML lines of ``nodes`` ``(id, lat, lon)``, ``ways`` ``(id, node ids)`` (way
+    ids written less 999, so that they reuse node ids as exiD's maps' do) and lanelet
+    ``relations`` ``(id, left way, right way, subtype)``, and a regulatory element."""
     lines = ["<?xml version='1.0' encoding='UTF-8'?>", "<osm version='0.6' generator='test'>"]
-    for identifier, latitude, longitude in zip(
-        nodes.values(), lat.tolist(), lon.tolist(), strict=True
-    ):
+    for identifier, latitude, longitude in nodes:
         lines.append(f"  <node id='{identifier}' lat='{latitude!r}' lon='{longitude!r}' />")
-    for identifier, refs in ways:  # way ids overlap node ids, as exiD's maps' do
+    for identifier, refs in ways:
         lines.append(f"  <way id='{identifier - 999}'>")
         lines += [f"    <nd ref='{ref}' />" for ref in refs]
         lines += ["    <tag k='type' v='line_thin' />", "  </way>"]
@@ -265,10 +275,8 @@ def write_lanelet_map(path: Path, road: ExitRoad, origin=EXID_ORIGIN) -> Path:
     lines += ["  <relation id='700'>",  # a speed limit: neither a lanelet nor read
               f"    <member type='way' ref='{ways[0][0] - 999}' role='refers' />",
               "    <tag k='type' v='regulatory_element' />",
-              "    <tag k='subtype' v='speed_limit' />", "  </relation>"]  # fmt: skip
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join([*lines, "</osm>"]) + "\n")
-    return path
+              "    <tag k='subtype' v='speed_limit' />", "  </relation>", "</osm>"]  # fmt: skip
+    return lines
 
 
 EXID_TRACK_COLUMNS = (
