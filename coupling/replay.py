@@ -262,9 +262,18 @@ def replay(
     recording = recording.resampled(base.dt)
     column = truck_column(recording, vehicle)
     span = replay_span(recording, column)
+    drivers = fit_drivers(recording, UNFITTED)  # from the whole tracks of the window
+    # the roster: the vehicles recorded during the truck's stretch (of a whole highD
+    # recording's 1,500, some tens: the takeover rule's pairs grow with its square)
+    roster = np.flatnonzero(recording.present[span[0] : span[1] + 1].any(axis=0))
+    recording = recording.part(*span, roster)
+    drivers, column, span = (
+        drivers[roster],
+        int(np.searchsorted(roster, column)),
+        (0, span[1] - span[0]),
+    )
     config = replay_config(recording, column, span, base)
     tuning = Tuning() if tuning is None else tuning
-    drivers = fit_drivers(recording, UNFITTED)
     others = [v for v in range(len(recording.track_ids)) if v != column]
     order = np.array([column, *others], dtype=np.int64)
     first, last = span

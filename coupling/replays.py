@@ -66,6 +66,7 @@ def replay_trucks(
         check_controller(controller)
     if recording is None:
         recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
+    recording = recording.resampled(base.dt)  # once, not in every replay
     rows = []
     for truck in lane_changing_trucks(recording, base) if trucks is None else trucks:
         for controller in controllers:

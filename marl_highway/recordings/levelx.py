@@ -119,13 +119,27 @@ class Recording:
         lane = np.searchsorted(self.lane_markings, np.asarray(p_y, dtype=np.float64)) - 1
         return np.clip(lane, 0, self.num_lanes - 1).astype(np.int64)
 
+    def part(self, first: int, last: int, vehicles: np.ndarray) -> Recording:
+        """Samples ``first`` to ``last`` (inclusive) of the vehicle columns ``vehicles``
+        (int64, in the order given)."""
+        samples = slice(first, last + 1)
+        return Recording(
+            self.name, self.dataset, self.frame_rate, self.direction, self.lane_markings,
+            self.track_ids[vehicles], self.is_truck[vehicles], self.length[vehicles],
+            self.width[vehicles], self.time[samples], self.states[samples][:, vehicles],
+            self.present[samples][:, vehicles],
+        )  # fmt: skip
+
     def resampled(self, dt: float) -> Recording:
         """The recording at every ``dt`` s from its first sample: positions and velocity
         components interpolated linearly between the samples around each time (a vehicle is
         present where both are, or where the time is a sample's), speed and heading from the
-        interpolated velocity. Raises ``ValueError`` unless ``dt > 0``."""
+        interpolated velocity; the recording itself where it is at ``1 / dt`` Hz already.
+        Raises ``ValueError`` unless ``dt > 0``."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} is not allowed; expected a number > 0 (s)")
+        if abs(self.frame_rate * dt - 1.0) < 1e-12:
+            return self
         times = self.time[0] + np.arange(0.0, self.time[-1] - self.time[0] + 1e-9, dt)
         last = len(self.time) - 1
         before = np.clip(np.searchsorted(self.time, times + 1e-9, side="right") - 1, 0, last)
