@@ -102,6 +102,11 @@ def test_resampling_to_the_envs_step_keeps_every_fifth_frame_and_interpolates_be
     np.testing.assert_allclose(between.states[1, 0, 0], 50.0 + 22.0 * 0.1)
     with pytest.raises(ValueError, match="dt = 0"):
         recording.resampled(0)
+    assert recording.resampled(0.04) is recording  # at 25 Hz already
+    part = recording.part(10, 19, np.array([1]))
+    np.testing.assert_array_equal(part.track_ids, recording.track_ids[[1]])
+    np.testing.assert_array_equal(part.states, recording.states[10:20, [1]])
+    np.testing.assert_array_equal(part.time, recording.time[10:20])
 
 
 @pytest.mark.parametrize(
