@@ -198,6 +198,20 @@ def _logged(recording: Recording, index: int, order: np.ndarray, config: EnvConf
     return logged, recording.present[index, order]
 
 
+def _around_truck(recording: Recording, vehicle: int | None):
+    """``(recording, column, drivers)``: the samples of truck ``vehicle``'s longest recorded
+    stretch (``replay_span``) and the vehicles recorded during it, the truck's column there,
+    and their drivers fitted on their whole tracks in ``recording``. Of a whole highD
+    recording's 1,500 vehicles some tens remain: the takeover rule's pairs grow with the
+    roster's square."""
+    column = truck_column(recording, vehicle)
+    first, last = replay_span(recording, column)
+    drivers = fit_drivers(recording, UNFITTED)
+    roster = np.flatnonzero(recording.present[first : last + 1].any(axis=0))
+    return (recording.part(first, last, roster), int(np.searchsorted(roster, column)),
+            drivers[roster])  # fmt: skip
+
+
 def _truck_policy(
     controller: str | Any,
     config: EnvConfig,
@@ -259,19 +273,8 @@ def replay(
     rule = TakeoverRule() if rule is None else rule
     if recording is None:
         recording = read_recording(prefix, window=window, vehicle=vehicle, lanelet_map=lanelet_map)
-    recording = recording.resampled(base.dt)
-    column = truck_column(recording, vehicle)
-    span = replay_span(recording, column)
-    drivers = fit_drivers(recording, UNFITTED)  # from the whole tracks of the window
-    # the roster: the vehicles recorded during the truck's stretch (of a whole highD
-    # recording's 1,500, some tens: the takeover rule's pairs grow with its square)
-    roster = np.flatnonzero(recording.present[span[0] : span[1] + 1].any(axis=0))
-    recording = recording.part(*span, roster)
-    drivers, column, span = (
-        drivers[roster],
-        int(np.searchsorted(roster, column)),
-        (0, span[1] - span[0]),
-    )
+    recording, column, drivers = _around_truck(recording.resampled(base.dt), vehicle)
+    span = (0, len(recording.time) - 1)
     config = replay_config(recording, column, span, base)
     tuning = Tuning() if tuning is None else tuning
     others = [v for v in range(len(recording.track_ids)) if v != column]
