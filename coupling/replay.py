@@ -39,6 +39,8 @@ from policies import CooperativeIDMPolicy
 
 REPLAY_CONTROLLERS = ("log", *CONTROLLERS)
 """``log`` (the truck along its recorded track) and every truck controller of the registry."""
+REPLAY_OUTCOMES = ("success", "collision", "off_road", "timeout")
+"""A replay's outcomes (module docstring)."""
 
 
 @dataclass

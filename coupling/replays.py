@@ -16,12 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from coupling.replay import check_controller, replay, replay_config, replay_span
+from coupling.replay import (
+    REPLAY_OUTCOMES,
+    check_controller,
+    replay,
+    replay_config,
+    replay_span,
+)
 from marl_highway.config import EnvConfig
 from marl_highway.recordings import Recording, read_recording
 from marl_highway.recordings.scene import truck_states
-
-OUTCOMES = ("success", "collision", "off_road", "timeout")
 
 
 def lane_changing_trucks(recording: Recording, base: EnvConfig) -> list[int]:
@@ -79,13 +83,15 @@ def replay_trucks(
 
 
 def replay_summary(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per controller, in the rows' order: ``runs``, the count of each of ``OUTCOMES``,
+    """Per controller, in the rows' order: ``runs``, the count of each of ``REPLAY_OUTCOMES``,
     ``success_rate``, ``takeovers_per_run`` (vehicles handed over, mean) and
     ``median_deviation_m`` (the truck's largest distance from its log, median)."""
     summary: dict[str, dict[str, Any]] = {}
     for controller in dict.fromkeys(row["controller"] for row in rows):
         mine = [row for row in rows if row["controller"] == controller]
-        counts = {outcome: sum(row["outcome"] == outcome for row in mine) for outcome in OUTCOMES}
+        counts = {
+            outcome: sum(row["outcome"] == outcome for row in mine) for outcome in REPLAY_OUTCOMES
+        }
         summary[controller] = {
             "runs": len(mine),
             **counts,

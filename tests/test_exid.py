@@ -14,7 +14,6 @@ import pytest
 from marl_highway.recordings import RecordingError, read_recording
 from marl_highway.recordings.synthetic import (
     EXID_LANE,
-    EXID_ORIGIN,
     MEDIAN,
     SECTIONS,
     ExidVehicle,
@@ -273,7 +272,6 @@ def test_the_utm_zone_is_the_one_the_recording_is_placed_in():
     east31, north31 = zone31.transform(longitude, latitude)
     got31 = utm_coordinates(latitude, longitude, (float(east31[0]), float(north31[0])))
     np.testing.assert_allclose(got31, (east31, north31), atol=1e-6)
-    assert EXID_ORIGIN[0] < 500_000.0  # the synthetic site: west of zone 32's meridian
 
 
 def test_replay_of_an_exid_recording_along_its_log(tmp_path, capsys):

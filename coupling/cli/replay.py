@@ -107,6 +107,7 @@ def _replay_all(args: argparse.Namespace, controllers: list[str]) -> Callable[[]
     """``replay --all-trucks``: every lane-changing truck under each controller
     (``coupling.replays``), a table per controller, the rows and the table to ``--out``."""
     from coupling.cli.evaluate import Progress
+    from coupling.recorded import truck_column
     from coupling.replays import lane_changing_trucks, replay_summary, replay_trucks
 
     if args.gif is not None:
@@ -115,12 +116,11 @@ def _replay_all(args: argparse.Namespace, controllers: list[str]) -> Callable[[]
         check_file("--out", args.out)
     config = marl_highway.make_config()
     recording = read_recording_argument(args)
-    if args.vehicle is not None and args.vehicle not in recording.track_ids:
-        raise UsageError(
-            f"argument --vehicle: vehicle = {args.vehicle} is not in recording "
-            f"{recording.name!r}; expected one of its track ids (it chooses the direction or "
-            "carriageway)"
-        )
+    if args.vehicle is not None:  # it chooses the direction or carriageway
+        try:
+            truck_column(recording, args.vehicle)
+        except ValueError as error:
+            raise UsageError(f"argument --vehicle: {error}") from None
     trucks = lane_changing_trucks(recording, config)
 
     def run() -> int:
