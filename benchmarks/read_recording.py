@@ -11,14 +11,11 @@ numpy at once, every row projected onto the exiD road's reference line in chunks
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from marl_highway.recordings import read_recording
 from marl_highway.recordings.synthetic import (
